@@ -1,0 +1,134 @@
+"""Commands of the symbolic layer: ``hwm tasks``, ``hwm plan``, ``hwm check``, ``hwm random``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from hwm.logic.codec import format_action, format_state, parse_plan
+from hwm.logic.metrics import q_score
+from hwm.logic.pddl_io import problem_to_pddl
+from hwm.logic.planner import HEURISTICS, METHODS, plan
+from hwm.logic.validate import check_plan
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("tasks", help="list the built-in tasks",
+                       description="List the built-in tasks with their plan length and instruction.")
+    p.add_argument("--suite", help="only this suite (loho, short)")
+    p.set_defaults(func=cmd_tasks)
+
+    p = sub.add_parser(
+        "plan", help="plan a task with the classical planner",
+        description="Plan a task (built-in name like loho/t1, or a task YAML path) and print the "
+        "plan with the logical state after each step. A* with LM-cut returns optimal plans.",
+    )
+    p.add_argument("--task", required=True, help="task name (see `hwm tasks`) or YAML path")
+    p.add_argument("--method", choices=METHODS, default="astar", help="search (default: astar)")
+    p.add_argument("--heuristic", choices=HEURISTICS, default="lmcut",
+                   help="heuristic for astar/gbfs (default: lmcut)")
+    p.add_argument("--pddl", type=Path, help="also write the problem as a PDDL file here")
+    p.add_argument("--quiet", action="store_true", help="print only the plan")
+    p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser(
+        "check", help="check a text plan against a task",
+        description="Check a plan written in the canonical text form, e.g. "
+        "'(pick butter_1 table) (put-in butter_1 drawer_1)'; says which step and atom fail.",
+    )
+    p.add_argument("--task", required=True, help="task name or YAML path")
+    p.add_argument("--plan", required=True, help="the plan text, or @FILE to read it from a file")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser(
+        "random", help="generate a random problem (1-20 steps)",
+        description="Generate a random tabletop problem with an optimal plan; deterministic per seed.",
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--min-steps", type=int, default=1)
+    p.add_argument("--max-steps", type=int, default=20)
+    p.set_defaults(func=cmd_random)
+
+
+def cmd_tasks(args: argparse.Namespace) -> int:
+    from hwm.tasks import list_tasks, load_task
+
+    table = Table(title="hwm tasks")
+    for col in ("task", "scene", "steps", "instruction"):
+        table.add_column(col)
+    names = list_tasks(args.suite)
+    if not names:
+        from hwm.errors import TaskError
+
+        raise TaskError(f"no tasks in suite {args.suite!r}")
+    for name in names:
+        t = load_task(name)
+        table.add_row(name, t.scene, str(t.plan_length or "?"), t.instruction)
+    Console().print(table)
+    return 0
+
+
+def _print_plan(console: Console, init, actions, states, quiet: bool) -> None:
+    if not quiet:
+        console.print(f"[bold]X0[/bold] {format_state(init)}")
+    for i, (a, s) in enumerate(zip(actions, states[1:], strict=True), 1):
+        console.print(f"[bold cyan]{i:>2}[/bold cyan] {format_action(a)}")
+        if not quiet:
+            console.print(f"   [dim]X{i}[/dim] {format_state(s)}")
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from hwm.tasks import load_task
+
+    spec = load_task(args.task)
+    problem = spec.problem()
+    console = Console(highlight=False, soft_wrap=True)
+    if args.pddl:
+        args.pddl.write_text(problem_to_pddl(problem))
+    result = plan(problem, method=args.method, heuristic=args.heuristic)
+    console.print(f"[bold]{spec.name}[/bold]: {spec.instruction}")
+    console.print(f"goal: {format_state(spec.goal)}")
+    _print_plan(console, problem.init, result.actions, result.states, args.quiet)
+    check = check_plan(problem, result.actions)
+    tag = "optimal" if result.optimal else "not proven optimal"
+    console.print(
+        f"{len(result)} steps ({tag}), {result.expansions} expansions, "
+        f"{result.seconds * 1000:.1f} ms; symbolic check: {'valid' if check.ok else check.message}"
+    )
+    return 0 if check.ok else 1
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from hwm.tasks import load_task
+
+    spec = load_task(args.task)
+    problem = spec.problem()
+    text = Path(args.plan[1:]).read_text().strip() if args.plan.startswith("@") else args.plan
+    actions = parse_plan(text, problem)
+    result = check_plan(problem, actions)
+    console = Console(highlight=False, soft_wrap=True)
+    _print_plan(console, problem.init, actions[: len(result.states) - 1], result.states, False)
+    if spec.reference_plan:
+        q = q_score(result.states, spec.reference_actions(problem))
+        console.print(f"Q-Score against the reference plan: {q.score:.3f}")
+    if result.ok:
+        console.print("[green]valid: the plan reaches the goal[/green]")
+        return 0
+    console.print(f"[red]invalid: {result.message}[/red]")
+    return 1
+
+
+def cmd_random(args: argparse.Namespace) -> int:
+    from hwm.tasks import random_problem
+
+    g = random_problem(args.seed, args.min_steps, args.max_steps)
+    console = Console(highlight=False, soft_wrap=True)
+    console.print(f"[bold]{g.spec.name}[/bold]: {g.spec.instruction}")
+    console.print("objects: " + ", ".join(f"{o} - {t}" for o, t in sorted(g.spec.objects.items())))
+    console.print(f"goal: {format_state(g.spec.goal)}")
+    _print_plan(console, g.spec.init, g.solution.actions, g.solution.states, False)
+    console.print(f"{len(g.solution)} steps ({'optimal' if g.solution.optimal else 'near-optimal'})")
+    return 0

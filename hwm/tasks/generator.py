@@ -1,0 +1,148 @@
+"""Random problems in the tabletop domain with plans of 1 to 20 steps (RoboCerebra-like lengths).
+
+Used to train and test the logical world model beyond the fixed suites. Deterministic from a seed.
+Each problem's plan length is the optimal one (A* with LM-cut), so it can serve as the reference.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import random
+from dataclasses import dataclass
+
+from hwm.errors import PlanningFailed
+from hwm.logic.core import Atom
+from hwm.logic.planner import PlanResult, plan
+from hwm.tasks.spec import TaskSpec
+
+MOVABLE_CLASSES = (
+    "butter", "chocolate_pudding", "alphabet_soup", "tomato_sauce", "cream_cheese",
+    "salad_dressing", "black_bowl", "ketchup", "milk", "orange_juice", "bbq_sauce", "white_mug",
+)
+SURFACE_CLASSES = ("wooden_tray", "plate", "cabinet_top")
+CONTAINER_CLASSES = ("basket",)
+DRAWER_CLASSES = ("drawer",)
+
+
+@dataclass(frozen=True)
+class GeneratedProblem:
+    spec: TaskSpec
+    solution: PlanResult
+    seed: int
+
+
+def _names(rng: random.Random, classes: tuple[str, ...], n: int) -> list[str]:
+    counts: dict[str, int] = {}
+    out = []
+    for _ in range(n):
+        c = rng.choice(classes)
+        counts[c] = counts.get(c, 0) + 1
+        out.append(f"{c}_{counts[c]}")
+    return out
+
+
+def _phrase(name: str) -> str:
+    base, _, idx = name.rpartition("_")
+    return f"the {base.replace('_', ' ')} {idx}" if idx != "1" else f"the {base.replace('_', ' ')}"
+
+
+def instruction_for(goal: frozenset[Atom]) -> str:
+    """A plain English instruction listing the goal atoms (no plan, no order)."""
+    parts = []
+    for a in sorted(goal):
+        if a.predicate == "on":
+            parts.append(f"put {_phrase(a.args[0])} on {_phrase(a.args[1])}")
+        elif a.predicate == "in":
+            parts.append(f"put {_phrase(a.args[0])} in {_phrase(a.args[1])}")
+        elif a.predicate == "closed":
+            parts.append(f"close {_phrase(a.args[0])}")
+        elif a.predicate == "open":
+            parts.append(f"open {_phrase(a.args[0])}")
+        elif a.predicate == "grasped":
+            parts.append(f"hold {_phrase(a.args[0])}")
+        elif a.predicate == "handempty":
+            parts.append("leave the gripper empty")
+    return ", ".join(parts[:-1]) + (" and " if len(parts) > 1 else "") + parts[-1]
+
+
+def _sample(rng: random.Random, target: int, name: str) -> TaskSpec:
+    n_move = target // 2  # each moved object costs a pick and a place
+    # An odd length needs an odd number of drawer operations: one closed drawer must be opened.
+    odd = target % 2 == 1
+    n_movable = min(12, max(1, n_move) + rng.randint(0, 3))
+    movables = _names(rng, MOVABLE_CLASSES, n_movable)
+    surfaces = ["table", *_names(rng, SURFACE_CLASSES, rng.randint(0, 2))]
+    containers = _names(rng, CONTAINER_CLASSES, rng.randint(0, 2))
+    drawers = _names(rng, DRAWER_CLASSES, rng.randint(1 if odd else 0, 2))
+    if len(surfaces) + len(containers) + len(drawers) < 2:
+        containers = ["basket_1"]
+    regions = [("on", s) for s in surfaces] + [("in", c) for c in containers + drawers]
+    init: set[Atom] = {Atom("handempty")}
+    drawer_open = {d: rng.random() < 0.5 for d in drawers}
+    if odd:
+        drawer_open[drawers[0]] = False
+    for d in drawers:
+        init.add(Atom("open" if drawer_open[d] else "closed", (d,)))
+    where: dict[str, tuple[str, str]] = {}
+    for m in movables:
+        where[m] = rng.choice(regions)
+        if odd and where[m] == ("in", drawers[0]):
+            where[m] = ("on", "table")
+        init.add(Atom(where[m][0], (m, where[m][1])))
+    goal: set[Atom] = set()
+    for k, m in enumerate(rng.sample(movables, min(n_move, len(movables)))):
+        options = [r for r in regions if r != where[m]]
+        pred, region = ("in", drawers[0]) if odd and k == 0 else rng.choice(options)
+        goal.add(Atom(pred, (m, region)))
+    if odd and n_move == 0:
+        goal.add(Atom("open", (drawers[0],)))
+    for d in drawers:
+        if not (odd and d == drawers[0]) and rng.random() < 0.3:
+            goal.add(Atom("closed" if rng.random() < 0.7 else "open", (d,)))
+    objects = {m: "movable" for m in movables}
+    objects.update({s: "surface" for s in surfaces})
+    objects.update({c: "container" for c in containers})
+    objects.update({d: "drawer" for d in drawers})
+    return TaskSpec(
+        name=name, scene="random", instruction=instruction_for(frozenset(goal)), objects=objects,
+        init=frozenset(init), goal=frozenset(goal), source="<generator>",
+    )
+
+
+def random_problem(
+    seed: int, min_steps: int = 1, max_steps: int = 20, max_tries: int = 12,
+    optimal_budget: int = 3000,
+) -> GeneratedProblem:
+    """A random problem whose plan has ``min_steps``..``max_steps`` steps.
+
+    A target length is drawn uniformly first, so lengths spread across the range. The plan comes
+    from GBFS (fast); A* with LM-cut then tries, within ``optimal_budget`` expansions, to find a
+    shorter one or prove it optimal (``solution.optimal`` says which).
+    """
+    if not 1 <= min_steps <= max_steps:
+        raise ValueError(f"need 1 <= min_steps <= max_steps, got {min_steps}, {max_steps}")
+    rng = random.Random(seed)
+    target = rng.randint(min_steps, max_steps)
+    best: tuple[int, TaskSpec, PlanResult] | None = None
+    for _ in range(max_tries):
+        spec = _sample(rng, target, f"random/{seed}")
+        if not spec.goal or spec.goal <= spec.init:
+            continue
+        result = plan(spec.problem(), method="gbfs", heuristic="hadd", timeout_s=30)
+        with contextlib.suppress(PlanningFailed):
+            result = plan(spec.problem(), method="astar", heuristic="lmcut",
+                          max_expansions=optimal_budget)
+        if not min_steps <= len(result) <= max_steps:
+            continue
+        gap = abs(len(result) - target)
+        if best is None or gap < best[0]:
+            best = (gap, spec, result)
+        if gap == 0:
+            break
+    if best is None:
+        raise RuntimeError(f"no problem with {min_steps}-{max_steps} steps after {max_tries} tries")
+    _, spec, result = best
+    ref = tuple((a.name, a.args) for a in result.actions)
+    spec = dataclasses.replace(spec, reference_plan=ref, plan_length=len(ref))
+    return GeneratedProblem(spec, result, seed)

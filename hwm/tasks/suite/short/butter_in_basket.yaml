@@ -1,0 +1,19 @@
+name: short/butter_in_basket
+scene: basket
+instruction: put the butter in the basket
+objects:
+  movable: [alphabet_soup_1, butter_1, tomato_sauce_1, cream_cheese_1]
+  surface: [table]
+  container: [basket_1]
+init:
+  - (handempty)
+  - (on alphabet_soup_1 table)
+  - (on butter_1 table)
+  - (on tomato_sauce_1 table)
+  - (on cream_cheese_1 table)
+goal:
+  - (in butter_1 basket_1)
+reference_plan:
+  - (pick butter_1 table)
+  - (put-in butter_1 basket_1)
+plan_length: 2

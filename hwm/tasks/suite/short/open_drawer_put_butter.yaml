@@ -1,0 +1,24 @@
+name: short/open_drawer_put_butter
+scene: cabinet
+instruction: open the top drawer and put the front butter in it
+objects:
+  movable: [butter_1, butter_2, chocolate_pudding_1, black_bowl_1]
+  surface: [table, cabinet_top_1]
+  drawer: [drawer_1]
+layout:
+  butter_1: front
+  butter_2: back
+init:
+  - (handempty)
+  - (closed drawer_1)
+  - (on butter_1 table)
+  - (on butter_2 table)
+  - (on chocolate_pudding_1 table)
+  - (on black_bowl_1 table)
+goal:
+  - (in butter_1 drawer_1)
+reference_plan:
+  - (open-drawer drawer_1)
+  - (pick butter_1 table)
+  - (put-in butter_1 drawer_1)
+plan_length: 3

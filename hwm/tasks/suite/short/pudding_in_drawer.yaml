@@ -1,0 +1,23 @@
+name: short/pudding_in_drawer
+scene: cabinet
+instruction: put the chocolate pudding in the top drawer
+objects:
+  movable: [butter_1, butter_2, chocolate_pudding_1, black_bowl_1]
+  surface: [table, cabinet_top_1]
+  drawer: [drawer_1]
+layout:
+  butter_1: front
+  butter_2: back
+init:
+  - (handempty)
+  - (open drawer_1)
+  - (on butter_1 table)
+  - (on butter_2 table)
+  - (on chocolate_pudding_1 table)
+  - (on black_bowl_1 table)
+goal:
+  - (in chocolate_pudding_1 drawer_1)
+reference_plan:
+  - (pick chocolate_pudding_1 table)
+  - (put-in chocolate_pudding_1 drawer_1)
+plan_length: 2

@@ -1,0 +1,18 @@
+name: short/tomato_sauce_on_tray
+scene: tray_pantry
+instruction: put the tomato sauce on the wooden tray
+objects:
+  movable: [alphabet_soup_1, cream_cheese_1, butter_1, tomato_sauce_1]
+  surface: [table, wooden_tray_1]
+init:
+  - (handempty)
+  - (on alphabet_soup_1 table)
+  - (on cream_cheese_1 table)
+  - (on butter_1 table)
+  - (on tomato_sauce_1 table)
+goal:
+  - (on tomato_sauce_1 wooden_tray_1)
+reference_plan:
+  - (pick tomato_sauce_1 table)
+  - (place tomato_sauce_1 wooden_tray_1)
+plan_length: 2
