@@ -29,7 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as err:
-            if err.name != name:  # a real missing dependency inside the module: say so
+            # Skip a subsystem that is not there; a missing dependency *inside* it is a real error.
+            if err.name is None or not name.startswith(err.name):
                 raise
             continue
         module.register(sub)
