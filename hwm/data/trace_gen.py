@@ -1,0 +1,99 @@
+"""Generate trace files: random problems (train or held-out seeds) and the short task suite.
+
+Output is a folder of JSON-lines shards (``shard-00000.jsonl`` …) plus ``manifest.json``; a killed
+run resumes by skipping finished shards (each shard is written atomically).
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import zlib
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+from tqdm import tqdm
+
+from hwm.data.traces import TraceRecord, traces_for_plan, write_jsonl
+from hwm.tasks import list_tasks, load_task, random_problem
+
+
+@dataclass(frozen=True)
+class TraceJob:
+    out: str
+    seed_start: int
+    n_problems: int
+    min_steps: int = 1
+    max_steps: int = 20
+    shard_size: int = 250
+    negatives_per_step: int = 1
+    include_short_tasks: bool = True
+
+
+def loho_goals() -> set[frozenset]:
+    return {load_task(n).goal for n in list_tasks("loho")}
+
+
+def _shard(args: tuple[TraceJob, int]) -> tuple[int, int]:
+    job, index = args
+    path = Path(job.out) / f"shard-{index:05d}.jsonl"
+    if path.exists():
+        return index, -1
+    excluded = loho_goals()
+    records: list[TraceRecord] = []
+    first = job.seed_start + index * job.shard_size
+    last = min(job.seed_start + job.n_problems, first + job.shard_size)
+    for seed in range(first, last):
+        g = random_problem(seed, job.min_steps, job.max_steps)
+        if g.spec.goal in excluded:  # keep the benchmark's goals out of training
+            continue
+        records.extend(traces_for_plan(g.spec.problem(), g.solution.actions, random.Random(seed),
+                                       job.negatives_per_step, source=f"random/{seed}",
+                                       optimal=g.solution.optimal))
+    return index, write_jsonl(records, path)
+
+
+def generate_traces(job: TraceJob, workers: int = 2) -> dict:
+    out = Path(job.out)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = out / "manifest.json"
+    if manifest.exists():
+        old = json.loads(manifest.read_text())
+        if old.get("job") != job.__dict__:
+            from hwm.errors import HwmError
+
+            raise HwmError(f"{out} holds traces made with other settings ({old.get('job')}); "
+                           "use another --out or delete it")
+    manifest.write_text(json.dumps({"job": job.__dict__, "complete": False}, indent=2))
+    n_shards = (job.n_problems + job.shard_size - 1) // job.shard_size
+    if job.include_short_tasks:
+        short = out / "short-tasks.jsonl"
+        if not short.exists():
+            recs: list[TraceRecord] = []
+            for name in list_tasks("short"):
+                spec = load_task(name)
+                recs.extend(traces_for_plan(spec.problem(), spec.reference_actions(),
+                                            random.Random(zlib.crc32(name.encode())), job.negatives_per_step))
+            write_jsonl(recs, short)
+    tasks = [(job, i) for i in range(n_shards)]
+    ctx = get_context("spawn")
+    with ctx.Pool(workers) if workers > 1 else _Serial() as pool:
+        for _ in tqdm(pool.imap_unordered(_shard, tasks), total=n_shards, desc="trace shards"):
+            pass
+    files = sorted(out.glob("*.jsonl"))
+    count = sum(1 for f in files for _ in f.open())
+    info = {"job": job.__dict__, "complete": True, "files": [f.name for f in files], "records": count}
+    manifest.write_text(json.dumps(info, indent=2))
+    return info
+
+
+class _Serial:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def imap_unordered(self, fn, items):
+        return map(fn, items)

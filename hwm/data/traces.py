@@ -1,0 +1,257 @@
+"""Chain-of-thought traces for the logical world model (paper §Logical World Model).
+
+Every record is a ``prompt`` and a ``completion`` (the model's part; the training loss covers only
+it), plus ``meta``. Three kinds, all in the canonical codec of :mod:`hwm.logic.codec`:
+
+``search``  M_L^search: propose the next action and predict the next state.
+    prompt      <objects> movable: a b; surface: table; drawer: drawer_1
+                <goal> (in a drawer_1) ...
+                <state> (handempty) (on a table) ...
+                <propose>
+    completion  action: (pick a table) | because: (handempty) (on a table) |
+                next: (grasped b) ... | missing: (in a drawer_1) | left: 3
+
+``judge``   M_L^eval: score a proposed step.
+    prompt      (the same header) <action> (pick a table) <next> (grasped a) ... <judge>
+    completion  verdict: ok | progress: 1/3 | left: 3
+                verdict: detour | progress: 0/3 | left: 5      applicable, but not towards the goal
+                verdict: inapplicable | failed: (handempty)    a precondition does not hold
+                verdict: inconsistent | wrong: (on a table)     the predicted next state is wrong
+
+``plan``    whole-plan generation (for greedy decoding, and the language-decomposition baseline
+            when ``language=True``: numbered natural-language subtask instructions, no states).
+
+``because`` lists the preconditions that hold, negative ones as ``(not (closed drawer_1))``.
+``missing`` lists goal atoms still false after the step (``(none)`` when the goal is reached) and
+``left`` the optimal number of steps from the next state. Deterministic from a seed.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from hwm.errors import PlanningFailed
+from hwm.logic.codec import EMPTY_STATE, format_action, format_atom, format_state
+from hwm.logic.core import Atom, GroundAction, Problem
+from hwm.logic.planner import plan
+
+KINDS = ("search", "judge", "plan")
+VERDICTS = ("ok", "detour", "inapplicable", "inconsistent")
+
+
+@dataclass(frozen=True)
+class TraceRecord:
+    kind: str
+    prompt: str
+    completion: str
+    meta: dict = field(default_factory=dict)
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), sort_keys=True)
+
+
+# ----------------------------------------------------------------------------- text pieces
+def format_objects(problem: Problem) -> str:
+    by_type: dict[str, list[str]] = {}
+    for obj, typ in sorted(problem.objects.items()):
+        by_type.setdefault(typ, []).append(obj)
+    return "; ".join(f"{t}: {' '.join(names)}" for t, names in sorted(by_type.items()))
+
+
+def header(problem: Problem, state: frozenset[Atom]) -> str:
+    return (
+        f"<objects> {format_objects(problem)}\n<goal> {format_state(problem.goal)}\n"
+        f"<state> {format_state(state)}\n"
+    )
+
+
+def search_prompt(problem: Problem, state: frozenset[Atom]) -> str:
+    return header(problem, state) + "<propose>"
+
+
+def judge_prompt(problem: Problem, state: frozenset[Atom], action: str, next_state: str) -> str:
+    return header(problem, state) + f"<action> {action}\n<next> {next_state}\n<judge>"
+
+
+def because(action: GroundAction) -> str:
+    parts = [format_atom(a) for a in sorted(action.pre)]
+    parts += [f"(not {format_atom(a)})" for a in sorted(action.pre_neg)]
+    return " ".join(parts) if parts else EMPTY_STATE
+
+
+def search_completion(problem: Problem, action: GroundAction, next_state: frozenset[Atom], left: int) -> str:
+    return (
+        f" action: {format_action(action)} | because: {because(action)} | "
+        f"next: {format_state(next_state)} | missing: {format_state(problem.goal - next_state)} | "
+        f"left: {left}"
+    )
+
+
+def progress(problem: Problem, state: frozenset[Atom]) -> str:
+    return f"{len(problem.goal & state)}/{len(problem.goal)}"
+
+
+# ----------------------------------------------------------------------------- language baseline
+_LANG = {
+    "pick": "pick up the {0} from the {1}",
+    "take-out": "take the {0} out of the {1}",
+    "place": "place the {0} on the {1}",
+    "put-in": "put the {0} in the {1}",
+    "open-drawer": "open the {0}",
+    "close-drawer": "close the {0}",
+}
+
+
+def action_to_sentence(action: GroundAction) -> str:
+    """The natural-language subtask for an action, e.g. 'put the butter 1 in the drawer 1'."""
+    words = [a.replace("_", " ") for a in action.args]
+    return _LANG[action.name].format(*words)
+
+
+def sentence_to_action(sentence: str, problem: Problem) -> GroundAction | None:
+    """Map a subtask sentence back to a ground action; ``None`` when it maps to none."""
+    sentence = sentence.strip().rstrip(".")
+    for act in problem.ground_actions():
+        if action_to_sentence(act) == sentence:
+            return act
+    return None
+
+
+# ----------------------------------------------------------------------------- generation
+class _Distances:
+    """Optimal steps-to-goal per state (A* + LM-cut), memoised; None if not found in budget."""
+
+    def __init__(self, problem: Problem, budget: int = 5000):
+        self.problem, self.budget, self.cache = problem, budget, {}
+
+    def __call__(self, state: frozenset[Atom]) -> int | None:
+        if state not in self.cache:
+            try:
+                self.cache[state] = len(plan(self.problem, init=state, max_expansions=self.budget))
+            except PlanningFailed:
+                self.cache[state] = None
+        return self.cache[state]
+
+
+def _corrupt(rng: random.Random, problem: Problem, true_next: frozenset[Atom]) -> frozenset[Atom]:
+    """A plausible but wrong next state: drop an atom, add a wrong one, or both."""
+    candidates = [a for a in problem.candidate_atoms() if a not in true_next]
+    state = set(true_next)
+    mode = rng.randrange(3)
+    if mode in (0, 2) and state:
+        state.discard(rng.choice(sorted(state)))
+    if mode in (1, 2) and candidates:
+        state.add(rng.choice(candidates))
+    if frozenset(state) == true_next:  # both no-ops: force a difference
+        state.symmetric_difference_update({rng.choice(candidates or sorted(true_next))})
+    return frozenset(state)
+
+
+def traces_for_plan(
+    problem: Problem,
+    actions: Sequence[GroundAction],
+    rng: random.Random,
+    negatives_per_step: int = 1,
+    source: str = "",
+    language: bool = True,
+    optimal: bool = True,
+) -> Iterator[TraceRecord]:
+    """Records for one solved problem: a search and a judge record per step, negatives, plan.
+
+    With ``optimal`` the plan's remaining length is the steps-left label; otherwise (e.g. an
+    episode's executed plan) it is recomputed by the planner.
+    """
+    dist = _Distances(problem)
+    state = problem.init
+    ground = problem.ground_actions()
+    meta = {"source": source or problem.name, "plan_length": len(actions)}
+    for k, action in enumerate(actions):
+        nxt = action.apply(state)
+        left = len(actions) - k - 1
+        if not optimal and dist(nxt) is not None:
+            left = dist(nxt)
+        yield TraceRecord("search", search_prompt(problem, state),
+                          search_completion(problem, action, nxt, left), {**meta, "step": k})
+        yield TraceRecord(
+            "judge", judge_prompt(problem, state, format_action(action), format_state(nxt)),
+            f" verdict: ok | progress: {progress(problem, nxt)} | left: {left}",
+            {**meta, "step": k, "verdict": "ok"},
+        )
+        for _ in range(negatives_per_step):
+            kind = rng.choice(("inapplicable", "detour", "inconsistent"))
+            if kind == "inapplicable":
+                bad = [a for a in ground if not a.applicable(state)]
+                if bad:
+                    a = rng.choice(bad)
+                    failed = " ".join(
+                        format_atom(x) if hold else f"(not {format_atom(x)})"
+                        for x, hold in a.missing_preconditions(state)
+                    )
+                    # Its "next state" is what a careless model would predict: the effects applied.
+                    yield TraceRecord(
+                        "judge", judge_prompt(problem, state, format_action(a), format_state(a.apply(state))),
+                        f" verdict: inapplicable | failed: {failed}",
+                        {**meta, "step": k, "verdict": "inapplicable"},
+                    )
+                continue
+            if kind == "detour":
+                others = [a for a in ground if a.applicable(state) and a.key != action.key]
+                rng.shuffle(others)
+                for a in others[:3]:
+                    a_next = a.apply(state)
+                    d = dist(a_next)
+                    if d is not None and d > left:  # strictly worse than the plan: a detour
+                        yield TraceRecord(
+                            "judge", judge_prompt(problem, state, format_action(a), format_state(a_next)),
+                            f" verdict: detour | progress: {progress(problem, a_next)} | left: {d}",
+                            {**meta, "step": k, "verdict": "detour"},
+                        )
+                        break
+                continue
+            wrong = _corrupt(rng, problem, nxt)
+            diff = " ".join(format_atom(x) for x in sorted(wrong ^ nxt))
+            yield TraceRecord(
+                "judge", judge_prompt(problem, state, format_action(action), format_state(wrong)),
+                f" verdict: inconsistent | wrong: {diff}",
+                {**meta, "step": k, "verdict": "inconsistent"},
+            )
+        state = nxt
+    head = header(problem, problem.init)
+    yield TraceRecord("plan", head + "<plan>", " " + " ".join(format_action(a) for a in actions),
+                      {**meta, "style": "symbolic"})
+    if language:
+        sentences = " ".join(f"{i}. {action_to_sentence(a)}." for i, a in enumerate(actions, 1))
+        yield TraceRecord("plan", head + "<subtasks>", " " + sentences, {**meta, "style": "language"})
+
+
+def write_jsonl(records: Iterable[TraceRecord], path: str | Path) -> int:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    n = 0
+    with tmp.open("w") as f:
+        for r in records:
+            f.write(r.to_json() + "\n")
+            n += 1
+    tmp.replace(path)  # never leave a half-written file under the final name
+    return n
+
+
+def read_jsonl(path: str | Path) -> list[TraceRecord]:
+    from hwm.errors import HwmError
+
+    records = []
+    with Path(path).open() as f:
+        for i, line in enumerate(f, 1):
+            try:
+                d = json.loads(line)
+                if d["kind"] not in KINDS:
+                    raise ValueError(f"unknown kind {d['kind']!r}")
+                records.append(TraceRecord(d["kind"], d["prompt"], d["completion"], d.get("meta", {})))
+            except (ValueError, KeyError, TypeError) as err:
+                raise HwmError(f"{path}:{i}: malformed trace record: {err}") from None
+    return records

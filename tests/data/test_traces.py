@@ -1,0 +1,113 @@
+import json
+import random
+
+import pytest
+
+from hwm.data.trace_gen import TraceJob, generate_traces, loho_goals
+from hwm.data.traces import (
+    action_to_sentence,
+    read_jsonl,
+    search_prompt,
+    sentence_to_action,
+    traces_for_plan,
+)
+from hwm.errors import HwmError
+from hwm.logic import check_plan, format_state, parse_action, parse_plan, parse_state, plan
+from hwm.tasks import load_task, random_problem
+
+
+def _fields(completion: str) -> dict[str, str]:
+    return dict(part.strip().split(": ", 1) for part in completion.split(" | "))
+
+
+@pytest.fixture(scope="module")
+def t5_records():
+    spec = load_task("loho/t5")
+    return spec, list(traces_for_plan(spec.problem(), spec.reference_actions(), random.Random(9_000_000),
+                                      negatives_per_step=3))
+
+
+def test_search_records_follow_the_plan_and_the_domain(t5_records):
+    spec, records = t5_records
+    problem = spec.problem()
+    search = [r for r in records if r.kind == "search"]
+    assert len(search) == 7
+    state = problem.init
+    for k, rec in enumerate(search):
+        assert rec.prompt == search_prompt(problem, state)
+        f = _fields(rec.completion)
+        action = parse_action(f["action"], problem)
+        assert action.applicable(state)
+        nxt = parse_state(f["next"], problem)
+        assert nxt == action.apply(state)
+        assert parse_state(f["missing"]) == problem.goal - nxt
+        assert int(f["left"]) == 7 - k - 1
+        state = nxt
+
+
+def test_judge_negatives_carry_correct_verdicts(t5_records):
+    spec, records = t5_records
+    problem = spec.problem()
+    verdicts = {}
+    for rec in (r for r in records if r.kind == "judge"):
+        lines = dict(line.split(" ", 1) for line in rec.prompt.splitlines() if " " in line)
+        state = parse_state(lines["<state>"], problem)
+        action = parse_action(lines["<action>"], problem)
+        proposed = parse_state(lines["<next>"], problem)
+        f = _fields(rec.completion)
+        verdicts[f["verdict"]] = verdicts.get(f["verdict"], 0) + 1
+        if f["verdict"] == "inapplicable":
+            assert not action.applicable(state)
+        elif f["verdict"] == "inconsistent":
+            assert action.applicable(state) and proposed != action.apply(state)
+        else:
+            assert action.applicable(state) and proposed == action.apply(state)
+            left = len(plan(problem, init=proposed))
+            assert int(f["left"]) == left
+            if f["verdict"] == "detour":
+                remaining_before = len(plan(problem, init=state))
+                assert left >= remaining_before  # a detour does not bring the goal closer
+    assert set(verdicts) == {"ok", "detour", "inapplicable", "inconsistent"}
+
+
+def test_plan_records_and_language_baseline(t5_records):
+    spec, records = t5_records
+    problem = spec.problem()
+    sym = next(r for r in records if r.kind == "plan" and r.meta["style"] == "symbolic")
+    assert check_plan(problem, parse_plan(sym.completion.strip(), problem)).ok
+    lang = next(r for r in records if r.kind == "plan" and r.meta["style"] == "language")
+    assert "1. pick up the butter 2 from the table." in lang.completion
+    for a in spec.reference_actions():
+        assert sentence_to_action(action_to_sentence(a), problem) == a
+    assert sentence_to_action("juggle the butter", problem) is None
+
+
+def test_traces_are_deterministic():
+    g = random_problem(9_000_200, 8, 12)
+    make = lambda: [r.to_json() for r in traces_for_plan(g.spec.problem(), g.solution.actions,
+                                                         random.Random(1))]
+    assert make() == make()
+
+
+def test_generation_resumes_and_keeps_loho_goals_out(tmp_path):
+    job = TraceJob(out=str(tmp_path / "tr"), seed_start=9_000_300, n_problems=6, min_steps=2,
+                   max_steps=6, shard_size=3, include_short_tasks=False)
+    info = generate_traces(job, workers=1)
+    assert info["complete"] and info["files"] == ["shard-00000.jsonl", "shard-00001.jsonl"]
+    first = (tmp_path / "tr" / "shard-00001.jsonl").read_text()
+    (tmp_path / "tr" / "shard-00001.jsonl").unlink()  # as if killed before this shard finished
+    again = generate_traces(job, workers=1)
+    assert again["records"] == info["records"]
+    assert (tmp_path / "tr" / "shard-00001.jsonl").read_text() == first
+    records = read_jsonl(tmp_path / "tr" / "shard-00000.jsonl")
+    goals = {r.prompt.split("<goal> ")[1].split("\n")[0] for r in records}
+    assert not goals & {format_state(g) for g in loho_goals()}
+    with pytest.raises(HwmError, match="other settings"):
+        generate_traces(TraceJob(**{**job.__dict__, "n_problems": 7}), workers=1)
+
+
+def test_malformed_trace_file_names_the_line(tmp_path):
+    path = tmp_path / "bad.jsonl"
+    path.write_text(json.dumps({"kind": "search", "prompt": "p", "completion": "c"}) + "\n{oops\n")
+    with pytest.raises(HwmError, match="bad.jsonl:2: malformed trace record"):
+        read_jsonl(path)
