@@ -1,4 +1,4 @@
-"""Chain-of-thought traces for the logical world model (paper §Logical World Model).
+r"""Chain-of-thought traces for the logical world model (paper §Logical World Model).
 
 Every record is a ``prompt`` and a ``completion`` (the model's part; the training loss covers only
 it), plus ``meta``. Three kinds, all in the canonical codec of :mod:`hwm.logic.codec`:
@@ -9,21 +9,23 @@ it), plus ``meta``. Three kinds, all in the canonical codec of :mod:`hwm.logic.c
                 <state> (handempty) (on a table) ...
                 <propose>
     completion  action: (pick a table) | because: (handempty) (on a table) |
-                next: (grasped b) ... | missing: (in a drawer_1) | left: 3
+                add: (grasped a) | del: (handempty) (on a table) | missing: (in a drawer_1) | left: 3
 
 ``judge``   M_L^eval: score a proposed step.
-    prompt      (the same header) <action> (pick a table) <next> (grasped a) ... <judge>
+    prompt      (the same header) <action> (pick a table) <add> (grasped a) <del> ... <judge>
     completion  verdict: ok | progress: 1/3 | left: 3
                 verdict: detour | progress: 0/3 | left: 5      applicable, but not towards the goal
                 verdict: inapplicable | failed: (handempty)    a precondition does not hold
-                verdict: inconsistent | wrong: (on a table)     the predicted next state is wrong
+                verdict: inconsistent | wrong: (on a table)     the predicted effects are wrong
 
 ``plan``    whole-plan generation (for greedy decoding, and the language-decomposition baseline
             when ``language=True``: numbered natural-language subtask instructions, no states).
 
 ``because`` lists the preconditions that hold, negative ones as ``(not (closed drawer_1))``.
-``missing`` lists goal atoms still false after the step (``(none)`` when the goal is reached) and
-``left`` the optimal number of steps from the next state. Deterministic from a seed.
+The transition is written as its effects (``add``/``del``): the predicted next state is
+X' = (X \ del) ∪ add, which keeps records short (a full 20-step state is ~100 tokens). ``missing``
+lists goal atoms still false after the step (``(none)`` when the goal is reached) and ``left`` the
+optimal number of steps from the next state. Deterministic from a seed.
 """
 
 from __future__ import annotations
@@ -73,8 +75,20 @@ def search_prompt(problem: Problem, state: frozenset[Atom]) -> str:
     return header(problem, state) + "<propose>"
 
 
-def judge_prompt(problem: Problem, state: frozenset[Atom], action: str, next_state: str) -> str:
-    return header(problem, state) + f"<action> {action}\n<next> {next_state}\n<judge>"
+def judge_prompt(
+    problem: Problem, state: frozenset[Atom], action: str, add: frozenset[Atom], delete: frozenset[Atom]
+) -> str:
+    return (header(problem, state) + f"<action> {action}\n<add> {format_state(add)}\n"
+            f"<del> {format_state(delete)}\n<judge>")
+
+
+def effects(state: frozenset[Atom], next_state: frozenset[Atom]) -> tuple[frozenset[Atom], frozenset[Atom]]:
+    """The (add, del) that turn ``state`` into ``next_state``."""
+    return next_state - state, state - next_state
+
+
+def apply_effects(state: frozenset[Atom], add: frozenset[Atom], delete: frozenset[Atom]) -> frozenset[Atom]:
+    return (state - delete) | add
 
 
 def because(action: GroundAction) -> str:
@@ -86,8 +100,8 @@ def because(action: GroundAction) -> str:
 def search_completion(problem: Problem, action: GroundAction, next_state: frozenset[Atom], left: int) -> str:
     return (
         f" action: {format_action(action)} | because: {because(action)} | "
-        f"next: {format_state(next_state)} | missing: {format_state(problem.goal - next_state)} | "
-        f"left: {left}"
+        f"add: {format_state(action.add)} | del: {format_state(action.delete)} | "
+        f"missing: {format_state(problem.goal - next_state)} | left: {left}"
     )
 
 
@@ -137,18 +151,20 @@ class _Distances:
         return self.cache[state]
 
 
-def _corrupt(rng: random.Random, problem: Problem, true_next: frozenset[Atom]) -> frozenset[Atom]:
-    """A plausible but wrong next state: drop an atom, add a wrong one, or both."""
-    candidates = [a for a in problem.candidate_atoms() if a not in true_next]
-    state = set(true_next)
-    mode = rng.randrange(3)
-    if mode in (0, 2) and state:
-        state.discard(rng.choice(sorted(state)))
-    if mode in (1, 2) and candidates:
-        state.add(rng.choice(candidates))
-    if frozenset(state) == true_next:  # both no-ops: force a difference
-        state.symmetric_difference_update({rng.choice(candidates or sorted(true_next))})
-    return frozenset(state)
+def _corrupt(
+    rng: random.Random, problem: Problem, add: frozenset[Atom], delete: frozenset[Atom]
+) -> tuple[frozenset[Atom], frozenset[Atom]]:
+    """Plausible but wrong effects: drop one, or swap in a wrong atom."""
+    atoms = problem.candidate_atoms()
+    add_, del_ = set(add), set(delete)
+    target = add_ if (rng.random() < 0.5 and add_) or not del_ else del_
+    if rng.random() < 0.4 and len(target) > 1:
+        target.discard(rng.choice(sorted(target)))
+    else:
+        if target:
+            target.discard(rng.choice(sorted(target)))
+        target.add(rng.choice([x for x in atoms if x not in add and x not in delete]))
+    return frozenset(add_), frozenset(del_)
 
 
 def traces_for_plan(
@@ -177,7 +193,7 @@ def traces_for_plan(
         yield TraceRecord("search", search_prompt(problem, state),
                           search_completion(problem, action, nxt, left), {**meta, "step": k})
         yield TraceRecord(
-            "judge", judge_prompt(problem, state, format_action(action), format_state(nxt)),
+            "judge", judge_prompt(problem, state, format_action(action), action.add, action.delete),
             f" verdict: ok | progress: {progress(problem, nxt)} | left: {left}",
             {**meta, "step": k, "verdict": "ok"},
         )
@@ -193,7 +209,7 @@ def traces_for_plan(
                     )
                     # Its "next state" is what a careless model would predict: the effects applied.
                     yield TraceRecord(
-                        "judge", judge_prompt(problem, state, format_action(a), format_state(a.apply(state))),
+                        "judge", judge_prompt(problem, state, format_action(a), a.add, a.delete),
                         f" verdict: inapplicable | failed: {failed}",
                         {**meta, "step": k, "verdict": "inapplicable"},
                     )
@@ -206,16 +222,17 @@ def traces_for_plan(
                     d = dist(a_next)
                     if d is not None and d > left:  # strictly worse than the plan: a detour
                         yield TraceRecord(
-                            "judge", judge_prompt(problem, state, format_action(a), format_state(a_next)),
+                            "judge", judge_prompt(problem, state, format_action(a), a.add, a.delete),
                             f" verdict: detour | progress: {progress(problem, a_next)} | left: {d}",
                             {**meta, "step": k, "verdict": "detour"},
                         )
                         break
                 continue
-            wrong = _corrupt(rng, problem, nxt)
-            diff = " ".join(format_atom(x) for x in sorted(wrong ^ nxt))
+            wrong_add, wrong_del = _corrupt(rng, problem, action.add, action.delete)
+            changed = (wrong_add ^ action.add) | (wrong_del ^ action.delete)
+            diff = " ".join(format_atom(x) for x in sorted(changed))
             yield TraceRecord(
-                "judge", judge_prompt(problem, state, format_action(action), format_state(wrong)),
+                "judge", judge_prompt(problem, state, format_action(action), wrong_add, wrong_del),
                 f" verdict: inconsistent | wrong: {diff}",
                 {**meta, "step": k, "verdict": "inconsistent"},
             )

@@ -6,6 +6,7 @@ import pytest
 from hwm.data.trace_gen import TraceJob, generate_traces, loho_goals
 from hwm.data.traces import (
     action_to_sentence,
+    apply_effects,
     read_jsonl,
     search_prompt,
     sentence_to_action,
@@ -38,7 +39,7 @@ def test_search_records_follow_the_plan_and_the_domain(t5_records):
         f = _fields(rec.completion)
         action = parse_action(f["action"], problem)
         assert action.applicable(state)
-        nxt = parse_state(f["next"], problem)
+        nxt = apply_effects(state, parse_state(f["add"], problem), parse_state(f["del"], problem))
         assert nxt == action.apply(state)
         assert parse_state(f["missing"]) == problem.goal - nxt
         assert int(f["left"]) == 7 - k - 1
@@ -53,7 +54,8 @@ def test_judge_negatives_carry_correct_verdicts(t5_records):
         lines = dict(line.split(" ", 1) for line in rec.prompt.splitlines() if " " in line)
         state = parse_state(lines["<state>"], problem)
         action = parse_action(lines["<action>"], problem)
-        proposed = parse_state(lines["<next>"], problem)
+        add, delete = parse_state(lines["<add>"], problem), parse_state(lines["<del>"], problem)
+        proposed = apply_effects(state, add, delete)
         f = _fields(rec.completion)
         verdicts[f["verdict"]] = verdicts.get(f["verdict"], 0) + 1
         if f["verdict"] == "inapplicable":
