@@ -9,7 +9,7 @@ it), plus ``meta``. Three kinds, all in the canonical codec of :mod:`hwm.logic.c
                 <state> (handempty) (on a table) ...
                 <propose>
     completion  action: (pick a table) | because: (handempty) (on a table) |
-                add: (grasped a) | del: (handempty) (on a table) | missing: (in a drawer_1) | left: 3
+                add: (grasped a) | del: (handempty) (on a table) | missing: (in a drawer_1)
 
 ``judge``   M_L^eval: score a proposed step.
     prompt      (the same header) <action> (pick a table) <add> (grasped a) <del> ... <judge>
@@ -24,7 +24,8 @@ it), plus ``meta``. Three kinds, all in the canonical codec of :mod:`hwm.logic.c
 ``because`` lists the preconditions that hold, negative ones as ``(not (closed drawer_1))``.
 The transition is written as its effects (``add``/``del``): the predicted next state is
 X' = (X \ del) ∪ add, which keeps records short (a full 20-step state is ~100 tokens). ``missing``
-lists goal atoms still false after the step (``(none)`` when the goal is reached) and ``left`` the
+lists goal atoms still false after the step (``(none)`` when the goal is reached); it comes last
+so that a planner in a hurry may stop generating after ``del``. ``left`` (in judge records) is the
 optimal number of steps from the next state. Deterministic from a seed.
 """
 
@@ -97,11 +98,11 @@ def because(action: GroundAction) -> str:
     return " ".join(parts) if parts else EMPTY_STATE
 
 
-def search_completion(problem: Problem, action: GroundAction, next_state: frozenset[Atom], left: int) -> str:
+def search_completion(problem: Problem, action: GroundAction, next_state: frozenset[Atom]) -> str:
     return (
         f" action: {format_action(action)} | because: {because(action)} | "
         f"add: {format_state(action.add)} | del: {format_state(action.delete)} | "
-        f"missing: {format_state(problem.goal - next_state)} | left: {left}"
+        f"missing: {format_state(problem.goal - next_state)}"
     )
 
 
@@ -191,7 +192,7 @@ def traces_for_plan(
         if not optimal and dist(nxt) is not None:
             left = dist(nxt)
         yield TraceRecord("search", search_prompt(problem, state),
-                          search_completion(problem, action, nxt, left), {**meta, "step": k})
+                          search_completion(problem, action, nxt), {**meta, "step": k, "left": left})
         yield TraceRecord(
             "judge", judge_prompt(problem, state, format_action(action), action.add, action.delete),
             f" verdict: ok | progress: {progress(problem, nxt)} | left: {left}",

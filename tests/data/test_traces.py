@@ -42,7 +42,7 @@ def test_search_records_follow_the_plan_and_the_domain(t5_records):
         nxt = apply_effects(state, parse_state(f["add"], problem), parse_state(f["del"], problem))
         assert nxt == action.apply(state)
         assert parse_state(f["missing"]) == problem.goal - nxt
-        assert int(f["left"]) == 7 - k - 1
+        assert rec.meta["left"] == 7 - k - 1
         state = nxt
 
 

@@ -1,0 +1,1 @@
+"""Learned components: logical world model (lwm), visual world model (vwm), guided VLA (vla)."""

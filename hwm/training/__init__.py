@@ -1,0 +1,1 @@
+"""Training loop shared by the models: accelerate, AdamW + warm-up/cosine, EMA, checkpoints, resume."""
