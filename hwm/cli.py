@@ -11,7 +11,7 @@ from hwm import __version__
 from hwm.errors import HwmError
 
 # Modules that define ``register(subparsers)``; a missing optional one is skipped.
-SUBCOMMAND_MODULES = ("hwm.logic.cli", "hwm.sim.cli", "hwm.data.cli", "hwm.demo")
+SUBCOMMAND_MODULES = ("hwm.logic.cli", "hwm.sim.cli", "hwm.data.cli", "hwm.train_eval_cli", "hwm.demo")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -25,6 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--max-steps", type=int, default=20)
     t.add_argument("--negatives", type=int, default=1, help="judge negatives per plan step")
     t.add_argument("--no-short-tasks", action="store_true", help="leave out the short task suite")
+    t.add_argument("--state-dropout", type=float, default=0.0,
+                   help="fraction of search records whose prompt state misses 10-40%% of its atoms")
     t.add_argument("--workers", type=int, default=2)
     t.set_defaults(func=cmd_traces)
 
@@ -35,7 +37,7 @@ def cmd_traces(args: argparse.Namespace) -> int:
     job = TraceJob(
         out=str(args.out), seed_start=seeds.RANGES[args.split].start, n_problems=args.problems,
         min_steps=args.min_steps, max_steps=args.max_steps, negatives_per_step=args.negatives,
-        include_short_tasks=not args.no_short_tasks and args.split == "train",
+        include_short_tasks=not args.no_short_tasks and args.split == "train", state_dropout=args.state_dropout,
     )
     info = generate_traces(job, workers=args.workers)
     print(f"wrote {info['records']} records in {len(info['files'])} files to {args.out}")

@@ -29,6 +29,12 @@ class TraceJob:
     shard_size: int = 250
     negatives_per_step: int = 1
     include_short_tasks: bool = True
+    state_dropout: float = 0.0
+
+
+def held_out_short_tasks() -> list[str]:
+    """Every fourth short task is kept out of the traces, to test planning on unseen short tasks."""
+    return list_tasks("short")[::4]
 
 
 def loho_goals() -> set[frozenset]:
@@ -50,7 +56,7 @@ def _shard(args: tuple[TraceJob, int]) -> tuple[int, int]:
             continue
         records.extend(traces_for_plan(g.spec.problem(), g.solution.actions, random.Random(seed),
                                        job.negatives_per_step, source=f"random/{seed}",
-                                       optimal=g.solution.optimal))
+                                       optimal=g.solution.optimal, state_dropout=job.state_dropout))
     return index, write_jsonl(records, path)
 
 
@@ -71,10 +77,12 @@ def generate_traces(job: TraceJob, workers: int = 2) -> dict:
         short = out / "short-tasks.jsonl"
         if not short.exists():
             recs: list[TraceRecord] = []
-            for name in list_tasks("short"):
+            held_out = set(held_out_short_tasks())
+            for name in (n for n in list_tasks("short") if n not in held_out):
                 spec = load_task(name)
                 recs.extend(traces_for_plan(spec.problem(), spec.reference_actions(),
-                                            random.Random(zlib.crc32(name.encode())), job.negatives_per_step))
+                                            random.Random(zlib.crc32(name.encode())), job.negatives_per_step,
+                                            state_dropout=job.state_dropout))
             write_jsonl(recs, short)
     tasks = [(job, i) for i in range(n_shards)]
     ctx = get_context("spawn")

@@ -176,11 +176,14 @@ def traces_for_plan(
     source: str = "",
     language: bool = True,
     optimal: bool = True,
+    state_dropout: float = 0.0,
 ) -> Iterator[TraceRecord]:
     """Records for one solved problem: a search and a judge record per step, negatives, plan.
 
     With ``optimal`` the plan's remaining length is the steps-left label; otherwise (e.g. an
-    episode's executed plan) it is recomputed by the planner.
+    episode's executed plan) it is recomputed by the planner. With probability ``state_dropout`` a
+    search record's prompt shows the state with 10-40% of its atoms removed while the completion
+    stays the true step: this teaches the model to plan from incomplete state labels.
     """
     dist = _Distances(problem)
     state = problem.init
@@ -191,8 +194,13 @@ def traces_for_plan(
         left = len(actions) - k - 1
         if not optimal and dist(nxt) is not None:
             left = dist(nxt)
-        yield TraceRecord("search", search_prompt(problem, state),
-                          search_completion(problem, action, nxt), {**meta, "step": k, "left": left})
+        shown, dropped = state, 0
+        if state_dropout and rng.random() < state_dropout:
+            atoms = sorted(state)
+            dropped = max(1, round(len(atoms) * rng.uniform(0.1, 0.4)))
+            shown = frozenset(atoms) - frozenset(rng.sample(atoms, dropped))
+        yield TraceRecord("search", search_prompt(problem, shown), search_completion(problem, action, nxt),
+                          {**meta, "step": k, "left": left, "dropped": dropped})
         yield TraceRecord(
             "judge", judge_prompt(problem, state, format_action(action), action.add, action.delete),
             f" verdict: ok | progress: {progress(problem, nxt)} | left: {left}",

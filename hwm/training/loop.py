@@ -180,10 +180,10 @@ class Trainer:
             bar.update(1)
             out_of_time = cfg.max_minutes is not None and (time.time() - t0) / 60 > cfg.max_minutes
             if self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps or out_of_time:
+                if on_checkpoint:
+                    on_checkpoint(self)  # e.g. validation metrics, recorded in this checkpoint
                 self.save_checkpoint()
                 self.plot_curve()
-                if on_checkpoint:
-                    on_checkpoint(self)
             if out_of_time:
                 break
         bar.close()

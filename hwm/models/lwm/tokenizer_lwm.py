@@ -27,7 +27,8 @@ def split_word(word: str) -> list[str]:
     pieces: list[str] = []
     pos = 0
     while pos < len(word):
-        m = (_SUFFIX if pieces else _HEAD).match(word, pos) or _SUFFIX.match(word, pos) or _HEAD.match(word, pos)
+        first, second = (_SUFFIX, _HEAD) if pieces else (_HEAD, _SUFFIX)
+        m = first.match(word, pos) or second.match(word, pos)
         if m is None or m.end() == pos:  # an unexpected character: keep it as its own piece
             piece = word[pos]
             pos += 1

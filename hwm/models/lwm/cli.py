@@ -1,0 +1,85 @@
+"""``hwm train lwm`` and ``hwm eval lwm``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from hwm.errors import HwmError
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``key=value`` pairs; values parsed as JSON when possible (numbers, booleans, lists)."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise HwmError(f"--set expects key=value, got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+def register_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "lwm", help="train the logical world model on CoT traces",
+        description="Supervised fine-tuning of the logical world model (loss on the model's part of each "
+        "trace). Resumes from the newest checkpoint in --out. The usable model is written to OUT/model.",
+    )
+    p.add_argument("--traces", type=Path, default=Path("runs/traces/train"), help="folder of trace .jsonl files")
+    p.add_argument("--val-traces", type=Path, default=None, help="held-out traces for the validation loss")
+    p.add_argument("--out", type=Path, default=Path("runs/lwm/tiny"))
+    p.add_argument("--preset", default="tiny", help="micro, tiny or paper")
+    p.add_argument("--style", choices=("cot", "language"), default=None,
+                   help="cot (H-WM) or language (the LLM-guided baseline)")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
+    p.add_argument("--max-minutes", type=float, default=None, help="stop (and checkpoint) after this long")
+    p.add_argument("--checkpoint-every", type=int, default=250)
+    p.add_argument("--no-resume", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from hwm.models.lwm.configuration_lwm import preset
+    from hwm.models.lwm.train_lwm import train_lwm
+
+    overrides = parse_overrides(args.set)
+    if args.style:
+        overrides["style"] = args.style
+    cfg = preset(args.preset, **overrides)
+    path = train_lwm(cfg, args.traces, args.out, args.val_traces, resume=not args.no_resume,
+                     max_minutes=args.max_minutes, checkpoint_every=args.checkpoint_every)
+    print(f"model saved to {path}")
+    return 0
+
+
+def register_eval(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "lwm", help="evaluate the logical world model on held-out problems",
+        description="Plan success, exact next-state accuracy, optimality gap and latency on the LoHo tasks, "
+        "held-out short tasks and random EVAL-seed problems; robustness to removed initial atoms vs the "
+        "classical planner; ablations (greedy, no judge, symbolic verifier).",
+    )
+    p.add_argument("--model", type=Path, default=Path("runs/lwm/tiny/model"))
+    p.add_argument("--out", type=Path, default=Path("runs/lwm/tiny/eval"))
+    p.add_argument("--random", type=int, default=30, help="random problems of 10-20 steps")
+    p.add_argument("--loho-seeds", type=int, default=20, help="sampling seeds per LoHo task")
+    p.add_argument("--no-ablations", action="store_true")
+    p.set_defaults(func=cmd_eval)
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    import torch
+
+    from hwm.models.lwm.eval_lwm import evaluate
+    from hwm.models.lwm.modeling_lwm import LogicalWorldModel
+
+    torch.set_num_threads(1)  # single-sequence decoding is fastest on one thread here
+    model = LogicalWorldModel.load(args.model)
+    results = evaluate(model, args.out, n_random=args.random, loho_seeds=args.loho_seeds,
+                       ablations=not args.no_ablations)
+    print(json.dumps(results, indent=2))
+    return 0

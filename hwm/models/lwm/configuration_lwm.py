@@ -1,0 +1,76 @@
+"""Configuration of the logical world model (a causal LM over CoT traces)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from typing import ClassVar
+
+from hwm.errors import HwmError
+
+
+@dataclass
+class LwmConfig:
+    type: ClassVar[str] = "lwm"
+    format_version: ClassVar[int] = 1
+
+    # Backbone: "tiny" = a random-init Qwen3 architecture with our tokenizer; "pretrained" = a
+    # Hugging Face checkpoint from a local path (the paper: Qwen3-4B-Instruct) with LoRA.
+    backbone: str = "tiny"
+    pretrained_path: str | None = None
+    hidden_size: int = 192
+    num_layers: int = 4
+    num_heads: int = 4
+    num_kv_heads: int = 2
+    head_dim: int = 48
+    intermediate_size: int = 512
+    max_length: int = 448  # records longer than this are dropped from training (and counted)
+    vocab_size: int = 0  # set from the tokenizer
+    chat_format: bool = False  # wrap prompt/completion in the backbone's chat template
+    # LoRA (pretrained backbones only; rank 0 = full fine-tuning)
+    lora_rank: int = 0
+    lora_alpha: int = 32
+    lora_dropout: float = 0.05
+    lora_targets: list[str] = field(default_factory=lambda: [
+        "q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj"])
+    # What the model is trained on: "cot" (search + judge records) or "language" (the baseline:
+    # natural-language subtask lists, no states).
+    style: str = "cot"
+    # Training
+    steps: int = 6000
+    batch_size: int = 32
+    lr: float = 2e-3
+    warmup_steps: int = 200
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.backbone not in ("tiny", "pretrained"):
+            raise HwmError(f"lwm backbone must be 'tiny' or 'pretrained', got {self.backbone!r}")
+        if self.backbone == "pretrained" and not self.pretrained_path:
+            raise HwmError("the pretrained lwm backbone needs pretrained_path (a local folder)")
+        if self.style not in ("cot", "language"):
+            raise HwmError(f"lwm style must be 'cot' or 'language', got {self.style!r}")
+        if self.num_heads % self.num_kv_heads:
+            raise HwmError("num_heads must be a multiple of num_kv_heads")
+
+
+PRESETS: dict[str, LwmConfig] = {
+    # For tests: trains a few steps in seconds.
+    "micro": LwmConfig(hidden_size=48, num_layers=2, num_heads=2, num_kv_heads=1, head_dim=24,
+                       intermediate_size=96, max_length=384, steps=20, batch_size=8, warmup_steps=2),
+    # CPU default: ~2M parameters, trains within an hour on 2 cores.
+    "tiny": LwmConfig(),
+    # The paper: Qwen3-4B-Instruct + LoRA, lr 1e-5, 10k steps (path supplied by the user).
+    "paper": LwmConfig(backbone="pretrained", pretrained_path="/path/to/Qwen3-4B-Instruct-2507",
+                       chat_format=True, lora_rank=16, lr=1e-5, steps=10_000, batch_size=16,
+                       warmup_steps=100, max_length=2048),
+}
+
+
+def preset(name: str, **overrides) -> LwmConfig:
+    if name not in PRESETS:
+        raise HwmError(f"unknown lwm preset {name!r}; choose from {sorted(PRESETS)}")
+    known = {f.name for f in fields(LwmConfig)}
+    bad = sorted(set(overrides) - known)
+    if bad:
+        raise HwmError(f"unknown lwm config field(s) {bad}")
+    return replace(PRESETS[name], **overrides)

@@ -1,0 +1,214 @@
+"""The logical world model M_L: a causal language model over canonical CoT text.
+
+One network plays both roles of the paper: M_L^search continues a ``<propose>`` prompt with the
+next action and its effects; M_L^eval continues a ``<judge>`` prompt with a verdict, the goal
+progress and the steps left. Tiny scale: a random-init ``Qwen3ForCausalLM`` with our tokenizer;
+paper scale: a local Qwen3 checkpoint with LoRA (peft) and the Qwen3 chat format.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import nn
+from transformers import PreTrainedTokenizerBase, Qwen3Config, Qwen3ForCausalLM
+
+from hwm.models.io import CheckpointError, load_config, load_weights, save_config, save_weights
+from hwm.models.lwm.configuration_lwm import LwmConfig
+
+VERDICT_WORDS = ("ok", "detour", "inapplicable", "inconsistent")
+IGNORE = -100
+
+
+@dataclass
+class Judgement:
+    p_ok: float
+    verdict: str
+    left: int | None
+    text: str
+
+
+class LogicalWorldModel(nn.Module):
+    def __init__(self, cfg: LwmConfig, tokenizer: PreTrainedTokenizerBase, lm: nn.Module | None = None):
+        super().__init__()
+        self.cfg, self.tokenizer = cfg, tokenizer
+        if lm is None:
+            lm = self._build_lm(cfg, tokenizer)
+        self.lm = lm
+
+    # ------------------------------------------------------------------ construction
+    @staticmethod
+    def _build_lm(cfg: LwmConfig, tokenizer: PreTrainedTokenizerBase) -> nn.Module:
+        if cfg.backbone == "tiny":
+            qcfg = Qwen3Config(
+                vocab_size=len(tokenizer), hidden_size=cfg.hidden_size, intermediate_size=cfg.intermediate_size,
+                num_hidden_layers=cfg.num_layers, num_attention_heads=cfg.num_heads,
+                num_key_value_heads=cfg.num_kv_heads, head_dim=cfg.head_dim,
+                max_position_embeddings=max(cfg.max_length, 512) * 2, tie_word_embeddings=True,
+                pad_token_id=tokenizer.pad_token_id, eos_token_id=tokenizer.eos_token_id,
+                bos_token_id=tokenizer.bos_token_id,
+            )
+            torch.manual_seed(cfg.seed)
+            return Qwen3ForCausalLM(qcfg)
+        from transformers import AutoModelForCausalLM
+
+        path = Path(cfg.pretrained_path or "")
+        if not path.is_dir():
+            raise CheckpointError(f"pretrained lwm backbone not found at {path} (a local folder is needed; "
+                                  "nothing is downloaded)")
+        lm = AutoModelForCausalLM.from_pretrained(str(path), torch_dtype=torch.bfloat16)
+        if cfg.lora_rank:
+            from peft import LoraConfig, get_peft_model
+
+            lm = get_peft_model(lm, LoraConfig(r=cfg.lora_rank, lora_alpha=cfg.lora_alpha,
+                                               lora_dropout=cfg.lora_dropout, target_modules=cfg.lora_targets,
+                                               task_type="CAUSAL_LM"))
+        return lm
+
+    @property
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.lm.parameters())
+
+    # ------------------------------------------------------------------ text <-> ids
+    def prompt_ids(self, prompt: str) -> list[int]:
+        tok = self.tokenizer
+        if self.cfg.chat_format:
+            return tok.apply_chat_template([{"role": "user", "content": prompt}], add_generation_prompt=True,
+                                           tokenize=True)
+        return [tok.bos_token_id, *tok(prompt, add_special_tokens=False)["input_ids"]]
+
+    def completion_ids(self, completion: str) -> list[int]:
+        ids = self.tokenizer(completion, add_special_tokens=False)["input_ids"]
+        return [*ids, self.tokenizer.eos_token_id]
+
+    def encode(self, prompt: str, completion: str) -> tuple[list[int], list[int]] | None:
+        """input ids and labels (loss only on the completion); None if too long."""
+        p, c = self.prompt_ids(prompt), self.completion_ids(completion)
+        if len(p) + len(c) > self.cfg.max_length:
+            return None
+        return p + c, [IGNORE] * len(p) + c
+
+    def collate(self, examples: list[tuple[list[int], list[int]]]) -> dict[str, torch.Tensor]:
+        n = max(len(ids) for ids, _ in examples)
+        pad = self.tokenizer.pad_token_id
+        ids = torch.full((len(examples), n), pad, dtype=torch.long)
+        labels = torch.full((len(examples), n), IGNORE, dtype=torch.long)
+        mask = torch.zeros((len(examples), n), dtype=torch.long)
+        for i, (x, y) in enumerate(examples):
+            ids[i, : len(x)], labels[i, : len(y)], mask[i, : len(x)] = torch.tensor(x), torch.tensor(y), 1
+        return {"input_ids": ids, "labels": labels, "attention_mask": mask}
+
+    def loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.lm(**batch).loss
+
+    # ------------------------------------------------------------------ inference
+    def _left_pad(self, prompts: list[list[int]]) -> tuple[torch.Tensor, torch.Tensor]:
+        n = max(len(p) for p in prompts)
+        pad = self.tokenizer.pad_token_id
+        ids = torch.full((len(prompts), n), pad, dtype=torch.long)
+        mask = torch.zeros((len(prompts), n), dtype=torch.long)
+        for i, p in enumerate(prompts):
+            ids[i, n - len(p):], mask[i, n - len(p):] = torch.tensor(p), 1
+        dev = next(self.lm.parameters()).device
+        return ids.to(dev), mask.to(dev)
+
+    def _stop_ids(self, stop_word: str | None) -> list[int]:
+        ids = [self.tokenizer.eos_token_id]
+        if stop_word:
+            vocab = self.tokenizer.get_vocab()
+            if stop_word in vocab:  # our tokenizer: the word is one token
+                ids.append(vocab[stop_word])
+        return ids
+
+    @torch.no_grad()
+    def generate(self, prompts: list[str], num_samples: int = 1, temperature: float = 0.0,
+                 max_new_tokens: int = 96, stop_word: str | None = None, seed: int | None = None) -> list[list[str]]:
+        """``num_samples`` continuations per prompt (greedy when temperature is 0)."""
+        self.lm.eval()
+        ids, mask = self._left_pad([self.prompt_ids(p) for p in prompts])
+        if seed is not None:
+            torch.manual_seed(seed)
+        sample = temperature > 0
+        out = self.lm.generate(
+            input_ids=ids, attention_mask=mask, max_new_tokens=max_new_tokens, do_sample=sample,
+            temperature=temperature if sample else None, top_p=None, top_k=None,
+            num_return_sequences=num_samples if sample else 1, eos_token_id=self._stop_ids(stop_word),
+            pad_token_id=self.tokenizer.pad_token_id,
+        )
+        texts = self.tokenizer.batch_decode(out[:, ids.shape[1]:], skip_special_tokens=True)
+        per = num_samples if sample else 1
+        groups = [texts[i * per:(i + 1) * per] for i in range(len(prompts))]
+        return [g * (num_samples if not sample else 1) for g in groups]
+
+    @torch.no_grad()
+    def judge(self, prompts: list[str], max_new_tokens: int = 16) -> list[Judgement]:
+        """M_L^eval: P(verdict = ok) from the first verdict token, then greedy progress/left."""
+        self.lm.eval()
+        heads = [p for p in prompts]
+        ids, mask = self._left_pad([self.prompt_ids(p) + self._verdict_prefix() for p in heads])
+        out = self.lm.generate(
+            input_ids=ids, attention_mask=mask, max_new_tokens=max_new_tokens, do_sample=False,
+            temperature=None, top_p=None, top_k=None, output_scores=True, return_dict_in_generate=True,
+            eos_token_id=[self.tokenizer.eos_token_id], pad_token_id=self.tokenizer.pad_token_id,
+        )
+        first = torch.log_softmax(out.scores[0].float(), dim=-1)
+        vocab = self.tokenizer.get_vocab()
+        word_ids = [vocab.get(w) for w in VERDICT_WORDS]
+        texts = self.tokenizer.batch_decode(out.sequences[:, ids.shape[1]:], skip_special_tokens=True)
+        result = []
+        for i, text in enumerate(texts):
+            logp = [first[i, w].item() if w is not None else -math.inf for w in word_ids]
+            z = torch.logsumexp(torch.tensor(logp), 0).item()
+            p_ok = math.exp(logp[0] - z) if z > -math.inf else 0.0
+            verdict = VERDICT_WORDS[max(range(4), key=lambda k: logp[k])]
+            result.append(Judgement(p_ok, verdict, _parse_left(text), text.strip()))
+        return result
+
+    def _verdict_prefix(self) -> list[int]:
+        return self.tokenizer(" verdict:", add_special_tokens=False)["input_ids"]
+
+    # ------------------------------------------------------------------ save / load
+    def save(self, folder: str | Path) -> None:
+        folder = Path(folder)
+        save_config(folder, self.cfg)
+        self.tokenizer.save_pretrained(str(folder))
+        if self.cfg.backbone == "tiny":
+            save_weights(folder, self.lm)
+        else:  # only the adapter (or the full weights when rank 0) is ours to save
+            self.lm.save_pretrained(str(folder / "backbone"), safe_serialization=True)
+
+    @classmethod
+    def load(cls, folder: str | Path) -> LogicalWorldModel:
+        from hwm.models.lwm.tokenizer_lwm import load_tokenizer
+
+        folder = Path(folder)
+        cfg = load_config(folder, LwmConfig)
+        if not (folder / "tokenizer.json").is_file():
+            raise CheckpointError(f"{folder}: tokenizer.json is missing")
+        tokenizer = load_tokenizer(folder)
+        if cfg.vocab_size and len(tokenizer) != cfg.vocab_size:
+            raise CheckpointError(f"{folder}: tokenizer has {len(tokenizer)} tokens, config says {cfg.vocab_size}")
+        model = cls(cfg, tokenizer)
+        if cfg.backbone == "tiny":
+            load_weights(folder, model.lm)
+        else:
+            from peft import PeftModel
+
+            base = model.lm.get_base_model() if hasattr(model.lm, "get_base_model") else model.lm
+            model.lm = PeftModel.from_pretrained(base, str(folder / "backbone"))
+        return model
+
+
+def _parse_left(text: str) -> int | None:
+    # "ok | progress: 1/3 | left: 4"
+    for part in text.split("|"):
+        part = part.strip()
+        if part.startswith("left:"):
+            try:
+                return int(part.split(":", 1)[1].strip().split()[0])
+            except (ValueError, IndexError):
+                return None
+    return None

@@ -1,0 +1,151 @@
+"""Planning with the logical world model: beam search over M_L^search proposals ranked by M_L^eval.
+
+Each step, every beam asks M_L^search for K sampled continuations of its ``<propose>`` prompt;
+each is parsed with the strict codec (unparseable or ill-typed output is a rejected candidate,
+never a crash) into an action and its effects, giving the predicted next state
+X' = (X \\ del) ∪ add. M_L^eval then judges every candidate: the beam score adds log P(ok) and
+subtracts the predicted steps left. A plan ends when the goal holds in a predicted state.
+
+Options: ``verifier=True`` puts the symbolic layer in the loop (candidates whose action is not
+applicable in the predicted state, or whose effects are wrong, are rejected); the paper's model
+runs without it. ``use_judge=False`` ranks by how many samples agree instead. Greedy decoding is
+``beam_width=1, proposals=1, temperature=0``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+from hwm.data.traces import apply_effects, judge_prompt, search_prompt
+from hwm.errors import HwmError
+from hwm.logic.codec import format_action, parse_action, parse_state
+from hwm.logic.core import Atom, GroundAction, Problem
+from hwm.models.lwm.modeling_lwm import LogicalWorldModel
+
+
+@dataclass
+class SearchConfig:
+    beam_width: int = 2
+    proposals: int = 4
+    temperature: float = 0.7
+    max_steps: int = 30
+    use_judge: bool = True
+    verifier: bool = False
+    left_weight: float = 0.5
+    seed: int = 0
+
+    @classmethod
+    def greedy(cls) -> SearchConfig:
+        return cls(beam_width=1, proposals=1, temperature=0.0, use_judge=False)
+
+
+@dataclass
+class Node:
+    state: frozenset[Atom]
+    actions: list[GroundAction] = field(default_factory=list)
+    states: list[frozenset[Atom]] = field(default_factory=list)
+    judgements: list[dict] = field(default_factory=list)
+    logp: float = 0.0
+    left: float = 0.0
+
+    @property
+    def score(self) -> float:
+        return self.logp - self._left_weight * self.left
+
+    _left_weight: float = 0.5
+
+
+@dataclass
+class LwmPlan:
+    actions: list[GroundAction]
+    states: list[frozenset[Atom]]  # predicted X_0 .. X_M
+    judgements: list[dict]
+    reached_goal: bool  # in the model's predicted states
+    seconds: float
+    proposals: int
+    rejected: int
+    reason: str = ""
+
+
+def parse_proposal(text: str, problem: Problem) -> tuple[GroundAction, frozenset[Atom], frozenset[Atom]]:
+    """``action: X | because: ... | add: ... | del: ...`` → (action, add, del); raises HwmError."""
+    fields: dict[str, str] = {}
+    for part in text.split(" | "):
+        key, sep, value = part.strip().partition(": ")
+        if not sep:
+            raise HwmError(f"malformed proposal field {part!r}")
+        fields[key] = value.strip()
+    for key in ("action", "add", "del"):
+        if key not in fields:
+            raise HwmError(f"proposal lacks {key!r}")
+    action = parse_action(fields["action"], problem)
+    return action, parse_state(fields["add"], problem), parse_state(fields["del"], problem)
+
+
+def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[Atom] | None = None,
+                  cfg: SearchConfig | None = None) -> LwmPlan:
+    cfg = cfg or SearchConfig()
+    t0 = time.perf_counter()
+    start = problem.init if init is None else init
+    root = Node(start, states=[start], _left_weight=cfg.left_weight)
+    beams = [root]
+    n_props = n_rejected = 0
+    for depth in range(cfg.max_steps):
+        prompts = [search_prompt(problem, b.state) for b in beams]
+        outs = model.generate(prompts, num_samples=cfg.proposals, temperature=cfg.temperature,
+                              max_new_tokens=80, stop_word="missing", seed=cfg.seed + depth)
+        children: list[tuple[Node, GroundAction, frozenset[Atom], int]] = []
+        effects: list[tuple[frozenset[Atom], frozenset[Atom]]] = []
+        seen: dict[tuple[int, str, frozenset, frozenset], int] = {}
+        for bi, (beam, texts) in enumerate(zip(beams, outs, strict=True)):
+            for text in texts:
+                n_props += 1
+                text = text.strip().removesuffix("|").strip()
+                try:
+                    action, add, delete = parse_proposal(text, problem)
+                except HwmError:
+                    n_rejected += 1
+                    continue
+                if cfg.verifier and (not action.applicable(beam.state) or add != action.add
+                                     or delete != action.delete):
+                    n_rejected += 1
+                    continue
+                key = (bi, format_action(action), add, delete)
+                if key in seen:
+                    children[seen[key]] = (*children[seen[key]][:3], children[seen[key]][3] + 1)
+                    continue
+                seen[key] = len(children)
+                children.append((beam, action, apply_effects(beam.state, add, delete), 1))
+                effects.append((add, delete))
+        if not children:
+            return _finish(beams[0], False, t0, n_props, n_rejected, f"no usable proposal at step {depth + 1}")
+        if cfg.use_judge:
+            judged = model.judge([
+                judge_prompt(problem, b.state, format_action(a), add, delete)
+                for (b, a, _, _), (add, delete) in zip(children, effects, strict=True)
+            ])
+        nodes = []
+        for k, (beam, action, nxt, votes) in enumerate(children):
+            if cfg.use_judge:
+                j = judged[k]
+                logp = math.log(max(j.p_ok, 1e-9))
+                left = float(j.left) if j.left is not None else float(len(problem.goal - nxt))
+                info = {"p_ok": round(j.p_ok, 4), "verdict": j.verdict, "left": j.left, "votes": votes}
+            else:
+                logp, left = math.log(votes / cfg.proposals), 0.0
+                info = {"votes": votes}
+            nodes.append(Node(nxt, [*beam.actions, action], [*beam.states, nxt], [*beam.judgements, info],
+                              beam.logp + logp, left, _left_weight=cfg.left_weight))
+        nodes.sort(key=lambda n: n.score, reverse=True)
+        done = [n for n in nodes if problem.goal <= n.state]
+        if done:
+            return _finish(done[0], True, t0, n_props, n_rejected)
+        beams = nodes[: cfg.beam_width]
+    return _finish(beams[0], False, t0, n_props, n_rejected, f"no plan within {cfg.max_steps} steps")
+
+
+def _finish(node: Node, reached: bool, t0: float, n_props: int, n_rejected: int, reason: str = "") -> LwmPlan:
+    return LwmPlan(node.actions, node.states, node.judgements, reached, time.perf_counter() - t0,
+                   n_props, n_rejected, reason)

@@ -1,0 +1,101 @@
+"""Supervised fine-tuning of the logical world model on CoT traces (``hwm train lwm``)."""
+
+from __future__ import annotations
+
+import json
+import random
+from collections.abc import Iterator
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+
+from hwm.data.traces import TraceRecord, read_jsonl
+from hwm.errors import HwmError
+from hwm.models.lwm.configuration_lwm import LwmConfig
+from hwm.models.lwm.modeling_lwm import LogicalWorldModel
+from hwm.training.loop import TrainConfig, Trainer
+
+
+def load_records(folder: str | Path, style: str) -> list[TraceRecord]:
+    folder = Path(folder)
+    files = sorted(folder.glob("*.jsonl")) if folder.is_dir() else [folder]
+    if not files or not files[0].exists():
+        raise HwmError(f"no trace files (*.jsonl) in {folder}; make them with `hwm data traces`")
+    records = [r for f in files for r in read_jsonl(f)]
+    if style == "cot":
+        return [r for r in records if r.kind in ("search", "judge")]
+    return [r for r in records if r.kind == "plan" and r.meta.get("style") == "language"]
+
+
+def _batches(examples: list, batch_size: int, seed: int, collate) -> Iterator[dict]:
+    """Endless batches of similar length (less padding), in a seeded random order."""
+    rng = random.Random(seed)
+    order = sorted(range(len(examples)), key=lambda i: len(examples[i][0]))
+    buckets = [order[i:i + batch_size] for i in range(0, len(order), batch_size)]
+    while True:
+        rng.shuffle(buckets)
+        for b in buckets:
+            yield collate([examples[i] for i in b])
+
+
+def train_lwm(cfg: LwmConfig, traces: str | Path, out: str | Path, val_traces: str | Path | None = None,
+              resume: bool = True, max_minutes: float | None = None, checkpoint_every: int = 250) -> Path:
+    from hwm.models.lwm.tokenizer_lwm import load_tokenizer, object_vocabulary, train_tokenizer
+
+    out = Path(out)
+    records = load_records(traces, cfg.style)
+    if not records:
+        raise HwmError(f"no {cfg.style} records in {traces}")
+    tok_dir = out / "tokenizer"
+    if cfg.backbone == "tiny":
+        if (tok_dir / "tokenizer.json").is_file():
+            tokenizer = load_tokenizer(tok_dir)
+        else:
+            tokenizer = train_tokenizer((r.prompt + r.completion for r in records), object_vocabulary())
+            tokenizer.save_pretrained(str(tok_dir))
+    else:
+        from transformers import AutoTokenizer
+
+        tokenizer = AutoTokenizer.from_pretrained(cfg.pretrained_path)
+    cfg.vocab_size = len(tokenizer)
+    model = LogicalWorldModel(cfg, tokenizer)
+    encoded = [model.encode(r.prompt, r.completion) for r in records]
+    examples = [e for e in encoded if e is not None]
+    dropped = len(encoded) - len(examples)
+    val = []
+    if val_traces:
+        val = [e for e in (model.encode(r.prompt, r.completion) for r in load_records(val_traces, cfg.style))
+               if e is not None]
+        random.Random(0).shuffle(val)
+        val = val[:256]
+    n_tokens = sum(len(x) for x, _ in examples)
+    info = {"records": len(records), "dropped_too_long": dropped, "tokens": n_tokens,
+            "parameters": model.num_parameters, "vocab": len(tokenizer), "config": asdict(cfg)}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "data_info.json").write_text(json.dumps(info, indent=2))
+    print(f"lwm: {model.num_parameters / 1e6:.2f}M parameters, {len(examples)} records "
+          f"({n_tokens / 1e6:.1f}M tokens, {dropped} too long), vocab {len(tokenizer)}")
+    tcfg = TrainConfig(steps=cfg.steps, lr=cfg.lr, warmup_steps=cfg.warmup_steps, seed=cfg.seed,
+                       checkpoint_every=checkpoint_every, max_minutes=max_minutes, log_every=10)
+    trainer = Trainer(model, tcfg, out)
+    if resume and trainer.resume():
+        print(f"resumed from step {trainer.step}")
+
+    def loss_fn(m, batch):
+        return m.loss(batch), {}
+
+    def on_checkpoint(tr: Trainer) -> None:
+        raw: LogicalWorldModel = tr._raw()
+        if val:
+            raw.eval()
+            with torch.no_grad():
+                losses = [raw.loss(raw.collate(val[i:i + 32])).item() for i in range(0, len(val), 32)]
+            raw.train()
+            tr.history[-1]["val_loss"] = sum(losses) / len(losses)
+            print(f"step {tr.step}: val loss {tr.history[-1]['val_loss']:.4f}")
+        raw.save(out / "model")  # the latest usable model, also mid-training
+
+    trainer.fit(_batches(examples, cfg.batch_size, cfg.seed, model.collate), loss_fn, on_checkpoint)
+    trainer.plot_curve()
+    return out / "model"

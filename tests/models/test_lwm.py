@@ -1,0 +1,106 @@
+import json
+import random
+
+import pytest
+
+from hwm.data.traces import traces_for_plan, write_jsonl
+from hwm.errors import HwmError
+from hwm.logic import check_plan
+from hwm.models.io import CheckpointError
+from hwm.models.lwm.configuration_lwm import preset
+from hwm.models.lwm.modeling_lwm import LogicalWorldModel
+from hwm.models.lwm.search_lwm import SearchConfig, parse_proposal, plan_with_lwm
+from hwm.models.lwm.tokenizer_lwm import split_word, train_tokenizer
+from hwm.models.lwm.train_lwm import train_lwm
+from hwm.tasks import load_task, random_problem
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    root = tmp_path_factory.mktemp("lwm")
+    records = []
+    for seed in range(9_000_400, 9_000_412):
+        g = random_problem(seed, 2, 4)
+        records += traces_for_plan(g.spec.problem(), g.solution.actions, random.Random(seed))
+    write_jsonl(records, root / "traces" / "t.jsonl")
+    cfg = preset("micro", steps=40, lr=3e-3)
+    path = train_lwm(cfg, root / "traces", root / "run", checkpoint_every=20)
+    return root, path
+
+
+def test_tokenizer_round_trips_canonical_text():
+    text = ("<state> (handempty) (in cream_cheese_12 drawer_1) (on butter_1 cabinet_top_1) <propose> "
+            "action: (put-in butter_1 basket_2) | because: (grasped butter_1) (not (closed basket_2)) | "
+            "left: 3 | progress: 1/3 1. pick up the butter 1 from the table.")
+    tok = train_tokenizer([text])
+    ids = tok(text, add_special_tokens=False)["input_ids"]
+    assert tok.unk_token_id not in ids
+    assert tok.decode(ids) == text
+    assert split_word("(on") == ["(on"] and split_word("butter_1)") == ["butter", "##_1", "##)"]
+
+
+def test_training_lowers_the_loss_and_saves_a_loadable_model(trained):
+    root, path = trained
+    history = [json.loads(line) for line in (root / "run" / "metrics.jsonl").open()]
+    assert history[-1]["loss"] < history[0]["loss"] * 0.8
+    assert (root / "run" / "curve.png").is_file()
+    model = LogicalWorldModel.load(path)
+    assert model.cfg.hidden_size == 48 and len(model.tokenizer) == model.cfg.vocab_size
+
+
+def test_resume_continues_from_the_checkpoint(trained):
+    root, _ = trained
+    cfg = preset("micro", steps=50, lr=3e-3)
+    train_lwm(cfg, root / "traces", root / "run", checkpoint_every=20)
+    steps = [json.loads(line)["step"] for line in (root / "run" / "metrics.jsonl").open()]
+    assert steps[-1] == 50 and steps.count(10) == 1  # the first 40 steps were not redone
+
+
+def test_search_returns_a_parseable_plan_and_never_crashes(trained):
+    _, path = trained
+    model = LogicalWorldModel.load(path)
+    problem = load_task("short/butter_in_basket").problem()
+    for cfg in (SearchConfig(max_steps=3), SearchConfig.greedy(), SearchConfig(max_steps=3, verifier=True)):
+        cfg.max_steps = 3
+        result = plan_with_lwm(model, problem, cfg=cfg)
+        assert result.proposals > 0 and len(result.states) == len(result.actions) + 1
+        check_plan(problem, result.actions)  # every returned action parsed into a ground action
+
+
+def test_malformed_generations_are_rejected_with_reasons():
+    problem = load_task("loho/t1").problem()
+    good = "action: (pick butter_1 table) | because: (handempty) | add: (grasped butter_1) | del: (handempty)"
+    action, add, delete = parse_proposal(good, problem)
+    assert action.name == "pick" and len(add) == 1
+    for bad in ("", "action (pick butter_1 table)", "action: (pick butter_9 table) | add: (none) | del: (none)",
+                "action: (pick butter_1 table) | add: (grasped butter_1", "because: x | add: (none) | del: (none)"):
+        with pytest.raises(HwmError):
+            parse_proposal(bad, problem)
+
+
+def test_loading_a_broken_checkpoint_names_the_problem(trained, tmp_path):
+    _, path = trained
+    import shutil
+
+    broken = tmp_path / "m"
+    shutil.copytree(path, broken)
+    cfg = json.loads((broken / "config.json").read_text())
+    cfg["hidden_size"] = 64
+    (broken / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(CheckpointError, match="shape mismatch"):
+        LogicalWorldModel.load(broken)
+    cfg["type"] = "vla"
+    (broken / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(CheckpointError, match="a 'vla' model, expected 'lwm'"):
+        LogicalWorldModel.load(broken)
+    with pytest.raises(CheckpointError, match="config.json is missing"):
+        LogicalWorldModel.load(tmp_path / "nothing")
+
+
+def test_paper_preset_needs_a_local_path():
+    with pytest.raises(HwmError, match="unknown lwm preset"):
+        preset("huge")
+    cfg = preset("paper", pretrained_path="/nonexistent/qwen3")
+    assert cfg.lora_rank == 16 and cfg.lr == 1e-5 and cfg.steps == 10_000
+    with pytest.raises(CheckpointError, match="nothing is downloaded"):
+        LogicalWorldModel(cfg, train_tokenizer(["x"]))
