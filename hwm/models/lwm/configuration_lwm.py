@@ -36,10 +36,10 @@ class LwmConfig:
     # natural-language subtask lists, no states).
     style: str = "cot"
     # Training
-    steps: int = 6000
+    steps: int = 2400
     batch_size: int = 32
     lr: float = 2e-3
-    warmup_steps: int = 200
+    warmup_steps: int = 100
     seed: int = 0
 
     def __post_init__(self) -> None:
