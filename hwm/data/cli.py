@@ -30,6 +30,39 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--workers", type=int, default=2)
     t.set_defaults(func=cmd_traces)
 
+    g = dsub.add_parser(
+        "generate", help="record expert demonstrations into a LeRobot v3 dataset",
+        description="Run the scripted expert over tasks x seeds (parallel workers, resumable) and write a "
+        "logically synchronized dataset: two camera videos, q, actions, logical state/action, subtask index, "
+        "keyframes and completion labels per frame.",
+    )
+    g.add_argument("--out", type=Path, default=Path("runs/data/short"))
+    g.add_argument("--tasks", default="short", help="a suite (short, loho) or comma-separated task names")
+    g.add_argument("--episodes", type=int, default=200)
+    g.add_argument("--split", choices=("train", "valid", "eval"), default="train", help="layout seed range")
+    g.add_argument("--image-size", type=int, default=128)
+    g.add_argument("--imperfect", type=float, default=0.1,
+                   help="fraction of episodes with a deliberate missed grasp and a retry")
+    g.add_argument("--workers", type=int, default=2)
+    g.set_defaults(func=cmd_generate)
+
+    a = dsub.add_parser(
+        "annotate", help="replay episodes and re-derive logical labels",
+        description="Replay each episode's actions from its layout seed and re-derive the logical state with "
+        "the predicate classifiers; report frames where recorded and re-derived labels disagree.",
+    )
+    a.add_argument("root", type=Path, help="dataset folder")
+    a.add_argument("--episodes", type=str, default=None, help="e.g. 0-9 or 3,5,8 (default: all)")
+    a.set_defaults(func=cmd_annotate)
+
+    i = dsub.add_parser("inspect", help="summarize a dataset and draw a keyframe contact sheet",
+                        description="Print episodes, frames, tasks, success rate and label disagreements; "
+                        "write a PNG contact sheet of one episode's keyframes.")
+    i.add_argument("root", type=Path)
+    i.add_argument("--episode", type=int, default=0)
+    i.add_argument("--png", type=Path, default=None, help="default: ROOT/contact_sheet_EPISODE.png")
+    i.set_defaults(func=cmd_inspect)
+
 
 def cmd_traces(args: argparse.Namespace) -> int:
     from hwm.data.trace_gen import TraceJob, generate_traces
@@ -41,4 +74,60 @@ def cmd_traces(args: argparse.Namespace) -> int:
     )
     info = generate_traces(job, workers=args.workers)
     print(f"wrote {info['records']} records in {len(info['files'])} files to {args.out}")
+    return 0
+
+
+def _episode_list(text: str | None) -> list[int] | None:
+    if not text:
+        return None
+    out: list[int] = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        out += list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
+    return out
+
+
+def _task_list(text: str) -> list[str]:
+    from hwm.tasks import list_tasks, load_task
+
+    if text in ("short", "loho"):
+        return list_tasks(text)
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    for n in names:
+        load_task(n)  # fails early, with a suggestion, on a typo
+    return names
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from hwm.data.generate import GenerateJob, generate
+
+    job = GenerateJob(out=str(args.out), tasks=_task_list(args.tasks), episodes=args.episodes,
+                      seed_start=seeds.RANGES[args.split].start, image_size=args.image_size,
+                      imperfect=args.imperfect)
+    info = generate(job, workers=args.workers)
+    gen = info["generation"]
+    print(f"{info['total_episodes']} episodes, {info['total_frames']} frames in {args.out}; this run: "
+          f"{gen['episodes_this_run']} episodes in {gen['seconds_this_run']:.0f} s "
+          f"({gen['successes_this_run']} successful)")
+    return 0
+
+
+def cmd_annotate(args: argparse.Namespace) -> int:
+    from hwm.data.generate import annotate
+
+    report = annotate(args.root, _episode_list(args.episodes))
+    agreement = report["agreement"]
+    print(f"replayed {report['episodes']} episodes, {report['frames']} frames; recorded labels reproduced on "
+          f"{100 * agreement:.2f}% of frames" if agreement is not None else "no recorded labels to compare")
+    for d in report["disagreements"][:10]:
+        print(f"  episode {d['episode']} frame {d['frame']}:")
+        print(f"    recorded {d['recorded']}\n    derived  {d['derived']}")
+    print(f"report: {args.root}/meta/annotation_report.json")
+    return 0
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    from hwm.data.inspect import inspect_dataset
+
+    print(inspect_dataset(args.root, args.episode, args.png))
     return 0

@@ -32,6 +32,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="heuristic for astar/gbfs (default: lmcut)")
     p.add_argument("--pddl", type=Path, help="also write the problem as a PDDL file here")
     p.add_argument("--quiet", action="store_true", help="print only the plan")
+    p.add_argument("--model", type=Path, default=None,
+                   help="plan with a trained logical world model (folder) instead of the classical planner")
+    p.add_argument("--greedy", action="store_true", help="with --model: greedy decoding, no search")
+    p.add_argument("--verifier", action="store_true", help="with --model: symbolic verifier in the loop")
+    p.add_argument("--drop", type=float, default=0.0,
+                   help="remove this fraction of the initial atoms (robustness to incomplete labels)")
+    p.add_argument("--seed", type=int, default=0, help="sampling seed (with --model) and --drop seed")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser(
@@ -88,7 +95,16 @@ def cmd_plan(args: argparse.Namespace) -> int:
     console = Console(highlight=False, soft_wrap=True)
     if args.pddl:
         args.pddl.write_text(problem_to_pddl(problem))
-    result = plan(problem, method=args.method, heuristic=args.heuristic)
+    init = problem.init
+    if args.drop:
+        from hwm.models.lwm.eval_lwm import drop_atoms
+
+        init = drop_atoms(problem.init, args.drop, args.seed)
+        console.print(f"removed {len(problem.init) - len(init)} of {len(problem.init)} initial atoms: "
+                      f"{format_state(problem.init - init)}")
+    if args.model:
+        return _plan_with_model(args, spec, problem, init, console)
+    result = plan(problem, method=args.method, heuristic=args.heuristic, init=init)
     console.print(f"[bold]{spec.name}[/bold]: {spec.instruction}")
     console.print(f"goal: {format_state(spec.goal)}")
     _print_plan(console, problem.init, result.actions, result.states, args.quiet)
@@ -132,3 +148,31 @@ def cmd_random(args: argparse.Namespace) -> int:
     _print_plan(console, g.spec.init, g.solution.actions, g.solution.states, False)
     console.print(f"{len(g.solution)} steps ({'optimal' if g.solution.optimal else 'near-optimal'})")
     return 0
+
+
+def _plan_with_model(args, spec, problem, init, console: Console) -> int:
+    import torch
+
+    from hwm.models.lwm.modeling_lwm import LogicalWorldModel
+    from hwm.models.lwm.search_lwm import SearchConfig, plan_with_lwm
+
+    torch.set_num_threads(1)
+    model = LogicalWorldModel.load(args.model)
+    cfg = SearchConfig.greedy() if args.greedy else SearchConfig(verifier=args.verifier, seed=args.seed)
+    result = plan_with_lwm(model, problem, init=init, cfg=cfg)
+    console.print(f"[bold]{spec.name}[/bold]: {spec.instruction}")
+    console.print(f"goal: {format_state(spec.goal)}")
+    console.print(f"[bold]X0[/bold] {format_state(init)}")
+    for i, (a, s, j) in enumerate(zip(result.actions, result.states[1:], result.judgements, strict=True), 1):
+        scores = ", ".join(f"{k} {v}" for k, v in j.items())
+        console.print(f"[bold cyan]{i:>2}[/bold cyan] {format_action(a)}   [dim]judge: {scores}[/dim]")
+        console.print(f"   [dim]X{i} (predicted)[/dim] {format_state(s)}")
+    check = check_plan(problem, result.actions)
+    console.print(
+        f"{len(result.actions)} steps in {result.seconds:.2f} s ({result.proposals} proposals, "
+        f"{result.rejected} rejected); the model {'reached' if result.reached_goal else 'did not reach'} the goal"
+        f"{'' if result.reached_goal else ' (' + result.reason + ')'}"
+    )
+    console.print("symbolic layer: " + ("[green]valid, reaches the goal[/green]" if check.ok
+                                        else f"[red]rejects it: {check.message}[/red]"))
+    return 0 if check.ok else 1

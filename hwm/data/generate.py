@@ -1,0 +1,192 @@
+"""``hwm data generate`` and ``hwm data annotate``: expert demonstrations, and replay labelling.
+
+Generation runs the scripted expert over tasks × seeds in worker processes and stages each finished
+episode (see :mod:`hwm.data.lerobot_format`); a killed run resumes where it stopped. A fraction of
+episodes carry a deliberate missed grasp followed by a retry, labelled ``imperfect`` in their
+metadata, so that the completion head and the policies see recovery.
+
+Annotation replays each episode's recorded actions from its recorded layout seed in the simulator
+and re-derives the logical labels with the predicate classifiers (the paper's first labelling
+stage), reporting frames where recorded and re-derived labels disagree.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import time
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from hwm.data.lerobot_format import (
+    CAMERAS,
+    DatasetError,
+    DatasetReader,
+    Episode,
+    finalize,
+    stage_episode,
+    staged_episodes,
+)
+from hwm.errors import HwmError
+
+FPS = 20
+
+
+@dataclass
+class GenerateJob:
+    out: str
+    tasks: list[str]
+    episodes: int
+    seed_start: int
+    image_size: int = 128
+    cameras: list[str] = field(default_factory=lambda: ["agentview", "wrist"])
+    imperfect: float = 0.1  # fraction of episodes with a deliberate missed grasp + retry
+
+    def task_and_seed(self, i: int) -> tuple[str, int]:
+        return self.tasks[i % len(self.tasks)], self.seed_start + i
+
+
+_ENVS: dict = {}
+
+
+def _env(task: str, job: GenerateJob):
+    key = (task, job.image_size, tuple(job.cameras))
+    if key not in _ENVS:
+        from hwm.sim.env import TabletopEnv
+
+        _ENVS[key] = TabletopEnv(task, image_size=job.image_size, cameras=tuple(job.cameras),
+                                 terminate_on_success=False)
+    return _ENVS[key]
+
+
+def record_episode(job: GenerateJob, index: int) -> Episode:
+    from hwm.logic.codec import parse_action
+    from hwm.sim.expert import Imperfections, run_expert
+
+    task, seed = job.task_and_seed(index)
+    env = _env(task, job)
+    problem = env.task.problem()
+    rng = random.Random(seed)
+    imperfect = rng.random() < job.imperfect
+    imp = Imperfections(missed_grasp=1.0, seed=seed) if imperfect else None
+    ep = Episode(task, env.task.instruction)
+    grounded: dict[str, object] = {}
+
+    def on_step(rec) -> None:
+        act = grounded.setdefault(rec.logic_action, parse_action(rec.logic_action, problem))
+        images = {f"observation.images.{c}": rec.observation[f"observation.images.{c}"] for c in job.cameras}
+        ep.add({
+            "observation.state": np.asarray(rec.observation["observation.state"], dtype=np.float32),
+            "action": np.asarray(rec.action, dtype=np.float32),
+            "logic.state": rec.logic_state_text, "logic.action": rec.logic_action,
+            "logic.subtask_index": rec.subtask_index, "logic.keyframe": bool(rec.keyframe),
+            "logic.subtask_done": bool(act.effect_holds(rec.logic_state)),
+            "logic.attempt": rec.attempt, "logic.injected": bool(rec.injected),
+        }, images)
+
+    result = run_expert(env, seed=seed, on_step=on_step, imperfections=imp)
+    from hwm.logic.codec import format_plan
+
+    ep.meta = {"seed": seed, "task": task, "success": bool(result.success), "q_score": float(result.q_score),
+               "imperfect": imperfect, "plan": format_plan(env.reference_plan),
+               "failed_step": result.failed_step, "reason": result.reason,
+               "attempts": [s.attempts for s in result.steps]}
+    return ep
+
+
+def _work(args: tuple[GenerateJob, int]) -> tuple[int, bool, float]:
+    job, index = args
+    t0 = time.time()
+    ep = record_episode(job, index)
+    stage_episode(Path(job.out) / "staging", index, ep, FPS)
+    return index, bool(ep.meta["success"]), time.time() - t0
+
+
+def _init_worker() -> None:
+    os.environ.setdefault("LP_NUM_THREADS", "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover
+        pass
+
+
+def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False) -> dict:
+    out = Path(job.out)
+    out.mkdir(parents=True, exist_ok=True)
+    job_file = out / "job.json"
+    if job_file.exists() and json.loads(job_file.read_text()) != asdict(job):
+        raise HwmError(f"{out} was generated with other settings ({job_file}); use another --out")
+    job_file.write_text(json.dumps(asdict(job), indent=1))
+    staging = out / "staging"
+    done = set(staged_episodes(staging)) if staging.exists() else set()
+    todo = [(job, i) for i in range(job.episodes) if i not in done]
+    t0 = time.time()
+    ok = 0
+    if todo:
+        ctx = get_context("spawn")
+        with ctx.Pool(workers, initializer=_init_worker) as pool:
+            bar = tqdm(pool.imap_unordered(_work, todo), total=len(todo), initial=0,
+                       desc=f"episodes ({len(done)} already done)")
+            for _, success, _ in bar:
+                ok += success
+    elapsed = time.time() - t0
+    info = finalize(out, staging, fps=FPS)
+    info["generation"] = {"seconds_this_run": elapsed, "episodes_this_run": len(todo),
+                          "successes_this_run": ok, "workers": workers}
+    (out / "meta/generation.json").write_text(json.dumps(info["generation"], indent=1))
+    if not keep_staging:
+        import shutil
+
+        shutil.rmtree(staging, ignore_errors=True)
+        # keep the done markers' information: finalize wrote everything into the final layout
+    return info
+
+
+# ----------------------------------------------------------------------------- annotation
+def annotate(root: str | Path, episodes: list[int] | None = None, write: bool = False) -> dict:
+    """Replay episodes and compare recorded logical states with re-derived ones."""
+    from hwm.logic.codec import format_state
+    from hwm.sim.env import TabletopEnv
+    from hwm.sim.predicates import logical_state
+
+    reader = DatasetReader(root)
+    episodes = list(range(len(reader))) if episodes is None else episodes
+    total = agree = 0
+    disagreements: list[dict] = []
+    envs: dict[str, TabletopEnv] = {}
+    for ep in tqdm(episodes, desc="replay"):
+        meta = reader.episodes[ep]["hwm"]
+        task, seed = meta.get("task"), meta.get("seed")
+        if task is None or seed is None:
+            raise DatasetError(f"episode {ep} has no task/seed in its metadata: cannot replay it")
+        env = envs.setdefault(task, TabletopEnv(task, cameras=(), terminate_on_success=False,
+                                                max_steps=10**9))
+        env.reset(seed=int(seed))
+        actions = reader.column(ep, "action")
+        recorded = reader.column(ep, "logic.state") if "logic.state" in reader.frames(ep).column_names else None
+        derived = []
+        for t in range(len(actions)):
+            derived.append(format_state(logical_state(env.scene, env.data)))
+            env.step(actions[t])
+        if recorded is not None:
+            for t, (a, b) in enumerate(zip(recorded, derived, strict=True)):
+                total += 1
+                if a == b:
+                    agree += 1
+                elif len(disagreements) < 200:
+                    disagreements.append({"episode": ep, "frame": t, "recorded": a, "derived": b})
+    report = {"episodes": len(episodes), "frames": total, "agreement": agree / total if total else None,
+              "disagreements": disagreements}
+    Path(root, "meta").mkdir(exist_ok=True)
+    Path(root, "meta/annotation_report.json").write_text(json.dumps(report, indent=1))
+    return report
+
+
+__all__ = ["CAMERAS", "GenerateJob", "annotate", "generate", "record_episode"]
