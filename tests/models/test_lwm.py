@@ -70,7 +70,7 @@ def test_search_returns_a_parseable_plan_and_never_crashes(trained):
 def test_malformed_generations_are_rejected_with_reasons():
     problem = load_task("loho/t1").problem()
     good = "action: (pick butter_1 table) | because: (handempty) | add: (grasped butter_1) | del: (handempty)"
-    action, add, delete = parse_proposal(good, problem)
+    action, add, _ = parse_proposal(good, problem)
     assert action.name == "pick" and len(add) == 1
     for bad in ("", "action (pick butter_1 table)", "action: (pick butter_9 table) | add: (none) | del: (none)",
                 "action: (pick butter_1 table) | add: (grasped butter_1", "because: x | add: (none) | del: (none)"):

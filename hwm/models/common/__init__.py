@@ -1,0 +1,1 @@
+"""Pieces shared by the models: flow matching, sliced Wasserstein distance, attention masks."""
