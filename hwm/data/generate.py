@@ -17,7 +17,6 @@ import os
 import random
 import time
 from dataclasses import asdict, dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +32,7 @@ from hwm.data.lerobot_format import (
     staged_episodes,
 )
 from hwm.errors import HwmError
+from hwm.parallel import parallel_map
 
 FPS = 20
 
@@ -129,13 +129,8 @@ def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False) -> 
     todo = [(job, i) for i in range(job.episodes) if i not in done]
     t0 = time.time()
     ok = 0
-    if todo:
-        ctx = get_context("spawn")
-        with ctx.Pool(workers, initializer=_init_worker) as pool:
-            bar = tqdm(pool.imap_unordered(_work, todo), total=len(todo), initial=0,
-                       desc=f"episodes ({len(done)} already done)")
-            for _, success, _ in bar:
-                ok += success
+    for _, success, _ in parallel_map(_work, todo, workers, f"episodes ({len(done)} already done)", _init_worker):
+        ok += success
     elapsed = time.time() - t0
     info = finalize(out, staging, fps=FPS)
     info["generation"] = {"seconds_this_run": elapsed, "episodes_this_run": len(todo),

@@ -10,12 +10,10 @@ import json
 import random
 import zlib
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
-from tqdm import tqdm
-
 from hwm.data.traces import TraceRecord, traces_for_plan, write_jsonl
+from hwm.parallel import parallel_map
 from hwm.tasks import list_tasks, load_task, random_problem
 
 
@@ -84,24 +82,10 @@ def generate_traces(job: TraceJob, workers: int = 2) -> dict:
                                             random.Random(zlib.crc32(name.encode())), job.negatives_per_step,
                                             state_dropout=job.state_dropout))
             write_jsonl(recs, short)
-    tasks = [(job, i) for i in range(n_shards)]
-    ctx = get_context("spawn")
-    with ctx.Pool(workers) if workers > 1 else _Serial() as pool:
-        for _ in tqdm(pool.imap_unordered(_shard, tasks), total=n_shards, desc="trace shards"):
-            pass
+    for _ in parallel_map(_shard, [(job, i) for i in range(n_shards)], workers, "trace shards"):
+        pass
     files = sorted(out.glob("*.jsonl"))
     count = sum(1 for f in files for _ in f.open())
     info = {"job": job.__dict__, "complete": True, "files": [f.name for f in files], "records": count}
     manifest.write_text(json.dumps(info, indent=2))
     return info
-
-
-class _Serial:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def imap_unordered(self, fn, items):
-        return map(fn, items)
