@@ -124,6 +124,13 @@ def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False) -> 
     if job_file.exists() and json.loads(job_file.read_text()) != asdict(job):
         raise HwmError(f"{out} was generated with other settings ({job_file}); use another --out")
     job_file.write_text(json.dumps(asdict(job), indent=1))
+    info_file = out / "meta/info.json"
+    if info_file.is_file() and not (out / "staging").exists():  # finished earlier: nothing to do
+        info = json.loads(info_file.read_text())
+        if info["total_episodes"] == job.episodes:
+            info["generation"] = {"seconds_this_run": 0.0, "episodes_this_run": 0, "successes_this_run": 0,
+                                  "workers": workers}
+            return info
     staging = out / "staging"
     done = set(staged_episodes(staging)) if staging.exists() else set()
     todo = [(job, i) for i in range(job.episodes) if i not in done]
@@ -139,8 +146,7 @@ def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False) -> 
     if not keep_staging:
         import shutil
 
-        shutil.rmtree(staging, ignore_errors=True)
-        # keep the done markers' information: finalize wrote everything into the final layout
+        shutil.rmtree(staging, ignore_errors=True)  # finalize copied everything into the final layout
     return info
 
 
@@ -170,6 +176,8 @@ def annotate(root: str | Path, episodes: list[int] | None = None, write: bool = 
         for t in range(len(actions)):
             derived.append(format_state(logical_state(env.scene, env.data)))
             env.step(actions[t])
+        if recorded is None or write:
+            _write_labels(reader, ep, derived, meta.get("plan"), env)
         if recorded is not None:
             for t, (a, b) in enumerate(zip(recorded, derived, strict=True)):
                 total += 1
@@ -182,6 +190,45 @@ def annotate(root: str | Path, episodes: list[int] | None = None, write: bool = 
     Path(root, "meta").mkdir(exist_ok=True)
     Path(root, "meta/annotation_report.json").write_text(json.dumps(report, indent=1))
     return report
+
+
+def _write_labels(reader: DatasetReader, ep: int, states: list[str], plan_text: str | None, env) -> None:
+    """Add derived logical labels to an episode's data file (for datasets recorded without them).
+
+    Subtask boundaries come from the plan: subtask m ends at the first frame where its effect holds.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from hwm.logic.codec import parse_plan, parse_state
+
+    table = reader.frames(ep)
+    cols = {"logic.state": pa.array(states)}
+    if plan_text:
+        problem = env.task.problem()
+        plan = parse_plan(plan_text, problem)
+        m, actions, sub, key, done = 0, [], [], [], []
+        for t, text in enumerate(states):
+            st = parse_state(text)
+            holds = m < len(plan) and plan[m].effect_holds(st)
+            actions.append(str(plan[min(m, len(plan) - 1)]))
+            sub.append(min(m, len(plan) - 1))
+            done.append(bool(holds))
+            key.append(bool(holds) or t == len(states) - 1)
+            if holds:
+                m += 1
+        cols |= {"logic.action": pa.array(actions), "logic.subtask_index": pa.array(sub, pa.int64()),
+                 "logic.keyframe": pa.array(key), "logic.subtask_done": pa.array(done)}
+    for name, col in cols.items():
+        if name in table.column_names:
+            table = table.set_column(table.column_names.index(name), name, col)
+        else:
+            table = table.append_column(name, col)
+    e = reader.episodes[ep]
+    path = reader.root / reader.info["data_path"].format(chunk_index=e["data/chunk_index"],
+                                                         file_index=e["data/file_index"])
+    pq.write_table(table, path)
+    reader._frames_cache.pop(ep, None)
 
 
 __all__ = ["CAMERAS", "GenerateJob", "annotate", "generate", "record_episode"]
