@@ -1,0 +1,95 @@
+"""``hwm sim``: run the built-in simulator on a task (scripted expert or random actions)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+DESCRIPTION = """\
+Run a task in the built-in MuJoCo simulator.
+
+With --expert the scripted expert executes the task's plan (the reference plan, or the
+planner's with --plan planner) step by step, prints each step and whether its effect holds in
+the classified logical state, and exits 0 on success, 1 on failure. Without --expert it takes
+random actions for --steps control steps and prints the logical state at the end.
+
+Examples:
+  hwm sim --task loho/t5 --expert --video out.mp4 --seed 3
+  hwm sim --task short/open_drawer --expert --missed-grasp 1.0
+  hwm sim --task loho/t2 --steps 50
+"""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "sim", help="run a task in the built-in simulator (scripted expert, video)",
+        description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--task", default="loho/t1", help="task name or task file (default: loho/t1)")
+    p.add_argument("--seed", type=int, default=0, help="layout seed (default: 0)")
+    p.add_argument("--expert", action="store_true", help="run the scripted expert through the plan")
+    p.add_argument("--plan", choices=("reference", "planner"), default="reference",
+                   help="which plan the expert executes (default: the task's reference plan)")
+    p.add_argument("--video", type=Path, help="write an mp4 of both cameras with the step text")
+    p.add_argument("--image-size", type=int, default=128, help="camera size in px (default: 128)")
+    p.add_argument("--steps", type=int, default=100,
+                   help="control steps of random actions without --expert (default: 100)")
+    p.add_argument("--missed-grasp", type=float, default=0.0, metavar="P",
+                   help="probability of a deliberate missed first grasp, then a retry (default 0)")
+    p.add_argument("--max-attempts", type=int, default=3, help="expert attempts per step (default 3)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import hwm.sim  # noqa: F401  (selects the GL backend before mujoco loads)
+    from hwm.logic.codec import format_action, format_state
+    from hwm.sim.errors import SimError
+    from hwm.tasks import load_task
+
+    spec = load_task(args.task)
+    if not 0.0 <= args.missed_grasp <= 1.0:
+        raise SimError(f"--missed-grasp must be in [0, 1], got {args.missed_grasp}")
+    print(f"{spec.name} (scene {spec.scene}, seed {args.seed}): {spec.instruction}")
+    if args.expert:
+        from hwm.sim.demo import record_expert
+        from hwm.sim.expert import Imperfections
+
+        plan = None
+        if args.plan == "planner" or not spec.reference_plan:
+            from hwm.logic.planner import plan as make_plan
+
+            plan = list(make_plan(spec.problem()).actions)
+        if plan is not None:
+            print("plan: " + " ".join(format_action(a) for a in plan))
+        imp = Imperfections(missed_grasp=args.missed_grasp, seed=args.seed) \
+            if args.missed_grasp else None
+        result = record_expert(spec, args.seed, args.video, plan=plan, image_size=args.image_size,
+                               imperfections=imp, max_attempts=args.max_attempts)
+        if args.video:
+            print(f"video: {args.video}")
+        return 0 if result.success else 1
+    import numpy as np
+
+    from hwm.sim.env import CAMERAS, TabletopEnv, image_key
+    from hwm.sim.video import VideoWriter
+
+    cams = CAMERAS if args.video else ()
+    env = TabletopEnv(spec, image_size=args.image_size, cameras=cams)
+    obs, info = env.reset(seed=args.seed)
+    rng = np.random.default_rng(args.seed)
+    writer = VideoWriter(args.video) if args.video else None
+    try:
+        for _ in range(args.steps):
+            if writer is not None:
+                writer.add([obs[image_key(c)] for c in cams], f"t={env.t} random actions\n"
+                           + info["logic.state_text"])
+            obs, _, term, trunc, info = env.step(rng.uniform(-1, 1, 5).astype(np.float32))
+            if term or trunc:
+                break
+    finally:
+        if writer is not None:
+            writer.close()
+        env.close()
+    print(f"after {env.t} random steps: {format_state(info['logic.state'])}")
+    print(f"success: {info['success']}, Q-Score: {info['q_score']:.2f}")
+    return 0

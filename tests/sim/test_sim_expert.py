@@ -1,0 +1,96 @@
+"""Scripted expert and plan runner on short tasks (cameras off; seconds each)."""
+
+import numpy as np
+
+from hwm.logic.codec import format_action
+from hwm.seeds import TEST
+from hwm.sim.env import TabletopEnv
+from hwm.sim.expert import Expert, ExpertRollout, Imperfections, run_expert
+
+SEED = TEST.start
+
+
+def test_expert_completes_a_short_task_and_yields_records():
+    env = TabletopEnv("short/butter_in_basket", cameras=())
+    rollout = ExpertRollout(env, seed=SEED)
+    records = list(rollout)
+    result = rollout.result
+    assert result.success, result.summary()
+    assert result.q_score == 1.0 and result.failed_step is None
+    assert [s.ok for s in result.steps] == [True, True]
+    assert len(records) == result.n_steps
+    assert [r.t for r in records] == list(range(result.n_steps))
+    # Subtask indices run 0, 0, ..., 1, 1 with one keyframe at the end of each subtask.
+    idx = [r.subtask_index for r in records]
+    assert idx == sorted(idx) and set(idx) == {0, 1}
+    keys = [i for i, r in enumerate(records) if r.keyframe]
+    assert len(keys) == 2 and keys[-1] == len(records) - 1
+    assert records[0].logic_action == format_action(env.reference_plan[0])
+    assert records[0].logic_state == env.task.init
+    frame = records[5].as_frame()
+    assert frame["action"].shape == (5,) and frame["action"].dtype == np.float32
+    assert np.all(np.abs(frame["action"]) <= 1.0)
+    assert "observation.state" in frame and isinstance(frame["logic.state"], str)
+
+
+def test_expert_opens_a_drawer_and_takes_out_of_the_basket():
+    env = TabletopEnv("short/open_drawer", cameras=())
+    result = run_expert(env, seed=SEED)
+    assert result.success, result.summary()
+    env = TabletopEnv("short/butter_out_of_basket", cameras=())
+    result = run_expert(env, seed=SEED)
+    assert result.success, result.summary()
+
+
+def test_injected_missed_grasp_is_retried():
+    env = TabletopEnv("short/pick_tomato_sauce", cameras=())
+    seen = []
+    result = run_expert(env, seed=SEED, imperfections=Imperfections(missed_grasp=1.0),
+                        on_step=seen.append)
+    assert result.success, result.summary()
+    assert result.steps[0].attempts == 2 and not result.steps[0].first_try
+    assert any(r.injected for r in seen) and {r.attempt for r in seen} == {0, 1}
+
+
+def test_runner_reports_the_failing_step_and_why():
+    env = TabletopEnv("short/butter_in_basket", cameras=())
+    problem = env.task.problem()
+    bad = [problem.action("put-in", ("butter_1", "basket_1"))]
+    result = run_expert(env, bad, seed=SEED)
+    assert not result.success and result.failed_step == 0
+    assert "precondition (grasped butter_1) does not hold" in result.reason
+    assert "step 1 (put-in butter_1 basket_1)" in result.summary()
+
+
+def test_runner_reports_an_effect_that_does_not_hold(monkeypatch):
+    def lazy_pick(self, name, miss):  # a broken primitive: waits instead of grasping
+        yield from self._wait(3)
+        return ""
+
+    monkeypatch.setattr(Expert, "_pick", lazy_pick)
+    env = TabletopEnv("short/pick_tomato_sauce", cameras=())
+    result = run_expert(env, seed=SEED, max_attempts=2)
+    assert not result.success and result.failed_step == 0
+    assert result.steps[0].attempts == 2
+    assert "missing (grasped tomato_sauce_1)" in result.reason
+
+
+def test_expert_completes_a_loho_task():
+    env = TabletopEnv("loho/t1", cameras=())
+    result = run_expert(env, seed=SEED)
+    assert result.success, result.summary()
+    assert len(result.steps) == 5
+
+
+def test_replaying_recorded_actions_reproduces_the_episode():
+    env = TabletopEnv("short/front_butter_in_drawer", cameras=(), terminate_on_success=False)
+    recs = []
+    result = run_expert(env, seed=SEED + 7, on_step=recs.append)
+    assert result.success
+    final = env.data.qpos.copy()
+    replay = TabletopEnv("short/front_butter_in_drawer", cameras=(), terminate_on_success=False)
+    replay.reset(seed=SEED + 7)
+    for rec in recs:
+        assert replay.logical_state == rec.logic_state
+        replay.step(rec.action)
+    np.testing.assert_array_equal(replay.data.qpos, final)
