@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import textwrap
 from collections import Counter
 from pathlib import Path
 
@@ -57,7 +58,7 @@ def contact_sheet(r: DatasetReader, episode: int, png: Path) -> Path:
             ax.set_yticks([])
             if i == 0:
                 title = "start" if j == 0 else f"after {actions[t]}"
-                ax.set_title(title, fontsize=7)
+                ax.set_title(textwrap.fill(title, 26), fontsize=7)
             if j == 0:
                 ax.set_ylabel(c.split(".")[-1], fontsize=8)
     meta = r.episodes[episode]
