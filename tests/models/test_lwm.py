@@ -104,3 +104,20 @@ def test_paper_preset_needs_a_local_path():
     assert cfg.lora_rank == 16 and cfg.lr == 1e-5 and cfg.steps == 10_000
     with pytest.raises(CheckpointError, match="nothing is downloaded"):
         LogicalWorldModel(cfg, train_tokenizer(["x"]))
+
+
+def test_evaluation_runs_every_configuration_and_writes_a_report(trained, tmp_path):
+    from hwm.models.lwm.eval_lwm import drop_atoms, evaluate, format_report
+
+    _, path = trained
+    results = evaluate(path, tmp_path, n_random=1, loho_seeds=1, dropouts=(0.2,), ablations=True, workers=1,
+                       search_overrides={"max_steps": 1, "proposals": 2})
+    assert set(results) >= {"search", "greedy", "search-no-judge", "search+verifier", "dropout-0.2",
+                            "classical-dropout-0.2"}
+    assert results["search"]["loho"]["n"] == 5 and set(results["search"]["loho_per_task"]) == {
+        f"loho/t{i}" for i in range(1, 6)}
+    assert 0.0 <= results["classical-dropout-0.2"]["loho"]["success"] <= 1.0
+    assert "| search | loho | 5 |" in format_report(results)
+    assert (tmp_path / "lwm_eval.json").is_file()
+    state = load_task("loho/t1").problem().init
+    assert len(drop_atoms(state, 0.5, 1)) == len(state) - 3 and drop_atoms(state, 0.5, 1) == drop_atoms(state, 0.5, 1)

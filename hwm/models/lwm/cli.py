@@ -68,18 +68,19 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--random", type=int, default=30, help="random problems of 10-20 steps")
     p.add_argument("--loho-seeds", type=int, default=20, help="sampling seeds per LoHo task")
     p.add_argument("--no-ablations", action="store_true")
+    p.add_argument("--workers", type=int, default=2)
     p.set_defaults(func=cmd_eval)
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    import torch
-
-    from hwm.models.lwm.eval_lwm import evaluate
+    from hwm.models.lwm.eval_lwm import evaluate, format_report
     from hwm.models.lwm.modeling_lwm import LogicalWorldModel
 
-    torch.set_num_threads(1)  # single-sequence decoding is fastest on one thread here
-    model = LogicalWorldModel.load(args.model)
-    results = evaluate(model, args.out, n_random=args.random, loho_seeds=args.loho_seeds,
-                       ablations=not args.no_ablations)
-    print(json.dumps(results, indent=2))
+    LogicalWorldModel.load(args.model)  # fail fast, with a clear message, before starting workers
+    results = evaluate(args.model, args.out, n_random=args.random, loho_seeds=args.loho_seeds,
+                       ablations=not args.no_ablations, workers=args.workers)
+    report = format_report(results)
+    (args.out / "lwm_eval.md").write_text(report + "\n")
+    print(report)
+    print(f"\nfull results: {args.out}/lwm_eval.json")
     return 0

@@ -7,14 +7,13 @@ classical planner given the same incomplete state (its plan is checked from the 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import random
 import statistics
 import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
-
-from tqdm import tqdm
 
 from hwm import seeds
 from hwm.errors import PlanningFailed
@@ -93,45 +92,101 @@ def summarize(rows: list[dict]) -> dict:
     return out
 
 
-def evaluate(model: LogicalWorldModel, out: Path, n_random: int = 30, loho_seeds: int = 20,
-             dropouts: tuple[float, ...] = (0.1, 0.2, 0.4), ablations: bool = True) -> dict:
+_WORKER: dict = {}
+
+
+def _init(model_dir: str, n_random: int) -> None:
+    import torch
+
+    torch.set_num_threads(1)  # one sequence at a time decodes fastest on one thread
+    _WORKER["model"] = LogicalWorldModel.load(model_dir)
+    _WORKER["problems"] = {ep.name: ep for ep in eval_problems(n_random)}
+
+
+def _run(job: tuple[str, str, dict, float, int]) -> tuple[int, str, str, dict, dict | None]:
+    name, problem_name, cfg, frac, order = job
+    ep = _WORKER["problems"][problem_name]
+    init = drop_atoms(ep.problem.init, frac, zlib.crc32(ep.name.encode())) if frac else ep.problem.init
+    row = {"problem": ep.name, **_one(_WORKER["model"], ep, SearchConfig(**cfg), init)}
+    classical = _classical(ep, init) if frac else None
+    return order, name, ep.suite, row, classical
+
+
+def evaluate(model_dir: str | Path, out: Path, n_random: int = 30, loho_seeds: int = 20,
+             dropouts: tuple[float, ...] = (0.1, 0.2, 0.4), ablations: bool = True, workers: int = 2,
+             search_overrides: dict | None = None) -> dict:
+    """Run every configuration on every held-out problem (in ``workers`` processes) and summarize.
+
+    ``search_overrides`` (e.g. ``{"max_steps": 2}``) change every configuration; for quick checks.
+    """
+    from functools import partial
+
+    from hwm.parallel import parallel_map
+
     problems = eval_problems(n_random)
-    base = SearchConfig()
-    configs = {"search": base}
+    configs = {"search": SearchConfig()}
     if ablations:
         configs |= {"greedy": SearchConfig.greedy(), "search-no-judge": SearchConfig(use_judge=False),
                     "search+verifier": SearchConfig(verifier=True)}
-    results: dict = {}
+    configs = {k: dataclasses.replace(c, **(search_overrides or {})) for k, c in configs.items()}
     jobs = []
     for name, cfg in configs.items():
         for ep in problems:
-            n = loho_seeds if ep.suite == "loho" and name == "search" else 1
             if name != "search" and ep.suite == "short-heldout":
                 continue
-            for s in range(n):
-                jobs.append((name, ep, SearchConfig(**{**asdict(cfg), "seed": s * 1000}), 0.0))
+            for s in range(loho_seeds if ep.suite == "loho" and name == "search" else 1):
+                jobs.append((name, ep.name, asdict(SearchConfig(**{**asdict(cfg), "seed": s * 1000})), 0.0))
     for frac in dropouts:
         for ep in problems:
             if ep.suite != "short-heldout":
-                jobs.append((f"dropout-{frac}", ep, base, frac))
+                jobs.append((f"dropout-{frac}", ep.name, asdict(configs["search"]), frac))
+    jobs = [(*j, i) for i, j in enumerate(jobs)]
+    # Longest first: random problems are slow, keep both workers busy to the end.
+    jobs.sort(key=lambda j: 0 if j[1].startswith("random") else 1)
+    results_by_order = {}
+    init = partial(_init, str(model_dir), n_random)
+    for order, name, suite, row, classical in parallel_map(_run, jobs, workers, "lwm eval", init):
+        results_by_order[order] = (name, suite, row, classical)
     rows: dict[tuple[str, str], list[dict]] = {}
-    for name, ep, cfg, frac in tqdm(jobs, desc="lwm eval"):
-        init = drop_atoms(ep.problem.init, frac, zlib.crc32(ep.name.encode())) if frac else ep.problem.init
-        rows.setdefault((name, ep.suite), []).append(_one(model, ep, cfg, init))
-        if frac:
-            rows.setdefault((f"classical-{name}", ep.suite), []).append(_classical(ep, init))
-    per_task: dict[str, float] = {}
+    for order in sorted(results_by_order):
+        name, suite, row, classical = results_by_order[order]
+        rows.setdefault((name, suite), []).append(row)
+        if classical is not None:
+            rows.setdefault((f"classical-{name}", suite), []).append(classical)
+    results: dict = {}
     for (name, suite), rs in rows.items():
         results.setdefault(name, {})[suite] = summarize(rs)
-    # Per LoHo task success over sampling seeds (jobs ran task by task).
-    idx = 0
-    loho_problems = [ep for ep in problems if ep.suite == "loho"]
-    search_loho = rows.get(("search", "loho"), [])
-    for ep in loho_problems:
-        chunk = search_loho[idx: idx + loho_seeds]
-        idx += loho_seeds
-        per_task[ep.name] = sum(r["success"] for r in chunk) / max(1, len(chunk))
-    results["search"]["loho_per_task"] = per_task
+    per_task: dict[str, list[bool]] = {}
+    for r in rows.get(("search", "loho"), []):
+        per_task.setdefault(r["problem"], []).append(r["success"])
+    results["search"]["loho_per_task"] = {k: sum(v) / len(v) for k, v in per_task.items()}
     out.mkdir(parents=True, exist_ok=True)
     (out / "lwm_eval.json").write_text(json.dumps(results, indent=2))
+    (out / "lwm_eval_rows.json").write_text(json.dumps({f"{n}|{s}": rs for (n, s), rs in rows.items()}, indent=1))
     return results
+
+
+def _fmt(m: dict, key: str, pct: bool = False) -> str:
+    v = m.get(key)
+    if v is None:
+        return "–"
+    return f"{100 * v:.1f}%" if pct else f"{v:.2f}"
+
+
+def format_report(results: dict) -> str:
+    """A Markdown table: one row per configuration and suite."""
+    lines = ["| configuration | suite | n | plan success | next-state acc. | optimality gap | median latency (s) |",
+             "|---|---|---|---|---|---|---|"]
+    for name, suites in results.items():
+        for suite, m in suites.items():
+            if suite == "loho_per_task" or not m:
+                continue
+            lines.append(f"| {name} | {suite} | {m['n']} | {_fmt(m, 'success', True)} | "
+                         f"{_fmt(m, 'next_state_acc', True)} | {_fmt(m, 'optimality_gap', True)} | "
+                         f"{_fmt(m, 'latency_median_s')} |")
+    per = results.get("search", {}).get("loho_per_task", {})
+    if per:
+        lines.append("")
+        lines.append("LoHo plan success per task (search, over sampling seeds): " +
+                     ", ".join(f"{k} {100 * v:.0f}%" for k, v in sorted(per.items())))
+    return "\n".join(lines)
