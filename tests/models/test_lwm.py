@@ -121,3 +121,38 @@ def test_evaluation_runs_every_configuration_and_writes_a_report(trained, tmp_pa
     assert (tmp_path / "lwm_eval.json").is_file()
     state = load_task("loho/t1").problem().init
     assert len(drop_atoms(state, 0.5, 1)) == len(state) - 3 and drop_atoms(state, 0.5, 1) == drop_atoms(state, 0.5, 1)
+
+
+class _OracleModel:
+    """Stands in for a trained model: proposes planner steps (plus junk), judges by the planner."""
+
+    def __init__(self, problem, junk: bool = False):
+        self.problem, self.junk = problem, junk
+
+    def generate(self, prompts, num_samples=1, **_):
+        from hwm.data.traces import search_completion
+        from hwm.logic import parse_state, plan
+
+        out = []
+        for prompt in prompts:
+            state = parse_state(prompt.split("<state> ")[1].split("\n")[0])
+            step = plan(self.problem, init=state).actions[0]
+            good = search_completion(self.problem, step, step.apply(state)).split(" | missing")[0] + " | missing"
+            texts = ["action: (fly butter_1) | add: (none) | del: (none)", "garbage", good][-num_samples:]
+            out.append(texts if not self.junk else ["garbage"] * num_samples)
+        return out
+
+    def judge(self, prompts):
+        from hwm.models.lwm.modeling_lwm import Judgement
+
+        return [Judgement(0.9, "ok", 1, "ok") for _ in prompts]
+
+
+def test_search_with_an_oracle_reaches_the_goal_and_survives_junk():
+    problem = load_task("loho/t5").problem()
+    result = plan_with_lwm(_OracleModel(problem), problem, cfg=SearchConfig(proposals=3))
+    assert result.reached_goal and check_plan(problem, result.actions).ok and len(result.actions) == 7
+    assert result.rejected == 2 * 7  # the two junk proposals per step were rejected, not fatal
+    assert result.states[-1] == check_plan(problem, result.actions).states[-1]
+    stuck = plan_with_lwm(_OracleModel(problem, junk=True), problem, cfg=SearchConfig(proposals=2))
+    assert not stuck.reached_goal and "no usable proposal at step 1" in stuck.reason

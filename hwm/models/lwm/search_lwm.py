@@ -102,7 +102,8 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
         for bi, (beam, texts) in enumerate(zip(beams, outs, strict=True)):
             for text in texts:
                 n_props += 1
-                text = text.strip().removesuffix("|").strip()
+                # Generation stops at the "missing" field (not needed to plan): drop what is left of it.
+                text = text.split("| missing")[0].strip()
                 try:
                     action, add, delete = parse_proposal(text, problem)
                 except HwmError:
