@@ -108,9 +108,3 @@ def save_video(path: str | Path, frames: Sequence[Sequence[np.ndarray]],
         for i, images in enumerate(frames):
             w.add(images, texts[i] if texts else "")
     return Path(path)
-
-
-def read_video(path: str | Path) -> np.ndarray:
-    """All frames of a video as uint8 (T, H, W, 3) (for tests and inspection)."""
-    with av.open(str(path)) as c:
-        return np.stack([f.to_ndarray(format="rgb24") for f in c.decode(video=0)])

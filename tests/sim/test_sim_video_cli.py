@@ -5,9 +5,10 @@ import contextlib
 
 import numpy as np
 
+from hwm.data.video import read_video
 from hwm.seeds import TEST
 from hwm.sim.cli import register
-from hwm.sim.video import VideoWriter, read_video
+from hwm.sim.video import VideoWriter
 
 
 def test_video_frames_are_side_by_side_with_a_text_band(tmp_path):
