@@ -35,6 +35,9 @@ class LwmConfig:
     # What the model is trained on: "cot" (search + judge records) or "language" (the baseline:
     # natural-language subtask lists, no states).
     style: str = "cot"
+    # Leave out search records whose prompt state had atoms removed (trace --state-dropout): paired with
+    # the true step, they teach the model to ignore preconditions (measured: see README).
+    skip_dropped_states: bool = False
     # Training
     steps: int = 2400
     batch_size: int = 32

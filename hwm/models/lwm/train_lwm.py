@@ -45,6 +45,8 @@ def train_lwm(cfg: LwmConfig, traces: str | Path, out: str | Path, val_traces: s
 
     out = Path(out)
     records = load_records(traces, cfg.style)
+    if cfg.skip_dropped_states:
+        records = [r for r in records if not r.meta.get("dropped")]
     if not records:
         raise HwmError(f"no {cfg.style} records in {traces}")
     tok_dir = out / "tokenizer"
