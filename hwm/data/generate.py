@@ -23,7 +23,6 @@ import numpy as np
 from tqdm import tqdm
 
 from hwm.data.lerobot_format import (
-    CAMERAS,
     DatasetError,
     DatasetReader,
     Episode,
@@ -231,4 +230,4 @@ def _write_labels(reader: DatasetReader, ep: int, states: list[str], plan_text: 
     reader._frames_cache.pop(ep, None)
 
 
-__all__ = ["CAMERAS", "GenerateJob", "annotate", "generate", "record_episode"]
+__all__ = ["GenerateJob", "annotate", "generate", "record_episode"]

@@ -13,8 +13,6 @@ from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-State = frozenset  # frozenset[Atom]; an alias so signatures read as the paper does
-
 
 class Atom(NamedTuple):
     """A ground atom p(o1..ok), e.g. ``Atom("on", ("butter_1", "table"))``."""
@@ -30,10 +28,6 @@ def did_you_mean(word: str, known: Iterable[str]) -> str:
     """A ``" (did you mean 'x'?)"`` suffix for error messages, or ``""``."""
     close = difflib.get_close_matches(word, list(known), n=1)
     return f" (did you mean {close[0]!r}?)" if close else ""
-
-
-def make_state(atoms: Iterable[Atom]) -> frozenset[Atom]:
-    return frozenset(atoms)
 
 
 @dataclass(frozen=True)
