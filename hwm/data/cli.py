@@ -23,7 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="seed range to draw problems from (held-out sets: valid, eval)")
     t.add_argument("--min-steps", type=int, default=1)
     t.add_argument("--max-steps", type=int, default=20)
-    t.add_argument("--negatives", type=int, default=1, help="judge negatives per plan step")
+    t.add_argument("--negatives", type=int, default=3,
+                   help="judge negatives per plan step (the first is always a near miss that is not applicable)")
     t.add_argument("--no-short-tasks", action="store_true", help="leave out the short task suite")
     t.add_argument("--state-dropout", type=float, default=0.0,
                    help="fraction of search records whose prompt state misses 10-40%% of its atoms")
@@ -62,6 +63,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("--episode", type=int, default=0)
     i.add_argument("--png", type=Path, default=None, help="default: ROOT/contact_sheet_EPISODE.png")
     i.set_defaults(func=cmd_inspect)
+
+    from hwm.models.encoder.cli import register_cache
+
+    register_cache(dsub)  # hwm data cache-features (frozen-encoder features, see hwm/models/encoder)
 
 
 def cmd_traces(args: argparse.Namespace) -> int:

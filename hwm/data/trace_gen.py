@@ -25,7 +25,7 @@ class TraceJob:
     min_steps: int = 1
     max_steps: int = 20
     shard_size: int = 250
-    negatives_per_step: int = 1
+    negatives_per_step: int = 3
     include_short_tasks: bool = True
     state_dropout: float = 0.0
 

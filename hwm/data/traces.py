@@ -99,8 +99,10 @@ def because(action: GroundAction) -> str:
 
 
 def search_completion(problem: Problem, action: GroundAction, next_state: frozenset[Atom]) -> str:
+    # The preconditions come first: a small model then copies them from the state before it names
+    # the action, which keeps its proposals applicable (measured: see README, logical world model).
     return (
-        f" action: {format_action(action)} | because: {because(action)} | "
+        f" because: {because(action)} | action: {format_action(action)} | "
         f"add: {format_state(action.add)} | del: {format_state(action.delete)} | "
         f"missing: {format_state(problem.goal - next_state)}"
     )
@@ -172,7 +174,7 @@ def traces_for_plan(
     problem: Problem,
     actions: Sequence[GroundAction],
     rng: random.Random,
-    negatives_per_step: int = 1,
+    negatives_per_step: int = 3,
     source: str = "",
     language: bool = True,
     optimal: bool = True,
@@ -206,10 +208,17 @@ def traces_for_plan(
             f" verdict: ok | progress: {progress(problem, nxt)} | left: {left}",
             {**meta, "step": k, "verdict": "ok"},
         )
-        for _ in range(negatives_per_step):
-            kind = rng.choice(("inapplicable", "detour", "inconsistent"))
-            if kind == "inapplicable":
+        for n in range(negatives_per_step):
+            # The first negative of a step is always a near miss that is not applicable: the mistakes a
+            # model makes are of that kind (the right verb on the wrong object, an action of the
+            # previous or next step), and uniform ones are too easy to teach the judge preconditions.
+            kind = "near-miss" if n == 0 else rng.choice(("inapplicable", "detour", "inconsistent"))
+            if kind in ("inapplicable", "near-miss"):
                 bad = [a for a in ground if not a.applicable(state)]
+                if kind == "near-miss":
+                    near = [a for a in bad if a.name == action.name or set(a.args) & set(action.args)
+                            or a.applicable(nxt) or (k and a.key == actions[k - 1].key)]
+                    bad = near or bad
                 if bad:
                     a = rng.choice(bad)
                     failed = " ".join(

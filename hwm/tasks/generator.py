@@ -67,38 +67,38 @@ def instruction_for(goal: frozenset[Atom]) -> str:
 
 
 def _sample(rng: random.Random, target: int, name: str) -> TaskSpec:
-    n_move = target // 2  # each moved object costs a pick and a place
-    # An odd length needs an odd number of drawer operations: one closed drawer must be opened.
-    odd = target % 2 == 1
-    n_movable = min(12, max(1, n_move) + rng.randint(0, 3))
+    # Each moved object costs a pick and a place; drawer operations add one step each. Drawers start
+    # open or closed and goals may ask for either independently of the target's parity, so that every
+    # action (close-drawer included) and every drawer situation appears in the data; the caller keeps
+    # the sample whose optimal length comes closest to ``target``.
+    n_move = max(1, target // 2) if target > 1 else rng.randint(0, 1)
+    n_movable = min(12, n_move + rng.randint(0, 3))
     movables = _names(rng, MOVABLE_CLASSES, n_movable)
     surfaces = ["table", *_names(rng, SURFACE_CLASSES, rng.randint(0, 2))]
     containers = _names(rng, CONTAINER_CLASSES, rng.randint(0, 2))
-    drawers = _names(rng, DRAWER_CLASSES, rng.randint(1 if odd else 0, 2))
+    drawers = _names(rng, DRAWER_CLASSES, 1 if n_move == 0 else rng.choice((0, 1, 1, 2)))
     if len(surfaces) + len(containers) + len(drawers) < 2:
         containers = ["basket_1"]
     regions = [("on", s) for s in surfaces] + [("in", c) for c in containers + drawers]
     init: set[Atom] = {Atom("handempty")}
     drawer_open = {d: rng.random() < 0.5 for d in drawers}
-    if odd:
-        drawer_open[drawers[0]] = False
     for d in drawers:
         init.add(Atom("open" if drawer_open[d] else "closed", (d,)))
     where: dict[str, tuple[str, str]] = {}
     for m in movables:
         where[m] = rng.choice(regions)
-        if odd and where[m] == ("in", drawers[0]):
-            where[m] = ("on", "table")
         init.add(Atom(where[m][0], (m, where[m][1])))
     goal: set[Atom] = set()
-    for k, m in enumerate(rng.sample(movables, min(n_move, len(movables)))):
+    for m in rng.sample(movables, min(n_move, len(movables))):
         options = [r for r in regions if r != where[m]]
-        pred, region = ("in", drawers[0]) if odd and k == 0 else rng.choice(options)
+        into_drawer = [r for r in options if r[1] in drawers]
+        # Drawers are a small share of the regions; favour them so drawer plans are common.
+        pred, region = rng.choice(into_drawer if into_drawer and rng.random() < 0.3 else options)
         goal.add(Atom(pred, (m, region)))
-    if odd and n_move == 0:
-        goal.add(Atom("open", (drawers[0],)))
     for d in drawers:
-        if not (odd and d == drawers[0]) and rng.random() < 0.3:
+        # Drawers that take part in the goal are often to be left closed (LoHo-like), others sometimes.
+        used = any(a.args[-1] == d for a in goal)
+        if rng.random() < (0.6 if used else 0.3) or (n_move == 0 and not goal):
             goal.add(Atom("closed" if rng.random() < 0.7 else "open", (d,)))
     objects = {m: "movable" for m in movables}
     objects.update({s: "surface" for s in surfaces})
