@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
-TRAINABLE = ("hwm.models.lwm.cli",)
+TRAINABLE = ("hwm.models.lwm.cli", "hwm.models.encoder.cli")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

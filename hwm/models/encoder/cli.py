@@ -1,0 +1,88 @@
+"""``hwm train encoder``, ``hwm eval encoder`` and ``hwm data cache-features``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from hwm.models.lwm.cli import parse_overrides
+
+
+def register_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "encoder", help="pretrain the tiny frozen vision encoder φ (masked-patch reconstruction)",
+        description="Self-supervised pretraining of the tiny SigLIP-architecture encoder on the frames of both "
+        "cameras (masked-patch reconstruction; see hwm/models/encoder/modeling_encoder.py for why). Resumes "
+        "from the newest checkpoint in --out; the frozen encoder is written to OUT/model. With --preset paper "
+        "it only writes the config that points at a local SigLIP folder (--set pretrained_path=...).",
+    )
+    p.add_argument("--data", type=Path, nargs="+", default=[Path("runs/data/short200")], help="dataset folder(s)")
+    p.add_argument("--out", type=Path, default=Path("runs/encoder/tiny"))
+    p.add_argument("--preset", default="tiny", help="micro, tiny or paper")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
+    p.add_argument("--frame-stride", type=int, default=2, help="use every n-th frame")
+    p.add_argument("--max-episodes", type=int, default=None)
+    p.add_argument("--max-minutes", type=float, default=None, help="stop (and checkpoint) after this long")
+    p.add_argument("--checkpoint-every", type=int, default=200)
+    p.add_argument("--no-resume", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from hwm.models.encoder.configuration_encoder import preset
+    from hwm.models.encoder.modeling_encoder import VisionEncoder
+    from hwm.models.encoder.train_encoder import train_encoder
+
+    cfg = preset(args.preset, **parse_overrides(args.set))
+    if cfg.backbone == "pretrained":
+        path = VisionEncoder(cfg).save(args.out / "model")  # loads the checkpoint once: fails early if absent
+    else:
+        path = train_encoder(cfg, args.data, args.out, resume=not args.no_resume, max_minutes=args.max_minutes,
+                             checkpoint_every=args.checkpoint_every, frame_stride=args.frame_stride,
+                             max_episodes=args.max_episodes)
+    print(f"encoder saved to {path}")
+    return 0
+
+
+def register_eval(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("encoder", help="reconstruction error of the tiny encoder and a PNG of reconstructions",
+                       description="Masked-patch reconstruction error of a pretrained tiny encoder on a dataset's "
+                       "frames, and a PNG of (masked input, reconstruction, original) rows.")
+    p.add_argument("--model", type=Path, default=Path("runs/encoder/tiny"), help="run folder (with checkpoints/)")
+    p.add_argument("--data", type=Path, default=Path("runs/data/short200"))
+    p.add_argument("--episodes", type=int, default=5)
+    p.set_defaults(func=cmd_eval)
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from hwm.models.encoder.eval_encoder import evaluate_encoder
+
+    print(evaluate_encoder(args.model, args.data, args.episodes))
+    return 0
+
+
+def register_cache(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "cache-features", help="compute frozen-encoder φ features of every frame once, to disk",
+        description="Encode every frame of both cameras with the frozen encoder and store the patch tokens and "
+        "pooled vectors in fp16 safetensors, one file per episode (resumable). Read them with "
+        "hwm.models.encoder.features.FeatureCache(path).tokens(episode, frame, camera).",
+    )
+    p.add_argument("dataset", type=Path, help="dataset folder")
+    p.add_argument("--encoder", type=Path, default=Path("runs/encoder/tiny/model"))
+    p.add_argument("--out", type=Path, default=None, help="default: DATASET/features/phi")
+    p.add_argument("--batch-size", type=int, default=256)
+    p.set_defaults(func=cmd_cache)
+
+
+def cmd_cache(args: argparse.Namespace) -> int:
+    import time
+
+    from hwm.models.encoder.features import FeatureCache, cache_features
+
+    t0 = time.time()
+    out = cache_features(args.dataset, args.encoder, args.out, batch_size=args.batch_size)
+    cache = FeatureCache(out)
+    print(f"features of {len(cache)} episodes ({cache.num_tokens} tokens x {cache.dim}, cameras "
+          f"{cache.cameras}) in {out} ({time.time() - t0:.0f} s)")
+    return 0
