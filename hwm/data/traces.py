@@ -8,13 +8,13 @@ it), plus ``meta``. Three kinds, all in the canonical codec of :mod:`hwm.logic.c
                 <goal> (in a drawer_1) ...
                 <state> (handempty) (on a table) ...
                 <propose>
-    completion  action: (pick a table) | because: (handempty) (on a table) |
+    completion  because: (handempty) (on a table) | action: (pick a table) |
                 add: (grasped a) | del: (handempty) (on a table) | missing: (in a drawer_1)
 
 ``judge``   M_L^eval: score a proposed step.
     prompt      (the same header) <action> (pick a table) <add> (grasped a) <del> ... <judge>
-    completion  verdict: ok | progress: 1/3 | left: 3
-                verdict: detour | progress: 0/3 | left: 5      applicable, but not towards the goal
+    completion  verdict: ok | left: 3 | progress: 1/3
+                verdict: detour | left: 5 | progress: 0/3      applicable, but not towards the goal
                 verdict: inapplicable | failed: (handempty)    a precondition does not hold
                 verdict: inconsistent | wrong: (on a table)     the predicted effects are wrong
 
@@ -205,7 +205,7 @@ def traces_for_plan(
                           {**meta, "step": k, "left": left, "dropped": dropped})
         yield TraceRecord(
             "judge", judge_prompt(problem, state, format_action(action), action.add, action.delete),
-            f" verdict: ok | progress: {progress(problem, nxt)} | left: {left}",
+            f" verdict: ok | left: {left} | progress: {progress(problem, nxt)}",
             {**meta, "step": k, "verdict": "ok"},
         )
         for n in range(negatives_per_step):
@@ -241,7 +241,7 @@ def traces_for_plan(
                     if d is not None and d > left:  # strictly worse than the plan: a detour
                         yield TraceRecord(
                             "judge", judge_prompt(problem, state, format_action(a), a.add, a.delete),
-                            f" verdict: detour | progress: {progress(problem, a_next)} | left: {d}",
+                            f" verdict: detour | left: {d} | progress: {progress(problem, a_next)}",
                             {**meta, "step": k, "verdict": "detour"},
                         )
                         break

@@ -144,15 +144,19 @@ class LogicalWorldModel(nn.Module):
         return [g * (num_samples if not sample else 1) for g in groups]
 
     @torch.no_grad()
-    def judge(self, prompts: list[str], max_new_tokens: int = 16) -> list[Judgement]:
-        """M_L^eval: P(verdict = ok) from the first verdict token, then greedy progress/left."""
+    def judge(self, prompts: list[str], max_new_tokens: int = 8) -> list[Judgement]:
+        """M_L^eval: P(verdict = ok) from the first verdict token, then greedy steps left.
+
+        ``left`` comes right after the verdict in the trace format, so decoding stops at the word
+        ``progress`` (a few tokens) instead of writing out the goal progress.
+        """
         self.lm.eval()
         heads = [p for p in prompts]
         ids, mask = self._left_pad([self.prompt_ids(p) + self._verdict_prefix() for p in heads])
         out = self.lm.generate(
             input_ids=ids, attention_mask=mask, max_new_tokens=max_new_tokens, do_sample=False,
             temperature=None, top_p=None, top_k=None, output_scores=True, return_dict_in_generate=True,
-            eos_token_id=[self.tokenizer.eos_token_id], pad_token_id=self.tokenizer.pad_token_id,
+            eos_token_id=self._stop_ids("progress"), pad_token_id=self.tokenizer.pad_token_id,
         )
         first = torch.log_softmax(out.scores[0].float(), dim=-1)
         vocab = self.tokenizer.get_vocab()
@@ -203,7 +207,7 @@ class LogicalWorldModel(nn.Module):
 
 
 def _parse_left(text: str) -> int | None:
-    # "ok | progress: 1/3 | left: 4"
+    # "ok | left: 4 | progress: 1/3" (or cut after "left: 4 | progress")
     for part in text.split("|"):
         part = part.strip()
         if part.startswith("left:"):
