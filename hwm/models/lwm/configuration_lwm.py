@@ -38,6 +38,9 @@ class LwmConfig:
     # Leave out search records whose prompt state had atoms removed (trace --state-dropout): paired with
     # the true step, they teach the model to ignore preconditions (measured: see README).
     skip_dropped_states: bool = False
+    # Each step has one search record and several judge records (ok + negatives); repeating the search
+    # records keeps the proposer from being starved by the judge's data.
+    search_repeats: int = 2
     # Training
     steps: int = 2400
     batch_size: int = 32

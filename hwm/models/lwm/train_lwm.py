@@ -49,6 +49,8 @@ def train_lwm(cfg: LwmConfig, traces: str | Path, out: str | Path, val_traces: s
         records = [r for r in records if not r.meta.get("dropped")]
     if not records:
         raise HwmError(f"no {cfg.style} records in {traces}")
+    if cfg.search_repeats > 1:
+        records += [r for r in records if r.kind == "search"] * (cfg.search_repeats - 1)
     tok_dir = out / "tokenizer"
     if cfg.backbone == "tiny":
         if (tok_dir / "tokenizer.json").is_file():
