@@ -1,0 +1,74 @@
+"""``hwm eval`` without a component name: the benchmark (methods × suites × held-out episodes)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from hwm.errors import HwmError
+
+EXAMPLE = """examples:
+  hwm eval --methods hwm,logic-guided,llm-guided,vla --suite loho --episodes 20
+  hwm eval --methods expert --suite short --episodes 5 --out runs/eval/expert
+  hwm eval --methods hwm --suite loho --set state=true      # plan from the true state
+  hwm eval --list                                            # the methods and what they run
+"""
+
+
+def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--methods", default="hwm,logic-guided,llm-guided,vla",
+                   help="comma-separated methods (see --list); default: the paper's four rows")
+    p.add_argument("--suite", default="loho", help="task suite (loho, short) or comma-separated task names")
+    p.add_argument("--episodes", type=int, default=20, help="held-out episodes per method and task (default 20)")
+    p.add_argument("--first-seed", type=int, default=None, help="first EVAL-range layout seed (default 2000000)")
+    p.add_argument("--workers", type=int, default=2, help="parallel worker processes (default 2)")
+    p.add_argument("--videos", type=int, default=1, help="episodes per method and task with a video (default 1)")
+    p.add_argument("--checkpoints", default="checkpoints/tiny", help="folder of trained components")
+    p.add_argument("--out", type=Path, default=Path("runs/eval/benchmark"), help="output folder (resumable)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="method option, e.g. state=true, replan=true, beam_width=2 (repeatable)")
+    p.add_argument("--list", action="store_true", help="list the methods and exit")
+
+
+def _value(text: str) -> object:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def run_benchmark_cli(args: argparse.Namespace) -> int:
+    from hwm.evaluation.harness import BenchmarkConfig, run_benchmark
+    from hwm.runtime.methods import METHODS
+    from hwm.seeds import EVAL
+    from hwm.tasks import list_tasks
+
+    if args.list:
+        for name, (doc, _) in METHODS.items():
+            print(f"{name:18s} {doc}")
+        return 0
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise HwmError(f"unknown method(s) {unknown}; choose from {sorted(METHODS)}")
+    if args.suite in ("loho", "short"):
+        tasks = list_tasks(args.suite)
+    else:
+        tasks = [t.strip() for t in args.suite.split(",") if t.strip()]
+    from hwm.tasks import load_task
+
+    for t in tasks:
+        load_task(t)  # a clear error for an unknown task before any worker starts
+    options = {}
+    for item in args.set:
+        key, sep, val = item.partition("=")
+        if not sep:
+            raise HwmError(f"--set expects KEY=VALUE, got {item!r}")
+        options[key.strip()] = _value(val.strip())
+    cfg = BenchmarkConfig(methods, tasks, args.episodes, args.first_seed or EVAL.start, args.workers,
+                          args.videos, args.checkpoints, options)
+    results = run_benchmark(cfg, args.out)
+    print((args.out / "table.md").read_text())
+    print(f"results: {args.out / 'results.json'}, chart: {args.out / 'chart.png'}")
+    return 0 if results["methods"] else 1

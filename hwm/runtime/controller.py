@@ -1,0 +1,187 @@
+"""The hierarchical controller: H-WM's two time scales in one loop (DESIGN §1).
+
+Once per task: estimate the logical state from the image and plan (logical world model). Once per
+subtask: ask the visual world model for the latent subgoal f_pred^{m+1} and condition the policy.
+Every control step: run the policy and ask its completion head whether a_{m+1} is done; advance when
+it fires or when the subtask's step limit runs out. Optionally (not in the paper) re-estimate the
+state after each subtask and replan when it disagrees with the plan's prediction.
+
+Every decision goes to a JSON-lines trace: the estimated vs true state, the plan with its predicted
+states and scores, each subtask's completion probabilities, and what the simulator says happened.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hwm.logic.codec import format_state
+from hwm.runtime.components import Planner, PlanOutput, StateEstimator, SubgoalModel, SubtaskPolicy
+
+
+@dataclass
+class Method:
+    """One row of Table 1: which parts run (``None`` = the part is absent)."""
+
+    name: str
+    estimator: StateEstimator
+    planner: Planner | None  # None: one subtask conditioned on the whole instruction (unguided VLA)
+    subgoal: SubgoalModel | None
+    policy: SubtaskPolicy
+    completion_threshold: float = 0.5
+    replan: bool = False
+    max_replans: int = 3
+    subtask_steps: int = 250  # control steps a subtask may take before the runtime moves on
+
+
+@dataclass
+class EpisodeResult:
+    method: str
+    task: str
+    seed: int
+    success: bool
+    q_score: float
+    control_steps: int
+    plan: list[str]
+    plan_ok: bool
+    subtasks_fired: int  # subtasks ended by the completion head (not by the step limit)
+    state_exact: bool  # the initial estimated state equals the true one
+    replans: int = 0
+    seconds: float = 0.0
+    timing: dict[str, float] = field(default_factory=dict)  # seconds per component, summed
+    reason: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class TraceLog:
+    """JSON lines, one event per line; a no-op without a path."""
+
+    def __init__(self, path: str | Path | None):
+        self.path = Path(path) if path else None
+        self._f = None
+        if self.path:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._f = self.path.open("w")
+
+    def __call__(self, event: str, **data: Any) -> None:
+        if self._f:
+            self._f.write(json.dumps({"event": event, **data}, default=_jsonable) + "\n")
+            self._f.flush()
+
+    def close(self) -> None:
+        if self._f:
+            self._f.close()
+            self._f = None
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, frozenset | set):
+        return format_state(frozenset(x))
+    if isinstance(x, np.generic):
+        return x.item()
+    return str(x)
+
+
+def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = None,
+                on_frame: Any = None, report: Any = None) -> EpisodeResult:
+    """Run one episode of ``method`` in ``env`` (an hwm/Tabletop-v0 env) from layout ``seed``.
+
+    ``on_frame(obs, text)`` is called after every control step (e.g. a video writer), ``report(msg)``
+    with one line per subtask (live progress).
+    """
+    u = env.unwrapped
+    log = TraceLog(trace)
+    t_start = time.perf_counter()
+    timing = {"estimate": 0.0, "plan": 0.0, "subgoal": 0.0, "policy": 0.0, "completion": 0.0, "sim": 0.0}
+    obs, info = env.reset(seed=seed)
+    problem = u.task.problem()
+    truth = u.logical_state
+
+    def timed(key: str, fn: Any, *args: Any) -> Any:
+        t0 = time.perf_counter()
+        out = fn(*args)
+        timing[key] += time.perf_counter() - t0
+        return out
+
+    estimate = timed("estimate", method.estimator.estimate, obs, problem, env)
+    log("estimate", estimated=estimate, true=truth, exact=estimate == truth,
+        missing=truth - estimate, extra=estimate - truth)
+    plan = _plan(method, problem, estimate, timed, u.task.instruction)
+    log("plan", texts=plan.texts, states=[format_state(s) for s in plan.states], ok=plan.ok,
+        reason=plan.reason, info=plan.info)
+    if report:
+        report(f"plan ({len(plan.texts)} subtasks): " + "; ".join(plan.texts) if plan.ok
+               else f"no plan: {plan.reason}")
+    fired = replans = steps = 0
+    ended = False
+    m = 0
+    while plan.ok and m < len(plan.texts) and not ended:
+        text, action = plan.texts[m], plan.actions[m]
+        nxt = plan.states[m + 1] if len(plan.states) > m + 1 else None
+        goal = None
+        if method.subgoal is not None:
+            goal = timed("subgoal", method.subgoal.predict, obs, text, nxt, env, action)
+        method.policy.start(env, text, action, goal)
+        limit = method.subtask_steps if method.planner is not None else u.max_steps
+        probs: list[float] = []
+        done = False
+        for _ in range(limit):
+            a = timed("policy", method.policy.act, obs)
+            t0 = time.perf_counter()
+            obs, _, terminated, truncated, info = env.step(a)
+            timing["sim"] += time.perf_counter() - t0
+            steps += 1
+            if on_frame is not None:
+                on_frame(obs, f"subtask {m + 1}/{len(plan.texts)}: {text}\n{info['logic.state_text']}")
+            if terminated or truncated:
+                ended = True
+                break
+            if method.planner is not None:
+                p = float(timed("completion", method.policy.done_prob, obs))
+                probs.append(round(p, 3))
+                if p > method.completion_threshold:
+                    done = True
+                    break
+        fired += done
+        effect = bool(action is not None and action.effect_holds(u.logical_state))
+        log("subtask", index=m, text=text, fired=done, steps=len(probs) or limit, effect_holds=effect,
+            true_state=u.logical_state, predicted_state=nxt, done_probs=probs)
+        if report:
+            how = "done (completion head)" if done else ("episode ended" if ended else "step limit")
+            report(f"  {m + 1}/{len(plan.texts)} {text}: {how}; effect {'holds' if effect else 'missing'}")
+        m += 1
+        if method.replan and not ended and m < len(plan.texts) and replans < method.max_replans:
+            est = timed("estimate", method.estimator.estimate, obs, problem, env)
+            if nxt is not None and est != nxt:
+                replans += 1
+                log("replan", estimated=est, predicted=nxt, true=u.logical_state)
+                plan = _plan(method, problem, est, timed, u.task.instruction)
+                log("plan", texts=plan.texts, states=[format_state(s) for s in plan.states], ok=plan.ok,
+                    reason=plan.reason, info=plan.info)
+                m = 0
+    success = bool(u.task.goal <= u.logical_state)
+    result = EpisodeResult(
+        method=method.name, task=u.task.name, seed=seed, success=success,
+        q_score=float(info["q_score"]), control_steps=steps, plan=plan.texts, plan_ok=plan.ok,
+        subtasks_fired=fired, state_exact=estimate == truth, replans=replans,
+        seconds=time.perf_counter() - t_start, timing={k: round(v, 4) for k, v in timing.items()},
+        reason=plan.reason if not plan.ok else "",
+    )
+    log("result", **result.to_json())
+    log.close()
+    return result
+
+
+def _plan(method: Method, problem: Any, init: Any, timed: Any, instruction: str) -> PlanOutput:
+    if method.planner is None:
+        return PlanOutput([None], [instruction])
+    if problem.goal <= init:
+        return PlanOutput([], [], [init], reason="the goal already holds")
+    return timed("plan", method.planner.plan, problem, init)

@@ -1,0 +1,76 @@
+"""The methods of the benchmark (the rows of the paper's Table 1, plus oracle rows), by name.
+
+A method is built from a folder of trained components (``checkpoints/tiny`` by default)::
+
+    lwm/               logical world model (CoT search)       hwm train lwm
+    lwm-language/      the language-decomposition planner     hwm train lwm --set style=language
+    ...                the visual world model, state estimator and policies (see their README sections)
+
+Options: ``state="true"`` plans from the simulator's true state instead of the estimated one (the row
+that shows estimation errors), ``replan=True`` re-estimates and replans after each subtask.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from hwm.errors import HwmError
+from hwm.runtime.components import ClassicalPlanner, ExpertPolicy, GroundTruthState
+from hwm.runtime.controller import Method
+
+Builder = Callable[..., Method]
+METHODS: dict[str, tuple[str, Builder]] = {}
+
+
+def register(name: str, doc: str) -> Callable[[Builder], Builder]:
+    def deco(fn: Builder) -> Builder:
+        METHODS[name] = (doc, fn)
+        return fn
+    return deco
+
+
+def component(root: str | Path, name: str) -> Path:
+    path = Path(root) / name
+    if not (path / "config.json").is_file():
+        raise HwmError(f"component {name!r} not found at {path} (expected a saved model folder with config.json); "
+                       "train it (see the README) or point --checkpoints at a folder that has it")
+    return path
+
+
+def _search_options(opts: dict[str, Any]) -> dict[str, Any]:
+    keys = ("beam_width", "proposals", "temperature", "verifier", "use_judge", "seed")
+    return {k: opts[k] for k in keys if k in opts}
+
+
+def _method_options(opts: dict[str, Any]) -> dict[str, Any]:
+    keys = ("replan", "completion_threshold", "subtask_steps", "max_replans")
+    return {k: opts[k] for k in keys if k in opts}
+
+
+@register("expert", "classical planner on the true state + the scripted expert (upper bound)")
+def _expert(root: str | Path, **opts: Any) -> Method:
+    return Method("expert", GroundTruthState(), ClassicalPlanner(), None, ExpertPolicy(), **_method_options(opts))
+
+
+@register("lwm-expert", "the logical world model's plan executed by the scripted expert (planner only)")
+def _lwm_expert(root: str | Path, **opts: Any) -> Method:
+    from hwm.runtime.planners import LwmPlanner
+
+    return Method("lwm-expert", _estimator(root, opts), LwmPlanner(component(root, "lwm"), **_search_options(opts)),
+                  None, ExpertPolicy(), **_method_options(opts))
+
+
+def _estimator(root: str | Path, opts: dict[str, Any]) -> Any:
+    if opts.get("state", "estimated") == "true":
+        return GroundTruthState()
+    from hwm.runtime.learned import LearnedStateEstimator
+
+    return LearnedStateEstimator(component(root, "state-estimator"))
+
+
+def build_method(name: str, checkpoints: str | Path = "checkpoints/tiny", **opts: Any) -> Method:
+    if name not in METHODS:
+        raise HwmError(f"unknown method {name!r}; choose from {sorted(METHODS)}")
+    return METHODS[name][1](checkpoints, **opts)

@@ -1,0 +1,55 @@
+import json
+
+import pytest
+
+import hwm.evaluation.harness as harness
+from hwm.errors import HwmError
+from hwm.evaluation.harness import BenchmarkConfig, episode_path, run_benchmark
+from hwm.evaluation.report import write_table
+
+TASK = "short/alphabet_soup_in_basket"
+
+
+def test_an_interrupted_benchmark_resumes_and_writes_table_chart_and_results(tmp_path, monkeypatch):
+    cfg = BenchmarkConfig(["expert"], [TASK], episodes=3, workers=1, videos=0)
+    ran = []
+    real = harness.run_job
+
+    def counting(job):
+        ran.append(job.seed)
+        if len(ran) == 2 and not (tmp_path / "interrupted").exists():
+            (tmp_path / "interrupted").touch()
+            raise KeyboardInterrupt  # the run dies midway
+        return real(job)
+
+    monkeypatch.setattr(harness, "run_job", counting)
+    with pytest.raises(KeyboardInterrupt):
+        run_benchmark(cfg, tmp_path)
+    assert len(list((tmp_path / "episodes").rglob("*.json"))) == 1
+    ran.clear()
+    results = run_benchmark(cfg, tmp_path)
+    assert len(ran) == 2  # only the two missing episodes ran again
+    row = results["methods"]["expert"]
+    assert row["tasks"][TASK]["episodes"] == 3 and row["success"] == 1.0
+    assert json.loads((tmp_path / "results.json").read_text())["methods"]["expert"]["q_score"] == 1.0
+    assert "| expert |" in (tmp_path / "table.md").read_text()
+    assert (tmp_path / "chart.png").stat().st_size > 1000
+    # The same seeds give the same episode again.
+    first = json.loads(episode_path(tmp_path, "expert", TASK, cfg.first_seed).read_text())
+    again = real(harness.EpisodeJob("expert", TASK, cfg.first_seed, str(tmp_path / "b"), "checkpoints/tiny",
+                                    trace=False))
+    assert again["control_steps"] == first["control_steps"] and again["success"] == first["success"]
+
+
+def test_seeds_outside_the_eval_range_are_refused(tmp_path):
+    with pytest.raises(HwmError, match="EVAL"):
+        BenchmarkConfig(["expert"], [TASK], episodes=2, first_seed=5).jobs(tmp_path)
+
+
+def test_table_marks_the_best_cell_in_bold():
+    res = {"tasks": ["loho/t1"], "first_seed": 2_000_000, "methods": {
+        "a": {"tasks": {"loho/t1": {"q_score": 0.5, "success": 0.25, "episodes": 4}}, "q_score": 0.5, "success": 0.25},
+        "b": {"tasks": {"loho/t1": {"q_score": 0.75, "success": 0.0, "episodes": 4}}, "q_score": 0.75, "success": 0.0},
+    }}
+    table = write_table(res)
+    assert "| a | 50.0 / **25.0** |" in table and "| b | **75.0** / 0.0 |" in table

@@ -1,0 +1,80 @@
+import json
+
+import gymnasium as gym
+import pytest
+
+import hwm.sim  # noqa: F401
+from hwm.logic.core import Problem
+from hwm.runtime import ClassicalPlanner, ExpertPolicy, GroundTruthState, Method, PlanOutput, run_episode
+from hwm.runtime.planners import split_subtasks
+
+TASK = "short/alphabet_soup_in_basket"  # two steps: pick, put-in
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make("hwm/Tabletop-v0", task=TASK, image_size=32)
+    yield e
+    e.close()
+
+
+def _events(path):
+    return [json.loads(line) for line in path.open()]
+
+
+def test_expert_method_runs_a_two_step_task_and_logs_every_decision(env, tmp_path):
+    method = Method("expert", GroundTruthState(), ClassicalPlanner(), None, ExpertPolicy())
+    lines = []
+    r = run_episode(env, method, seed=9_000_000, trace=tmp_path / "t.jsonl", report=lines.append)
+    assert r.success and r.q_score == 1.0 and r.state_exact and r.plan_ok
+    assert len(r.plan) == 2 and r.subtasks_fired >= 1
+    ev = _events(tmp_path / "t.jsonl")
+    kinds = [e["event"] for e in ev]
+    assert kinds[0] == "estimate" and kinds[1] == "plan" and kinds[-1] == "result"
+    assert kinds.count("subtask") == 2
+    sub = [e for e in ev if e["event"] == "subtask"]
+    assert sub[0]["effect_holds"] and sub[0]["done_probs"][-1] == 1.0
+    assert any("1/2" in line for line in lines)
+
+
+class _NoPlan:
+    def plan(self, problem: Problem, init):
+        return PlanOutput([], [], ok=False, reason="no proposal parsed")
+
+
+class _WrongState:
+    """An estimator that misses an atom: the trace must show it."""
+
+    def estimate(self, obs, problem, env):
+        truth = env.unwrapped.logical_state
+        return frozenset(sorted(truth)[1:])
+
+
+def test_a_failed_plan_ends_the_episode_cleanly_and_estimation_errors_are_logged(env, tmp_path):
+    method = Method("broken", _WrongState(), _NoPlan(), None, ExpertPolicy())
+    r = run_episode(env, method, seed=9_000_001, trace=tmp_path / "t.jsonl")
+    assert not r.success and not r.plan_ok and r.control_steps == 0 and not r.state_exact
+    assert "no proposal" in r.reason
+    est = _events(tmp_path / "t.jsonl")[0]
+    assert est["event"] == "estimate" and not est["exact"] and est["missing"] != "(none)"
+
+
+class _StubbornPolicy(ExpertPolicy):
+    """Never says done: the runtime must move on at the step limit."""
+
+    def done_prob(self, obs):
+        return 0.0
+
+
+def test_the_step_limit_advances_when_the_completion_head_never_fires(env, tmp_path):
+    method = Method("stubborn", GroundTruthState(), ClassicalPlanner(), None, _StubbornPolicy(), subtask_steps=60)
+    r = run_episode(env, method, seed=9_000_002, trace=tmp_path / "t.jsonl")
+    assert r.subtasks_fired == 0
+    sub = [e for e in _events(tmp_path / "t.jsonl") if e["event"] == "subtask"]
+    assert len(sub) == 2 and all(not s["fired"] for s in sub)
+
+
+def test_split_subtasks_reads_numbered_sentences():
+    text = " 1. pick up the butter 1 from the table. 2. put the butter 1 in the basket 1."
+    assert split_subtasks(text) == ["pick up the butter 1 from the table", "put the butter 1 in the basket 1"]
+    assert split_subtasks("  ") == []
