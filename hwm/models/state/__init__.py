@@ -1,0 +1,1 @@
+"""Logical state estimation from images: X_0 for the logical world model at run time (DESIGN §1.3)."""

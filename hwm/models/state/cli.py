@@ -1,0 +1,61 @@
+"""``hwm train state`` and ``hwm eval state``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from hwm.models.lwm.cli import parse_overrides
+
+
+def register_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "state", help="train the tiny logical state estimator on cached φ features",
+        description="A small classifier over each scene's candidate atoms from the φ tokens of both cameras and q "
+        "(needs `hwm data cache-features` for every dataset). The usable model is written to OUT/model.",
+    )
+    p.add_argument("--data", type=Path, nargs="+", default=[Path("runs/data/short200")])
+    p.add_argument("--val-data", type=Path, default=None, help="held-out dataset: accuracy at subtask boundaries")
+    p.add_argument("--out", type=Path, default=Path("runs/state/tiny"))
+    p.add_argument("--preset", default="tiny", help="micro or tiny (paper = a VLM, not trained here)")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    p.add_argument("--max-minutes", type=float, default=None)
+    p.add_argument("--checkpoint-every", type=int, default=250)
+    p.add_argument("--no-resume", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from hwm.models.state.configuration_state import preset
+    from hwm.models.state.train_state import train_state
+
+    cfg = preset(args.preset, **parse_overrides(args.set))
+    path = train_state(cfg, args.data, args.out, resume=not args.no_resume, max_minutes=args.max_minutes,
+                       checkpoint_every=args.checkpoint_every, val_dataset=args.val_data)
+    print(f"model saved to {path}")
+    return 0
+
+
+def register_eval(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("state", help="state estimator: per-atom F1 and exact-state accuracy at subtask boundaries",
+                       description="Evaluate the tiny state estimator on the frames at subtask boundaries (first "
+                       "frame of each subtask, keyframes, last frame) of a held-out dataset with cached features.")
+    p.add_argument("--model", type=Path, default=Path("runs/state/tiny/model"))
+    p.add_argument("--data", type=Path, default=Path("runs/data/loho_eval"))
+    p.add_argument("--all-frames", action="store_true", help="every frame, not only subtask boundaries")
+    p.set_defaults(func=cmd_eval)
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from hwm.models.state.modeling_state import StateClassifier
+    from hwm.models.state.train_state import evaluate_frames, load_frames
+
+    clf = StateClassifier.load(args.model)
+    r = evaluate_frames(clf, load_frames(args.data, None, clf.cfg, clf, 1, boundaries_only=not args.all_frames))
+    print(f"{r['frames']} frames: exact-state accuracy {r['exact_structured']:.1%} (structured), "
+          f"{r['exact_threshold']:.1%} (threshold 0.5); macro per-atom F1 {r['macro_f1']:.3f}")
+    for a, f in r["per_atom_f1"].items():
+        print(f"  {a:45s} F1 {f:.3f}  (support {r['support'][a]})")
+    print(json.dumps(r["errors"][:5], indent=1))
+    return 0

@@ -1,0 +1,93 @@
+"""``hwm train vwm``, ``hwm train vwm-pixel`` and ``hwm eval vwm``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from hwm.models.lwm.cli import parse_overrides
+
+
+def register_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "vwm", help="train the visual world model on cached φ features",
+        description="Flow matching in φ space (understanding + prediction Gemma experts; loss: SWD + flow MSE) "
+        "from each subtask's obs, action, next logical state and q to the φ tokens of its goal keyframe. Needs "
+        "`hwm data cache-features DATASET` first. Resumes from the newest checkpoint in --out; the usable model "
+        "is written to OUT/model.",
+    )
+    p.add_argument("--data", type=Path, default=Path("runs/data/short200"))
+    p.add_argument("--cache", type=Path, default=None, help="feature cache (default DATA/features/phi)")
+    p.add_argument("--val-data", type=Path, default=None, help="held-out dataset (with its feature cache)")
+    p.add_argument("--out", type=Path, default=Path("runs/vwm/tiny"))
+    p.add_argument("--preset", default="tiny", help="micro, tiny or paper")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
+    p.add_argument("--max-minutes", type=float, default=None, help="stop (and checkpoint) after this long")
+    p.add_argument("--checkpoint-every", type=int, default=250)
+    p.add_argument("--no-resume", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+    x = sub.add_parser(
+        "vwm-pixel", help="train the pixel-level variant (predicts the subgoal image)",
+        description="A small FiLM-conditioned U-Net that predicts the goal camera's subgoal image from obs_m, the "
+        "action/next-state text and q (L1 loss); its φ features serve as the goal in `hwm eval vwm --pixel`.",
+    )
+    x.add_argument("--data", type=Path, default=Path("runs/data/short200"))
+    x.add_argument("--out", type=Path, default=Path("runs/vwm/pixel"))
+    x.add_argument("--preset", default="tiny", help="micro or tiny")
+    x.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    x.add_argument("--max-minutes", type=float, default=None)
+    x.add_argument("--checkpoint-every", type=int, default=250)
+    x.add_argument("--no-resume", action="store_true")
+    x.set_defaults(func=cmd_train_pixel)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from hwm.models.vwm.configuration_vwm import preset
+    from hwm.models.vwm.train_vwm import train_vwm
+
+    cfg = preset(args.preset, **parse_overrides(args.set))
+    path = train_vwm(cfg, args.data, args.out, args.cache, args.val_data, resume=not args.no_resume,
+                     max_minutes=args.max_minutes, checkpoint_every=args.checkpoint_every)
+    print(f"model saved to {path}")
+    return 0
+
+
+def cmd_train_pixel(args: argparse.Namespace) -> int:
+    from hwm.models.vwm.pixel_vwm import pixel_preset, train_pixel
+
+    cfg = pixel_preset(args.preset, **parse_overrides(args.set))
+    path = train_pixel(cfg, args.data, args.out, resume=not args.no_resume, max_minutes=args.max_minutes,
+                       checkpoint_every=args.checkpoint_every)
+    print(f"model saved to {path}")
+    return 0
+
+
+def register_eval(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "vwm", help="evaluate latent subgoals (and the pixel variant, state estimator) on held-out episodes",
+        description="On held-out episodes (default: LoHo-scene episodes with EVAL seeds): cosine similarity and "
+        "sliced Wasserstein distance between f_pred and f_goal, retrieval top-1 among the episode's keyframes, "
+        "against 'goal = current features' and 'goal = mean goal of the action type'; the same for the "
+        "pixel-level variant; state-estimator per-atom F1 and exact-state accuracy at subtask boundaries; one "
+        "query's latency; a PNG of obs_m / true subgoal / nearest keyframe to f_pred.",
+    )
+    p.add_argument("--model", type=Path, default=Path("runs/vwm/tiny/model"))
+    p.add_argument("--data", type=Path, default=Path("runs/data/loho_eval"), help="held-out dataset (cached)")
+    p.add_argument("--train-data", type=Path, default=Path("runs/data/short200"),
+                   help="training dataset (cached), for the mean-goal baseline")
+    p.add_argument("--pixel", type=Path, default=None, help="pixel-level variant model folder")
+    p.add_argument("--state", type=Path, default=None, help="state estimator model folder")
+    p.add_argument("--encoder", type=Path, default=None, help="φ for the pixel variant (default: the cache's)")
+    p.add_argument("--out", type=Path, default=Path("runs/vwm/eval"))
+    p.set_defaults(func=cmd_eval)
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from hwm.models.vwm.eval_vwm import evaluate_vwm, format_report
+
+    r = evaluate_vwm(args.model, args.data, args.train_data, args.out, pixel_model=args.pixel,
+                     encoder_path=args.encoder, state_model=args.state)
+    print(format_report(r))
+    print(f"\nfull results: {args.out}/vwm_eval.json, figure: {r['png']}")
+    return 0

@@ -1,0 +1,260 @@
+"""The visual world model: f_pred^{m+1} = VWM(obs_m, a_{m+1}, X_{m+1}, q_m), by flow matching in φ space.
+
+Two experts with separate weights share one attention per layer (openpi's mixture-of-experts layout,
+DESIGN §2), both built from ``transformers`` ``GemmaConfig`` decoder layers:
+
+* the **understanding expert** reads the prefix: obs_m's φ tokens of both cameras (pooled 2x2 at tiny
+  scale), the canonical text of a_{m+1} and X_{m+1} (symbol tokens), and q_m; bidirectional inside itself;
+* the **prediction expert** reads the suffix: the noisy goal tokens x_t (plus obs_m's goal-camera token at
+  the same patch and the flow time); it attends to the prefix and to itself. With the ar-flag mask of §2
+  (prefix all 0, suffix starts with 1) the prefix never sees the suffix, so running the prefix once and
+  the suffix against its cached keys/values is exactly the joint attention; we do that in training too.
+
+A **prediction head** (two linear layers, widening x2 then back to the feature size, as in the paper) maps
+the suffix to the velocity. Sampling: Euler from noise (t=1) to t=0 (hwm.models.common.flow); the prefix
+keys/values are computed once per query.
+
+Everything is in standardized φ space (per-dimension mean/std of the training features, stored as buffers
+with the weights). With ``predict_residual`` the flow produces the (scaled) change z_goal - z_obs of the
+goal camera's tokens.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from hwm.models.common.flow import euler_sample, flow_loss, noisy_input, sample_time
+from hwm.models.common.swd import sliced_wasserstein
+from hwm.models.io import CheckpointError, load_config, load_weights, save_config, save_weights
+from hwm.models.vwm.configuration_vwm import VwmConfig
+from hwm.models.vwm.text_vwm import SymbolTokenizer
+
+
+def gemma_config(hidden: int, intermediate: int, cfg: VwmConfig, vocab: int):
+    from transformers import GemmaConfig
+
+    return GemmaConfig(vocab_size=max(vocab, 2), hidden_size=hidden, intermediate_size=intermediate,
+                       num_hidden_layers=cfg.num_layers, num_attention_heads=cfg.num_heads,
+                       num_key_value_heads=cfg.num_kv_heads, head_dim=cfg.head_dim, max_position_embeddings=1024,
+                       hidden_activation="gelu_pytorch_tanh", pad_token_id=0, bos_token_id=0,
+                       eos_token_id=1)
+
+
+def time_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
+    """Sinusoidal embedding of flow times t in [0, 1] (periods 4e-3 .. 4, as in openpi)."""
+    half = dim // 2
+    frac = torch.linspace(0.0, 1.0, half, device=t.device)
+    period = 4e-3 * (4.0 / 4e-3) ** frac
+    ang = 2 * math.pi * t[:, None] / period[None]
+    return torch.cat([ang.sin(), ang.cos()], dim=-1)
+
+
+class VisualWorldModel(nn.Module):
+    def __init__(self, cfg: VwmConfig):
+        super().__init__()
+        from transformers import GemmaModel
+
+        self.tokenizer = SymbolTokenizer()
+        cfg.vocab_size = len(self.tokenizer)
+        self.cfg = cfg
+        h, hp, d = cfg.hidden_size, cfg.pred_hidden_size, cfg.feature_dim
+        if cfg.backbone == "pretrained":
+            self.und = _pretrained_gemma(cfg)
+        else:
+            self.und = GemmaModel(gemma_config(h, cfg.intermediate_size, cfg, cfg.vocab_size))
+        self.pred = GemmaModel(gemma_config(hp, cfg.pred_intermediate_size, cfg, 2))
+        self.pred.embed_tokens = None  # the suffix is continuous; no vocabulary
+        self.text_embed = nn.Embedding(cfg.vocab_size, h, padding_idx=self.tokenizer.pad_id)
+        n_obs = cfg.feature_tokens // cfg.obs_pool ** 2
+        self.obs_proj = nn.Linear(d, h)
+        self.obs_pos = nn.Parameter(torch.randn(len(cfg.obs_cameras), n_obs, h) * 0.02)
+        self.q_proj = nn.Linear(cfg.state_dim, h)
+        self.in_proj = nn.Linear(2 * d, hp)  # [x_t, z_obs of the same patch]
+        self.goal_pos = nn.Parameter(torch.randn(cfg.feature_tokens, hp) * 0.02)
+        self.time_mlp = nn.Sequential(nn.Linear(hp, hp), nn.SiLU(), nn.Linear(hp, hp))
+        self.head = nn.Sequential(nn.Linear(hp, 2 * hp), nn.GELU(), nn.Linear(2 * hp, d))  # x2 then back
+        for name, size in (("feat_mean", d), ("feat_std", d), ("delta_std", d), ("q_mean", cfg.state_dim),
+                           ("q_std", cfg.state_dim)):
+            self.register_buffer(name, torch.zeros(size) if "mean" in name else torch.ones(size))
+
+    # ------------------------------------------------------------------ normalization
+    def set_stats(self, feat_mean, feat_std, delta_std, q_mean, q_std) -> None:
+        for name, v in (("feat_mean", feat_mean), ("feat_std", feat_std), ("delta_std", delta_std),
+                        ("q_mean", q_mean), ("q_std", q_std)):
+            getattr(self, name).copy_(torch.as_tensor(v, dtype=torch.float32).clamp(min=1e-4)
+                                      if "std" in name else torch.as_tensor(v, dtype=torch.float32))
+
+    def standardize(self, f: torch.Tensor) -> torch.Tensor:
+        return (f - self.feat_mean) / self.feat_std
+
+    def unstandardize(self, z: torch.Tensor) -> torch.Tensor:
+        return z * self.feat_std + self.feat_mean
+
+    @property
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+    # ------------------------------------------------------------------ experts
+    def _pool(self, z: torch.Tensor) -> torch.Tensor:
+        p = self.cfg.obs_pool
+        if p == 1:
+            return z
+        b, n, d = z.shape
+        g = round(n ** 0.5)
+        grid = z.transpose(1, 2).reshape(b, d, g, g)
+        return F.avg_pool2d(grid, p).flatten(2).transpose(1, 2)
+
+    def _layers(self, model, x: torch.Tensor, positions: torch.Tensor, mask: torch.Tensor,
+                prefix_kv: list | None = None) -> tuple[torch.Tensor, list]:
+        """Run one expert's decoder layers; keys/values of ``prefix_kv`` (if any) are prepended per layer."""
+        cos, sin = self.und.rotary_emb(x, positions)
+        from transformers.models.gemma.modeling_gemma import apply_rotary_pos_emb
+
+        kvs = []
+        b, n, _ = x.shape
+        for i, layer in enumerate(model.layers):
+            attn = layer.self_attn
+            hs = layer.input_layernorm(x)
+            q = attn.q_proj(hs).view(b, n, -1, attn.head_dim).transpose(1, 2)
+            k = attn.k_proj(hs).view(b, n, -1, attn.head_dim).transpose(1, 2)
+            v = attn.v_proj(hs).view(b, n, -1, attn.head_dim).transpose(1, 2)
+            q, k = apply_rotary_pos_emb(q, k, cos, sin)
+            kvs.append((k, v))
+            if prefix_kv is not None:
+                k = torch.cat([prefix_kv[i][0], k], dim=2)
+                v = torch.cat([prefix_kv[i][1], v], dim=2)
+            out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, scale=attn.scaling, enable_gqa=True)
+            x = x + attn.o_proj(out.transpose(1, 2).reshape(b, n, -1))
+            x = x + layer.mlp(layer.post_attention_layernorm(x))
+        return model.norm(x), kvs
+
+    def prefix(self, obs: torch.Tensor, q: torch.Tensor, text_ids: torch.Tensor) -> tuple[list, torch.Tensor]:
+        """Understanding expert over (obs φ tokens (B, C, N, D) raw, q (B, S) raw, text ids (B, L)).
+        Returns the per-layer keys/values and the key-validity mask (B, L_prefix)."""
+        b, c = obs.shape[:2]
+        z = self.standardize(obs)
+        img = torch.cat([self._pool(z[:, i]) for i in range(c)], dim=1)
+        img = self.obs_proj(img) + self.obs_pos.reshape(1, -1, self.obs_pos.shape[-1])
+        qn = (q - self.q_mean) / self.q_std
+        text = self.text_embed(text_ids)
+        x = torch.cat([img, self.q_proj(qn)[:, None], text], dim=1)
+        valid = torch.cat([torch.ones(b, img.shape[1] + 1, dtype=torch.bool, device=x.device),
+                           text_ids != self.tokenizer.pad_id], dim=1)
+        pos = torch.arange(x.shape[1], device=x.device)[None].expand(b, -1)
+        _, kvs = self._layers(self.und, x, pos, valid[:, None, None, :])
+        return kvs, valid
+
+    def velocity(self, x_t: torch.Tensor, t: torch.Tensor, z_obs_goal: torch.Tensor, kvs: list,
+                 valid: torch.Tensor) -> torch.Tensor:
+        b, n, _ = x_t.shape
+        h = self.in_proj(torch.cat([x_t, z_obs_goal], dim=-1)) + self.goal_pos[None]
+        h = h + self.time_mlp(time_embedding(t, h.shape[-1]))[:, None]
+        lp = valid.shape[1]
+        pos = (lp + torch.arange(n, device=h.device))[None].expand(b, -1)
+        mask = torch.cat([valid, torch.ones(b, n, dtype=torch.bool, device=h.device)], dim=1)[:, None, None, :]
+        out, _ = self._layers(self.pred, h, pos, mask, prefix_kv=kvs)
+        return self.head(out)
+
+    # ------------------------------------------------------------------ training and sampling
+    def _goal_obs(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs[:, self.cfg.obs_cameras.index(self.cfg.goal_camera)]
+
+    def _target(self, z_goal: torch.Tensor, z_obs_goal: torch.Tensor) -> torch.Tensor:
+        return (z_goal - z_obs_goal) / self.delta_std if self.cfg.predict_residual else z_goal
+
+    def _from_target(self, x: torch.Tensor, z_obs_goal: torch.Tensor) -> torch.Tensor:
+        return z_obs_goal + x * self.delta_std if self.cfg.predict_residual else x
+
+    def loss(self, batch: dict) -> tuple[torch.Tensor, dict]:
+        """w_flow * flow MSE + w_swd * SWD(ẑ_goal, z_goal).
+
+        The flow-matching MSE on the velocity is what makes the iterative denoiser a flow (and keeps each
+        predicted token at its patch). The paper's loss, the sliced Wasserstein distance between the predicted
+        and target token sets, is applied to the one-step clean estimate x̂_0 = x_t - t·v (mapped back to
+        goal tokens): it matches the *distribution* of features (sharp, not averaged), which plain MSE
+        blurs. We use both, weight 1 each (measured: README)."""
+        cfg = self.cfg
+        obs, goal = batch["obs"], batch["goal"]
+        z_obs_goal = self.standardize(self._goal_obs(obs))
+        z_goal = self.standardize(goal)
+        x = self._target(z_goal, z_obs_goal)
+        noise = torch.randn_like(x)
+        t = sample_time(x.shape[0], device=x.device)
+        x_t, u = noisy_input(x, noise, t)
+        kvs, valid = self.prefix(obs, batch["q"], batch["text_ids"])
+        v = self.velocity(x_t, t, z_obs_goal, kvs, valid)
+        l_flow = flow_loss(v, u)
+        x0 = x_t - t[:, None, None] * v
+        l_swd = sliced_wasserstein(self._from_target(x0, z_obs_goal), z_goal, cfg.swd_projections).mean()
+        loss = cfg.flow_weight * l_flow + cfg.swd_weight * l_swd
+        return loss, {"flow": l_flow.detach(), "swd": l_swd.detach()}
+
+    @torch.no_grad()
+    def predict(self, obs: torch.Tensor, q: torch.Tensor, text_ids: torch.Tensor, steps: int | None = None,
+                generator: torch.Generator | None = None) -> torch.Tensor:
+        """f_pred (B, N, D) in raw φ space (the space of the encoder's tokens and the feature cache)."""
+        kvs, valid = self.prefix(obs, q, text_ids)
+        z_obs_goal = self.standardize(self._goal_obs(obs))
+        shape = tuple(z_obs_goal.shape)
+        noise = torch.randn(shape, generator=generator).to(obs.device)
+        x = euler_sample(lambda x_t, t: self.velocity(x_t, t, z_obs_goal, kvs, valid), shape,
+                         steps=steps or self.cfg.flow_steps, noise=noise)
+        return self.unstandardize(self._from_target(x, z_obs_goal))
+
+    def encode_text(self, actions: list[str], states: list[str]) -> torch.Tensor:
+        ids = [self.tokenizer.encode(a, s, self.cfg.max_text_tokens) for a, s in zip(actions, states, strict=True)]
+        n = max(len(i) for i in ids)
+        return torch.tensor([i + [self.tokenizer.pad_id] * (n - len(i)) for i in ids], dtype=torch.long)
+
+    @torch.no_grad()
+    def query(self, obs_tokens: dict[str, torch.Tensor], q: torch.Tensor, action: str, state: str,
+              steps: int | None = None, seed: int = 0) -> torch.Tensor:
+        """One query at run time: φ tokens per camera ((N, D) each), q_m, the canonical text of a_{m+1} and
+        X_{m+1} -> f_pred^{m+1} (N, D)."""
+        missing = [c for c in self.cfg.obs_cameras if c not in obs_tokens]
+        if missing:
+            raise ValueError(f"obs_tokens lacks camera(s) {missing}; needs {self.cfg.obs_cameras}")
+        obs = torch.stack([obs_tokens[c].float() for c in self.cfg.obs_cameras])[None]
+        q = torch.as_tensor(q, dtype=torch.float32).reshape(1, -1)
+        g = torch.Generator().manual_seed(seed)
+        return self.predict(obs, q, self.encode_text([action], [state]), steps, generator=g)[0]
+
+    # ------------------------------------------------------------------ io
+    def save(self, folder: str | Path) -> Path:
+        folder = Path(folder)
+        save_config(folder, self.cfg)
+        save_weights(folder, self)
+        return folder
+
+    @classmethod
+    def load(cls, folder: str | Path) -> VisualWorldModel:
+        folder = Path(folder)
+        if not folder.exists():
+            raise CheckpointError(f"no visual world model at {folder} (train one with `hwm train vwm`)")
+        if not (folder / "config.json").is_file() and (folder / "model/config.json").is_file():
+            folder = folder / "model"
+        cfg = load_config(folder, VwmConfig)
+        model = cls(cfg)
+        load_weights(folder, model)
+        return model.eval()
+
+
+def _pretrained_gemma(cfg: VwmConfig):
+    """The Gemma language model of a local PaliGemma checkpoint (untested here: no weights on this machine)."""
+    path = Path(cfg.pretrained_path or "")
+    if not (path / "config.json").is_file():
+        raise CheckpointError(f"no PaliGemma checkpoint at {path} (config.json missing); nothing is downloaded")
+    from transformers import PaliGemmaForConditionalGeneration
+
+    full = PaliGemmaForConditionalGeneration.from_pretrained(str(path), local_files_only=True)
+    lm = full.model.language_model
+    c = lm.config
+    if (c.num_hidden_layers, c.num_attention_heads, c.head_dim) != (cfg.num_layers, cfg.num_heads, cfg.head_dim):
+        raise CheckpointError(f"{path}: Gemma with {c.num_hidden_layers} layers / {c.num_attention_heads} heads / "
+                              f"head_dim {c.head_dim} does not match the vwm config")
+    return lm

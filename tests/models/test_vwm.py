@@ -1,0 +1,119 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from hwm.data.lerobot_format import CAMERAS, Episode, finalize, stage_episode
+from hwm.models.encoder import VisionEncoder
+from hwm.models.encoder import preset as enc_preset
+from hwm.models.encoder.features import cache_features
+from hwm.models.io import CheckpointError
+from hwm.models.vwm.configuration_vwm import preset
+from hwm.models.vwm.data_vwm import SubtaskData
+from hwm.models.vwm.modeling_vwm import VisualWorldModel
+
+REST = "(on black_bowl_1 table) (on butter_1 table) (on butter_2 table) (on chocolate_pudding_1 table) (open drawer_1)"
+HELD = "(grasped black_bowl_1) (on butter_1 table) (on butter_2 table) (on chocolate_pudding_1 table) (open drawer_1)"
+
+
+def _episode(seed: int, n: int = 10) -> Episode:
+    rng = np.random.default_rng(seed)
+    ep = Episode("short/pick_bowl", "pick up the black bowl", meta={"seed": 2_000_000 + seed})
+    for t in range(n):
+        sub = 0 if t < n // 2 else 1
+        img = np.full((32, 32, 3), 40, dtype=np.uint8)
+        img[4 + t: 10 + t, 4:10] = 220  # a moving square: subtasks look different
+        held = t >= n // 2 - 1
+        ep.add({"observation.state": rng.normal(size=5).astype(np.float32), "action": np.zeros(5, np.float32),
+                "logic.state": ("(handempty) " + REST) if not held else HELD,
+                "logic.action": "(pick black_bowl_1 table)" if sub == 0 else "(place black_bowl_1 table)",
+                "logic.subtask_index": sub, "logic.keyframe": t in (n // 2 - 1, n - 1),
+                "logic.subtask_done": t in (n // 2 - 1, n - 1)},
+               {cam: img for cam in CAMERAS})
+    return ep
+
+
+@pytest.fixture(scope="module")
+def micro_data(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("vwm")
+    for i in range(3):
+        stage_episode(tmp / "staging", i, _episode(i), fps=20)
+    finalize(tmp / "ds", tmp / "staging", fps=20)
+    enc = VisionEncoder(enc_preset("micro")).save(tmp / "enc")
+    cache_features(tmp / "ds", enc, batch_size=8)
+    return tmp
+
+
+def _batch(model: VisualWorldModel, b: int = 8, seed: int = 0) -> dict:
+    g = torch.Generator().manual_seed(seed)
+    cfg = model.cfg
+    obs = torch.randn(b, 2, cfg.feature_tokens, cfg.feature_dim, generator=g)
+    actions = ["(pick butter_1 table)" if i % 2 else "(place butter_1 table)" for i in range(b)]
+    goal = obs[:, 0] + torch.tensor([1.0 if i % 2 else -1.0 for i in range(b)])[:, None, None]
+    return {"obs": obs, "goal": goal, "q": torch.randn(b, 5, generator=g),
+            "text_ids": model.encode_text(actions, ["(handempty)"] * b)}
+
+
+def test_shapes_query_and_conditioning():
+    model = VisualWorldModel(preset("micro")).eval()
+    b = _batch(model, 4)
+    kvs, valid = model.prefix(b["obs"], b["q"], b["text_ids"])
+    assert len(kvs) == model.cfg.num_layers and valid.shape[0] == 4
+    f = model.predict(b["obs"], b["q"], b["text_ids"], steps=3)
+    assert f.shape == (4, 16, 32)
+    one = model.query({c: b["obs"][0, i] for i, c in enumerate(model.cfg.obs_cameras)}, b["q"][0],
+                      "(pick butter_1 table)", "(handempty)", steps=2)
+    assert one.shape == (16, 32)
+    other = model.query({c: b["obs"][0, i] for i, c in enumerate(model.cfg.obs_cameras)}, b["q"][0],
+                        "(place butter_1 table)", "(handempty)", steps=2)
+    assert not torch.allclose(one, other)  # the action text reaches the prediction expert
+    with pytest.raises(ValueError, match="lacks camera"):
+        model.query({}, b["q"][0], "(pick butter_1 table)", "(handempty)")
+
+
+def test_denoiser_loss_falls_on_a_micro_dataset():
+    torch.manual_seed(0)
+    model = VisualWorldModel(preset("micro", predict_residual=True))
+    batch = _batch(model, 8)
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(60):
+        loss, m = model.loss(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert np.mean(losses[-10:]) < 0.6 * np.mean(losses[:5])
+    assert {"flow", "swd"} <= set(m)
+
+
+def test_train_eval_pipeline_and_checkpoint_errors(micro_data, tmp_path):
+    from hwm.models.state.configuration_state import preset as state_preset
+    from hwm.models.state.train_state import train_state
+    from hwm.models.vwm.eval_vwm import evaluate_vwm
+    from hwm.models.vwm.pixel_vwm import pixel_preset, train_pixel
+    from hwm.models.vwm.train_vwm import train_vwm
+
+    ds = micro_data / "ds"
+    data = SubtaskData(ds)
+    assert len(data.items) == 6 and data.items[0].goal == 4 and data.items[1].first == 5
+    assert data.items[0].state == HELD  # X_{m+1}: the state at the goal keyframe
+    path = train_vwm(preset("micro", steps=4), ds, tmp_path / "vwm", checkpoint_every=4)
+    pix = train_pixel(pixel_preset("micro", steps=2), ds, tmp_path / "pix", checkpoint_every=2)
+    st = train_state(state_preset("micro", steps=4), [ds], tmp_path / "state", checkpoint_every=4)
+    r = evaluate_vwm(path, ds, ds, tmp_path / "eval", pixel_model=pix, encoder_path=micro_data / "enc",
+                     state_model=st, png_rows=2)
+    assert set(r["rows"]) == {"vwm (latent)", "baseline: goal = current features",
+                              "baseline: mean goal of the action type", "pixel-level variant"}
+    assert r["held_out_eval_seeds"] is True and r["query_latency_ms"] > 0
+    for row in r["rows"].values():
+        assert 0 <= row["retrieval_top1"] <= 1 and np.isfinite(row["swd"])
+    assert (tmp_path / "eval/vwm_subgoals.png").is_file()
+    assert r["state_estimator"]["frames"] > 0
+    with pytest.raises(CheckpointError, match="no visual world model"):
+        VisualWorldModel.load(tmp_path / "missing")
+    cfg = json.loads((path / "config.json").read_text())
+    (path / "config.json").write_text(json.dumps({**cfg, "hidden_size": 48, "intermediate_size": 96}))
+    with pytest.raises(CheckpointError, match="shape mismatch"):
+        VisualWorldModel.load(path)
