@@ -1,0 +1,108 @@
+"""``hwm train vla`` and ``hwm eval vla``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from hwm.models.lwm.cli import parse_overrides
+
+
+def register_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "vla", help="train the guided VLA policy (a variant)",
+        description="Flow-matching training of the guided VLA with its completion head on a synchronized dataset. "
+        "Variants: unguided (full instruction, whole episodes), language (subtask sentence), logic (a_{m+1}), "
+        "hwm (a_{m+1} + phi goal tokens). Resumes from the newest checkpoint in --out; the usable policy is "
+        "written to OUT/model at every checkpoint.",
+    )
+    p.add_argument("--variant", choices=("unguided", "language", "logic", "hwm"), required=True)
+    p.add_argument("--data", type=Path, default=Path("runs/data/short800"))
+    p.add_argument("--val-data", type=Path, default=None, help="held-out dataset for validation metrics")
+    p.add_argument("--out", type=Path, default=None, help="run folder (default runs/vla/VARIANT)")
+    p.add_argument("--preset", default="tiny", help="micro, tiny or paper")
+    p.add_argument("--encoder", default=None, help="frozen phi folder (hwm variant), e.g. runs/encoder/tiny")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
+    p.add_argument("--max-minutes", type=float, default=None, help="stop (and checkpoint) after this long")
+    p.add_argument("--max-episodes", type=int, default=None)
+    p.add_argument("--checkpoint-every", type=int, default=500)
+    p.add_argument("--no-resume", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from hwm.models.vla.configuration_vla import preset
+    from hwm.models.vla.train_vla import train_vla
+
+    overrides = parse_overrides(args.set)
+    overrides["variant"] = args.variant
+    if args.encoder:
+        overrides["encoder_path"] = args.encoder
+    cfg = preset(args.preset, **overrides)
+    out = args.out or Path("runs/vla") / args.variant
+    path = train_vla(cfg, args.data, out, args.val_data, resume=not args.no_resume, max_minutes=args.max_minutes,
+                     checkpoint_every=args.checkpoint_every, max_episodes=args.max_episodes)
+    print(f"policy saved to {path}")
+    return 0
+
+
+def register_eval(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "vla", help="evaluate a guided VLA on single subtasks in the simulator",
+        description="From held-out (EVAL-seed) layouts, run each primitive type (pick, take-out, place on each "
+        "surface, put-in each container, open, close) with the correct a_{m+1} and the true f_goal: success per "
+        "primitive, and completion-head precision/recall/F1 per step. --completion-data also scores the head "
+        "on every frame of held-out episodes. --layouts 1 --primitive P --video-dir D runs one subtask with a video.",
+    )
+    p.add_argument("--model", type=Path, required=True, help="policy folder (RUN/model)")
+    p.add_argument("--out", type=Path, default=None, help="default: the run folder's eval/")
+    p.add_argument("--layouts", type=int, default=50, help="held-out layouts per primitive")
+    p.add_argument("--primitive", action="append", default=None, help="only these (e.g. 'pick table')")
+    p.add_argument("--max-steps", type=int, default=250)
+    p.add_argument("--encoder", default=None, help="frozen phi for f_goal (default: the policy's encoder_path)")
+    p.add_argument("--completion-data", type=Path, default=None, help="held-out dataset for completion F1")
+    p.add_argument("--video-dir", type=Path, default=None, help="write one video per primitive here")
+    p.add_argument("--workers", type=int, default=2)
+    p.set_defaults(func=cmd_eval)
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from hwm.models.vla.eval_vla import evaluate, format_report
+
+    out = args.out or args.model.parent / "eval"
+    report = []
+    if args.completion_data:
+        report.append(completion_report(args.model, args.completion_data, args.encoder))
+    if args.layouts > 0:
+        summary = evaluate(args.model, out, layouts=args.layouts, max_steps=args.max_steps, workers=args.workers,
+                           encoder_path=args.encoder, primitives=args.primitive, video_dir=args.video_dir)
+        report.append(format_report(f"{args.model} ({args.layouts} held-out layouts per primitive)", summary))
+    text = "\n\n".join(report)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "vla_eval.md").write_text(text + "\n")
+    print(text)
+    return 0
+
+
+def completion_report(model: Path, data: Path, encoder_path: str | None) -> str:
+    import torch
+
+    from hwm.models.vla.data_vla import build_data, encode_goals
+    from hwm.models.vla.policy_vla import load_policy_parts
+    from hwm.models.vla.train_vla import validate
+
+    torch.set_num_threads(2)
+    net, normalizer, _ = load_policy_parts(model)
+    cfg = net.cfg
+    d = build_data(data, cfg, normalizer=normalizer)
+    goals = None
+    if cfg.uses_goal:
+        from hwm.models.encoder.modeling_encoder import load_frozen_encoder
+
+        goals = encode_goals(d.goal_images, load_frozen_encoder(encoder_path or cfg.encoder_path))
+    m = validate(net, d, goals, max_frames=10**9)
+    (model.parent / "completion.json").write_text(json.dumps(m, indent=1))
+    return (f"completion head on every frame of {data} ({len(d)} frames, {len(set(d.episode.tolist()))} episodes): "
+            f"precision {m['val_done_precision']:.3f}, recall {m['val_done_recall']:.3f}, F1 {m['val_done_f1']:.3f}; "
+            f"flow loss {m['val_flow']:.4f}")

@@ -1,0 +1,135 @@
+"""Configuration of the guided VLA policy (DESIGN §1.5-1.6, §2).
+
+One class serves the four variants of the paper's comparison (Table 1):
+
+- ``unguided``: the full task instruction, no goal expert, trained on whole episodes (the pi0.5 row);
+- ``language``: the current subtask as an instruction sentence, no goal expert (LLM-guided);
+- ``logic``: the canonical logical action a_{m+1}, no goal expert (logic-guided);
+- ``hwm``: a_{m+1} plus the goal expert over the latent subgoal f^{m+1} (H-WM).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from typing import ClassVar
+
+from hwm.errors import HwmError
+
+VARIANTS = ("unguided", "language", "logic", "hwm")
+IMAGE_TOKENIZERS = ("conv", "phi")
+
+
+@dataclass
+class VlaConfig:
+    type: ClassVar[str] = "vla"
+    format_version: ClassVar[int] = 1
+
+    variant: str = "hwm"
+    # Backbones: "tiny" = random-init transformers GemmaConfig experts; "paligemma" = the
+    # understanding expert initialised from a local PaliGemma checkpoint (pretrained_path).
+    backbone: str = "tiny"
+    pretrained_path: str | None = None
+    # Experts share one attention per layer: depth, heads and head_dim must match; widths may differ.
+    num_layers: int = 4
+    num_heads: int = 4
+    num_kv_heads: int = 4
+    head_dim: int = 32
+    width_understanding: int = 128
+    width_goal: int = 128
+    width_action: int = 128
+    mlp_understanding: int = 256
+    mlp_goal: int = 256
+    mlp_action: int = 256
+    # Understanding inputs. "conv": a small trainable CNN tokenizer on raw pixels (default, see the
+    # README for the measurement); "phi": the frozen vision encoder's patch tokens, projected.
+    image_tokenizer: str = "conv"
+    image_size: int = 64  # pixels the conv tokenizer sees (frames are resized to this)
+    conv_channels: list[int] = field(default_factory=lambda: [32, 64, 96])
+    image_grid: int = 4  # conv tokens per camera = grid x grid (plus one spatial-softmax keypoint token)
+    keypoints: int = 16
+    cameras: list[str] = field(default_factory=lambda: ["observation.images.agentview",
+                                                        "observation.images.wrist"])
+    state_dim: int = 5
+    max_text_tokens: int = 24
+    vocab: list[str] = field(default_factory=list)  # word-level vocabulary, set from the data
+    # Goal expert input: phi tokens of the subgoal image (hwm variant only); set from the encoder.
+    encoder_path: str | None = None
+    goal_dim: int = 0
+    goal_tokens: int = 0
+    goal_pool: int = 16  # at most this many goal tokens (adaptive average pooling over phi's grid)
+    # Action expert
+    action_dim: int = 5
+    chunk_size: int = 10  # k
+    n_action_steps: int = 5  # execute the first n of k, then re-plan
+    num_denoise_steps: int = 10
+    # Time conditioning of the action expert: "concat" = pi0-style MLP over [action emb, sincos(t)]
+    # per action token (the only mode implemented; adaRMSNorm would need a patched Gemma norm).
+    time_conditioning: str = "concat"
+    completion_weight: float = 0.5  # weight of the completion-head BCE next to the flow loss
+    # Training
+    steps: int = 6000
+    batch_size: int = 64
+    lr: float = 1e-3
+    warmup_steps: int = 200
+    weight_decay: float = 0.01
+    ema_decay: float = 0.999
+    shift_pixels: int = 4  # random-shift crop augmentation (at image_size)
+    color_jitter: float = 0.15  # brightness/contrast/saturation factors in [1 - j, 1 + j]
+    goal_noise: float = 0.0  # std of Gaussian noise on goal tokens in training (mimics f_pred error)
+    balance_primitives: bool = True  # sample subtask types ~ count^-1/2 (rare primitives seen more)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise HwmError(f"vla variant must be one of {VARIANTS}, got {self.variant!r}")
+        if self.backbone not in ("tiny", "paligemma"):
+            raise HwmError(f"vla backbone must be 'tiny' or 'paligemma', got {self.backbone!r}")
+        if self.backbone == "paligemma" and not self.pretrained_path:
+            raise HwmError("the paligemma backbone needs pretrained_path (a local PaliGemma folder)")
+        if self.image_tokenizer not in IMAGE_TOKENIZERS:
+            raise HwmError(f"image_tokenizer must be one of {IMAGE_TOKENIZERS}, got {self.image_tokenizer!r}")
+        if self.time_conditioning != "concat":
+            raise HwmError(f"time_conditioning {self.time_conditioning!r} is not implemented (use 'concat')")
+        if self.num_heads % self.num_kv_heads:
+            raise HwmError("num_heads must be a multiple of num_kv_heads")
+        if not 1 <= self.n_action_steps <= self.chunk_size:
+            raise HwmError(f"n_action_steps must be in [1, chunk_size={self.chunk_size}], got {self.n_action_steps}")
+
+    @property
+    def uses_goal(self) -> bool:
+        return self.variant == "hwm"
+
+    @property
+    def trains_on_segments(self) -> bool:
+        """The guided variants learn one subtask at a time; the unguided one whole episodes."""
+        return self.variant != "unguided"
+
+
+PRESETS: dict[str, VlaConfig] = {
+    # For tests: a forward/backward in milliseconds.
+    "micro": VlaConfig(num_layers=2, num_heads=2, num_kv_heads=2, head_dim=16, width_understanding=32,
+                       width_goal=32, width_action=32, mlp_understanding=64, mlp_goal=64, mlp_action=64,
+                       image_size=32, conv_channels=[8, 16, 16], image_grid=2, keypoints=4, chunk_size=4,
+                       n_action_steps=2, num_denoise_steps=3, steps=20, batch_size=8, warmup_steps=2,
+                       max_text_tokens=12, goal_pool=4),
+    # CPU default: ~2.5M parameters, 64 px, chunk 10, execute 5.
+    "tiny": VlaConfig(),
+    # The paper (pi0.5 recipe): PaliGemma-initialised understanding expert (Gemma 2B: 18 layers, 8 heads,
+    # 1 KV head, head_dim 256, width 2048), Gemma-300M-sized goal and action experts (width 1024), 224 px
+    # phi tokens, chunk 10 (openpi pi05_libero), lr 5e-5, 60k steps.
+    "paper": VlaConfig(backbone="paligemma", pretrained_path="/path/to/paligemma-3b-pt-224", num_layers=18,
+                       num_heads=8, num_kv_heads=1, head_dim=256, width_understanding=2048, width_goal=1024,
+                       width_action=1024, mlp_understanding=16384, mlp_goal=4096, mlp_action=4096,
+                       image_tokenizer="phi", image_size=224, max_text_tokens=48, goal_pool=256,
+                       steps=60_000, batch_size=32, lr=5e-5, warmup_steps=1000, ema_decay=0.999),
+}
+
+
+def preset(name: str, **overrides) -> VlaConfig:
+    if name not in PRESETS:
+        raise HwmError(f"unknown vla preset {name!r}; choose from {sorted(PRESETS)}")
+    known = {f.name for f in fields(VlaConfig)}
+    bad = sorted(set(overrides) - known)
+    if bad:
+        raise HwmError(f"unknown vla config field(s) {bad}")
+    return replace(PRESETS[name], **overrides)

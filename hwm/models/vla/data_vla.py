@@ -1,0 +1,230 @@
+"""Training data for the guided VLA: a synchronized dataset held in memory at the policy's resolution.
+
+On CPU the bottleneck is decoding video, so every frame of both cameras is decoded once, resized to
+``image_size`` and cached as a ``.npy`` next to the run (``runs/vla_cache``). Each sample is frame t of
+a *segment*: the current subtask for the guided variants, the whole episode for the unguided one. Its
+action chunk a_t..a_{t+k-1} is padded (``action_is_pad``) past the segment's end, its completion label
+is the dataset's ``logic.subtask_done`` (frames after the subtask's effect first holds), and its goal
+is the subtask's keyframe (the agent-view image at the end of the subtask), encoded by the frozen φ.
+States and actions go through the dataset's :class:`Normalizer`, the same one stored with the policy.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from hwm.data.dataset import DEFAULT_MODES
+from hwm.data.lerobot_format import DatasetReader
+from hwm.data.normalize import Normalizer
+from hwm.errors import HwmError
+from hwm.models.vla.configuration_vla import VlaConfig
+from hwm.models.vla.text_vla import WordTokenizer, conditioning_text, parse_action_text
+
+GOAL_CAMERA = "observation.images.agentview"
+
+
+def primitive_type(logic_action: str) -> str:
+    """'(put-in butter_1 drawer_1)' -> 'put-in drawer_1': the primitive and its target region."""
+    name, args = parse_action_text(logic_action)
+    return f"{name} {args[-1]}" if args else name
+
+
+def resize_frames(frames: np.ndarray, size: int) -> np.ndarray:
+    """[T, H, W, 3] uint8 -> [T, 3, size, size] uint8 (antialiased bilinear)."""
+    x = torch.from_numpy(frames).permute(0, 3, 1, 2).float()
+    if x.shape[-1] != size:
+        x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True, align_corners=False)
+    return x.round().clamp(0, 255).to(torch.uint8).numpy()
+
+
+@dataclass
+class VlaData:
+    images: np.ndarray  # [F, C, 3, S, S] uint8
+    state: np.ndarray  # [F, 5] normalized
+    action: np.ndarray  # [F, 5] normalized
+    done: np.ndarray  # [F] bool
+    subtask_done: np.ndarray  # [F] bool (the per-subtask label, also kept for the unguided variant)
+    episode: np.ndarray  # [F] dataset episode index
+    frame: np.ndarray  # [F] frame index within the episode
+    seg_end: np.ndarray  # [F] exclusive global end index of the frame's segment
+    text: list[str]  # [F] conditioning text
+    logic_action: list[str]  # [F]
+    goal_index: np.ndarray  # [F] row in goal_images
+    goal_images: np.ndarray  # [G, 3, H, W] uint8 keyframes at the dataset's resolution (phi input)
+    normalizer: Normalizer
+
+    def __len__(self) -> int:
+        return len(self.state)
+
+    def sample_weights(self, balance: bool) -> np.ndarray:
+        if not balance:
+            return np.full(len(self), 1.0 / len(self))
+        types = np.array([primitive_type(a) for a in self.logic_action])
+        _, inv, counts = np.unique(types, return_inverse=True, return_counts=True)
+        w = counts[inv].astype(np.float64) ** -0.5  # a type's mass ~ sqrt(its frames)
+        return w / w.sum()
+
+
+def _cache_path(root: Path, cfg: VlaConfig, cache_dir: Path, n_episodes: int) -> Path:
+    key = hashlib.sha256(f"{root.resolve()}|{cfg.image_size}|{cfg.cameras}|{n_episodes}".encode()).hexdigest()[:10]
+    return cache_dir / f"{root.name}-{cfg.image_size}px-{key}"
+
+
+def load_frames(reader: DatasetReader, cfg: VlaConfig, cache_dir: Path | None, n_episodes: int) -> np.ndarray:
+    """All frames of the first ``n_episodes`` episodes, [F, C, 3, S, S] uint8 (cached on disk in ``cache_dir``)."""
+    missing = [c for c in cfg.cameras if c not in reader.cameras]
+    if missing:
+        raise HwmError(f"{reader.root} has no camera(s) {missing} (has {reader.cameras})")
+    path = _cache_path(reader.root, cfg, cache_dir, n_episodes) if cache_dir else None
+    total = sum(e["length"] for e in reader.episodes[:n_episodes])
+    if path is not None and (path / "images.npy").is_file():
+        imgs = np.load(path / "images.npy", mmap_mode="r")
+        if imgs.shape[0] == total:
+            return np.ascontiguousarray(imgs)
+    out = np.empty((total, len(cfg.cameras), 3, cfg.image_size, cfg.image_size), dtype=np.uint8)
+    at = 0
+    for ep in tqdm(range(n_episodes), desc=f"decode {reader.root.name}", dynamic_ncols=True):
+        n = reader.episodes[ep]["length"]
+        for c, cam in enumerate(cfg.cameras):
+            out[at:at + n, c] = resize_frames(reader.video(ep, cam), cfg.image_size)
+        at += n
+    if path is not None:
+        path.mkdir(parents=True, exist_ok=True)
+        np.save(path / "images.tmp.npy", out)
+        (path / "images.tmp.npy").rename(path / "images.npy")
+        (path / "meta.json").write_text(json.dumps({"dataset": str(reader.root), "frames": total}))
+    return out
+
+
+def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None = None,
+               cache_dir: str | Path | None = "runs/vla_cache", max_episodes: int | None = None) -> VlaData:
+    reader = DatasetReader(root)
+    norm = normalizer or Normalizer(reader.stats, DEFAULT_MODES)
+    episodes = range(len(reader) if max_episodes is None else min(max_episodes, len(reader)))
+    images = load_frames(reader, cfg, Path(cache_dir) if cache_dir else None, len(episodes))
+    state, action, done, sdone, epi, fidx, seg_end, text, acts, goal_index = ([] for _ in range(10))
+    goal_images = []
+    at = 0
+    for ep in episodes:
+        n = reader.episodes[ep]["length"]
+        sub = np.asarray(reader.column(ep, "logic.subtask_index"))
+        key = np.asarray(reader.column(ep, "logic.keyframe"), dtype=bool)
+        la = reader.column(ep, "logic.action")
+        d = np.asarray(reader.column(ep, "logic.subtask_done"), dtype=bool)
+        instr = reader.episodes[ep]["tasks"][0]
+        video = None
+        state.append(norm.normalize("observation.state", reader.column(ep, "observation.state")))
+        action.append(norm.normalize("action", reader.column(ep, "action")))
+        last = sub.max()
+        for m in np.unique(sub):
+            frames = np.flatnonzero(sub == m)
+            keys = frames[key[frames]]
+            g = int(keys[-1] if len(keys) else frames[-1])
+            if video is None:
+                video = reader.video(ep, GOAL_CAMERA)
+            goal_index.append(np.full(len(frames), len(goal_images)))
+            goal_images.append(np.ascontiguousarray(video[g].transpose(2, 0, 1)))
+            end = at + (frames[-1] + 1 if cfg.trains_on_segments else n)
+            seg_end.append(np.full(len(frames), end))
+            # The unguided policy's completion head says "is the whole task done?".
+            done.append(d[frames] if cfg.trains_on_segments else d[frames] & (m == last))
+            sdone.append(d[frames])
+            for f in frames:
+                text.append(conditioning_text(cfg.variant, la[f], instr))
+                acts.append(la[f])
+        epi.append(np.full(n, ep))
+        fidx.append(np.arange(n))
+        at += n
+    total = at
+    return VlaData(images=images[:total], state=np.concatenate(state).astype(np.float32),
+                   action=np.concatenate(action).astype(np.float32), done=np.concatenate(done),
+                   subtask_done=np.concatenate(sdone), episode=np.concatenate(epi), frame=np.concatenate(fidx),
+                   seg_end=np.concatenate(seg_end), text=text, logic_action=acts,
+                   goal_index=np.concatenate(goal_index), goal_images=np.stack(goal_images), normalizer=norm)
+
+
+@torch.no_grad()
+def encode_goals(goal_images: np.ndarray, encoder, batch: int = 128) -> torch.Tensor:
+    """φ tokens [G, N, D] of the keyframe images (the true f_goal)."""
+    out = []
+    for i in range(0, len(goal_images), batch):
+        out.append(encoder.encode(torch.from_numpy(goal_images[i:i + batch])).tokens.float())
+    return torch.cat(out)
+
+
+def augment(images: torch.Tensor, cfg: VlaConfig, gen: torch.Generator) -> torch.Tensor:
+    """Random shift (pad + crop, per sample and camera) and colour jitter. [B, C, 3, S, S] in [0, 1]."""
+    b, c, _, s, _ = images.shape
+    x = images.reshape(b * c, 3, s, s)
+    p = cfg.shift_pixels
+    if p:
+        padded = F.pad(x, (p, p, p, p), mode="replicate")
+        dx = torch.randint(0, 2 * p + 1, (b * c,), generator=gen)
+        dy = torch.randint(0, 2 * p + 1, (b * c,), generator=gen)
+        x = torch.stack([padded[i, :, dy[i]:dy[i] + s, dx[i]:dx[i] + s] for i in range(b * c)])
+    j = cfg.color_jitter
+    if j:
+        def factor() -> torch.Tensor:
+            return (1 + (torch.rand(b * c, 1, 1, 1, generator=gen) * 2 - 1) * j)
+        x = x * factor()
+        mean = x.mean(dim=(1, 2, 3), keepdim=True)
+        x = (x - mean) * factor() + mean
+        gray = x.mean(dim=1, keepdim=True)
+        x = (x - gray) * factor() + gray
+        x = x.clamp(0, 1)
+    return x.reshape(b, c, 3, s, s)
+
+
+class BatchSampler:
+    """Endless batches (dicts of tensors in the model's input format) drawn from ``data``."""
+
+    def __init__(self, data: VlaData, cfg: VlaConfig, goal_tokens: torch.Tensor | None = None,
+                 seed: int = 0, train: bool = True, features=None):
+        self.data, self.cfg, self.goal_tokens, self.train = data, cfg, goal_tokens, train
+        self.features = features  # a FeatureCache of phi tokens per frame (image_tokenizer="phi")
+        if cfg.image_tokenizer == "phi" and features is None:
+            raise HwmError("image_tokenizer='phi' trains on cached phi features: run `hwm data cache-features`")
+        self.rng = np.random.default_rng(seed)
+        self.gen = torch.Generator().manual_seed(seed)
+        self.weights = data.sample_weights(cfg.balance_primitives)
+        self.tokenizer = WordTokenizer(cfg.vocab, cfg.max_text_tokens)
+        if cfg.uses_goal and goal_tokens is None:
+            raise HwmError("the hwm variant trains on goal tokens: pass the phi features of the keyframes")
+
+    def batch(self, idx: np.ndarray) -> dict:
+        d, cfg = self.data, self.cfg
+        k = cfg.chunk_size
+        steps = idx[:, None] + np.arange(k)[None]
+        pad = steps >= d.seg_end[idx][:, None]
+        steps = np.minimum(steps, d.seg_end[idx][:, None] - 1)
+        ids, mask = self.tokenizer([d.text[i] for i in idx])
+        out = {"state": torch.from_numpy(d.state[idx]), "text_ids": ids, "text_mask": mask,
+               "actions": torch.from_numpy(d.action[steps]), "action_is_pad": torch.from_numpy(pad),
+               "done": torch.from_numpy(d.done[idx]).float()}
+        if cfg.image_tokenizer == "conv":
+            images = torch.from_numpy(d.images[idx]).float().div_(255.0)
+            out["images"] = augment(images, cfg, self.gen) if self.train else images
+        else:
+            out["image_tokens"] = torch.stack([torch.stack([
+                self.features.tokens(int(d.episode[i]), int(d.frame[i]), cam) for cam in cfg.cameras]) for i in idx])
+        if cfg.uses_goal:
+            g = self.goal_tokens[torch.from_numpy(d.goal_index[idx])]
+            if self.train and cfg.goal_noise:
+                g = g + cfg.goal_noise * g.std() * torch.randn(g.shape, generator=self.gen)
+            out["goal_tokens"] = g
+        return out
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> dict:
+        idx = self.rng.choice(len(self.data), size=self.cfg.batch_size, p=self.weights)
+        return self.batch(idx)

@@ -1,0 +1,378 @@
+"""The guided VLA: three Gemma experts sharing one attention per layer (pi0.5-style), read top to bottom.
+
+Token layout (one row per sample)::
+
+    understanding  [CLS] img(agentview) img(wrist) q text(a_{m+1})      ar = 0 0 ... 0
+    goal           f^{m+1} tokens (hwm variant only)                    ar = 1 0 ... 0
+    action         k noisy actions, each fused with the flow time t     ar = 1 0 ... 0
+
+Token i attends to token j iff cumsum(ar)[j] <= cumsum(ar)[i] (and both are real, not padding), so
+understanding sees only itself, goal sees understanding + goal, action sees everything (DESIGN §2).
+Each expert has its own weights (norms, Q/K/V/O, MLP); per layer the experts' Q/K/V are concatenated
+along the sequence and attend jointly. Because the prefix (understanding + goal) never attends to
+actions, its keys/values are computed once per chunk and reused by every Euler step.
+
+Time conditioning: concatenation (pi0): each action token is MLP([W a_i, sincos(t)]).
+Completion head: an MLP on the final [CLS] state, logit of "is a_{m+1} done?".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+from transformers import GemmaConfig, GemmaModel
+from transformers.models.gemma.modeling_gemma import apply_rotary_pos_emb
+
+from hwm.errors import HwmError
+from hwm.models.common.flow import flow_loss, noisy_input, sample_time
+from hwm.models.vla.configuration_vla import VlaConfig
+
+
+# ----------------------------------------------------------------------------- attention mask
+def make_att_2d_masks(pad: torch.Tensor, ar: torch.Tensor) -> torch.Tensor:
+    """[B, T, T] bool: i may attend to j iff cumsum(ar)[j] <= cumsum(ar)[i] and both are real tokens.
+
+    A padding row attends to itself only (keeps softmax finite; nothing real attends to it)."""
+    cs = torch.cumsum(ar.long(), dim=1)
+    att = cs[:, None, :] <= cs[:, :, None]
+    att = att & pad[:, None, :] & pad[:, :, None]
+    eye = torch.eye(pad.shape[1], dtype=torch.bool, device=pad.device)[None]
+    return att | (eye & ~pad[:, :, None])
+
+
+def block_ar(lengths: list[int], starts_block: list[bool], batch: int, device=None) -> torch.Tensor:
+    parts = []
+    for n, first in zip(lengths, starts_block, strict=True):
+        a = torch.zeros(n, dtype=torch.bool, device=device)
+        if first and n:
+            a[0] = True
+        parts.append(a)
+    return torch.cat(parts)[None].expand(batch, -1)
+
+
+# ----------------------------------------------------------------------------- inputs
+class ConvTokenizer(nn.Module):
+    """Raw pixels -> grid x grid patch tokens + one spatial-softmax keypoint token, per camera."""
+
+    def __init__(self, cfg: VlaConfig, width: int):
+        super().__init__()
+        c = cfg.conv_channels
+        self.net = nn.Sequential(
+            nn.Conv2d(3, c[0], 5, 2, 2), nn.GroupNorm(4, c[0]), nn.SiLU(),
+            nn.Conv2d(c[0], c[1], 3, 2, 1), nn.GroupNorm(4, c[1]), nn.SiLU(),
+            nn.Conv2d(c[1], c[2], 3, 2, 1), nn.GroupNorm(4, c[2]), nn.SiLU(),
+            nn.Conv2d(c[2], c[2], 3, 1, 1), nn.GroupNorm(4, c[2]), nn.SiLU(),
+        )
+        self.grid = cfg.image_grid
+        self.patch = nn.Linear(c[2], width)
+        self.kp = nn.Conv2d(c[2], cfg.keypoints, 1)
+        self.kp_proj = nn.Linear(2 * cfg.keypoints, width)
+        self.pos = nn.Parameter(torch.randn(self.grid * self.grid + 1, width) * 0.02)
+
+    @property
+    def num_tokens(self) -> int:
+        return self.grid * self.grid + 1
+
+    def forward(self, img: torch.Tensor) -> torch.Tensor:
+        f = self.net((img - 0.5) / 0.25)  # [B, C, h, w]
+        h, w = f.shape[-2:]
+        patches = F.adaptive_avg_pool2d(f, self.grid).flatten(2).transpose(1, 2)  # [B, g*g, C]
+        att = self.kp(f).flatten(2).softmax(-1)  # [B, K, h*w]
+        ys, xs = torch.meshgrid(torch.linspace(-1, 1, h, device=f.device), torch.linspace(-1, 1, w, device=f.device),
+                                indexing="ij")
+        kx, ky = att @ xs.reshape(-1, 1), att @ ys.reshape(-1, 1)  # [B, K, 1]
+        kp = self.kp_proj(torch.cat([kx, ky], -1).flatten(1))[:, None]
+        return torch.cat([self.patch(patches), kp], 1) + self.pos
+
+
+def pool_tokens(tokens: torch.Tensor, max_tokens: int) -> torch.Tensor:
+    """Average-pool a square grid of N tokens [B, N, D] down to at most ``max_tokens``."""
+    n = tokens.shape[1]
+    if n <= max_tokens:
+        return tokens
+    g, out = math.isqrt(n), math.isqrt(max_tokens)
+    if g * g != n:
+        raise HwmError(f"cannot pool {n} goal tokens (not a square grid) to {max_tokens}")
+    x = tokens.transpose(1, 2).reshape(tokens.shape[0], -1, g, g)
+    return F.adaptive_avg_pool2d(x, out).flatten(2).transpose(1, 2)
+
+
+def sincos_time(t: torch.Tensor, dim: int, min_period: float = 4e-3, max_period: float = 4.0) -> torch.Tensor:
+    """openpi's sine-cosine embedding of the flow time t in [0, 1] -> [B, dim]."""
+    frac = torch.linspace(0.0, 1.0, dim // 2, device=t.device)
+    period = min_period * (max_period / min_period) ** frac
+    x = t[:, None] * (2 * math.pi / period)[None]
+    return torch.cat([torch.sin(x), torch.cos(x)], -1)
+
+
+def _gemma(cfg: VlaConfig, width: int, mlp: int, vocab: int) -> GemmaModel:
+    gc = GemmaConfig(vocab_size=max(vocab, 2), hidden_size=width, intermediate_size=mlp,
+                     num_hidden_layers=cfg.num_layers, num_attention_heads=cfg.num_heads,
+                     num_key_value_heads=cfg.num_kv_heads, head_dim=cfg.head_dim, max_position_embeddings=1024,
+                     hidden_activation="gelu_pytorch_tanh", pad_token_id=0, bos_token_id=None,
+                     eos_token_id=None)
+    model = GemmaModel(gc)
+    if vocab == 0:
+        model.embed_tokens = None  # goal/action experts take continuous inputs only
+    return model
+
+
+@dataclass
+class PrefixCache:
+    """Per layer (K, V) of the prefix [B, KV, Tp, hd], its padding mask/ar, and the completion logit."""
+
+    kv: list[tuple[torch.Tensor, torch.Tensor]]
+    pad: torch.Tensor
+    ar: torch.Tensor
+    completion_logit: torch.Tensor
+
+
+# ----------------------------------------------------------------------------- the policy network
+class GuidedVLA(nn.Module):
+    def __init__(self, cfg: VlaConfig):
+        super().__init__()
+        self.cfg = cfg
+        if cfg.uses_goal and (cfg.goal_dim <= 0 or cfg.goal_tokens <= 0):
+            raise HwmError("the hwm variant needs goal_dim and goal_tokens (set from the frozen encoder)")
+        wu, wg, wa = cfg.width_understanding, cfg.width_goal, cfg.width_action
+        self.understanding = _gemma(cfg, wu, cfg.mlp_understanding, len(cfg.vocab))
+        self.goal = _gemma(cfg, wg, cfg.mlp_goal, 0) if cfg.uses_goal else None
+        self.action = _gemma(cfg, wa, cfg.mlp_action, 0)
+        self.rotary = self.understanding.rotary_emb
+        if cfg.backbone == "paligemma":
+            self._load_paligemma(cfg.pretrained_path)
+        # Understanding inputs
+        self.cls = nn.Parameter(torch.randn(1, 1, wu) * 0.02)
+        if cfg.image_tokenizer == "conv":
+            self.image_tok = nn.ModuleList(ConvTokenizer(cfg, wu) for _ in cfg.cameras)
+            self.n_img = self.image_tok[0].num_tokens
+        else:  # frozen phi tokens, projected (the encoder runs outside, so it can be cached)
+            if cfg.goal_dim <= 0 or cfg.goal_tokens <= 0:
+                raise HwmError("image_tokenizer='phi' needs goal_dim/goal_tokens (the encoder's token shape)")
+            self.image_proj = nn.ModuleList(nn.Linear(cfg.goal_dim, wu) for _ in cfg.cameras)
+            self.n_img = min(cfg.goal_tokens, cfg.goal_pool)
+            self.image_pos = nn.Parameter(torch.randn(len(cfg.cameras), self.n_img, wu) * 0.02)
+        self.state_proj = nn.Linear(cfg.state_dim, wu)
+        # Goal inputs
+        if cfg.uses_goal:
+            self.n_goal = min(cfg.goal_tokens, cfg.goal_pool)
+            self.goal_proj = nn.Linear(cfg.goal_dim, wg)
+            self.goal_pos = nn.Parameter(torch.randn(self.n_goal, wg) * 0.02)
+        # Action inputs/outputs (time by concatenation)
+        self.action_in = nn.Linear(cfg.action_dim, wa)
+        self.action_time_in = nn.Linear(2 * wa, wa)
+        self.action_time_out = nn.Linear(wa, wa)
+        self.action_out = nn.Linear(wa, cfg.action_dim)
+        self.completion_head = nn.Sequential(nn.Linear(wu, wu), nn.SiLU(), nn.Linear(wu, 1))
+
+    def _load_paligemma(self, path: str | None) -> None:
+        """Initialise the understanding expert from a local PaliGemma checkpoint (no downloads)."""
+        from transformers import PaliGemmaForConditionalGeneration
+
+        pg = PaliGemmaForConditionalGeneration.from_pretrained(path, local_files_only=True)
+        lm = pg.model.language_model.state_dict()
+        own = self.understanding.state_dict()
+        bad = [k for k in own if k not in lm or lm[k].shape != own[k].shape]
+        if bad:
+            raise HwmError(f"{path}: PaliGemma language model does not fit the understanding expert: {bad[:5]}")
+        self.understanding.load_state_dict({k: lm[k] for k in own})
+
+    @property
+    def experts(self) -> list[GemmaModel]:
+        return [e for e in (self.understanding, self.goal, self.action) if e is not None]
+
+    @property
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+    # ------------------------------------------------------------------ embeddings
+    def embed_understanding(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """[CLS] + image tokens per camera + q + text -> (tokens [B, Tu, Wu], pad [B, Tu])."""
+        cfg = self.cfg
+        b = batch["state"].shape[0]
+        parts = [self.cls.expand(b, -1, -1)]
+        if cfg.image_tokenizer == "conv":
+            imgs = batch["images"]  # [B, C, 3, S, S] in [0, 1]
+            if imgs.shape[1] != len(cfg.cameras) or imgs.shape[-1] != cfg.image_size:
+                raise HwmError(f"images must be [B, {len(cfg.cameras)}, 3, {cfg.image_size}, {cfg.image_size}], "
+                               f"got {list(imgs.shape)}")
+            parts += [tok(imgs[:, i]) for i, tok in enumerate(self.image_tok)]
+        else:
+            toks = batch["image_tokens"]  # [B, C, N, D]
+            parts += [self.image_proj[i](pool_tokens(toks[:, i], cfg.goal_pool)) + self.image_pos[i]
+                      for i in range(len(cfg.cameras))]
+        parts.append(self.state_proj(batch["state"])[:, None])
+        emb = self.understanding.embed_tokens(batch["text_ids"])  # scaled by sqrt(width), as in Gemma
+        parts.append(emb)
+        tokens = torch.cat(parts, 1)
+        pad = torch.ones(tokens.shape[:2], dtype=torch.bool, device=tokens.device)
+        pad[:, -emb.shape[1]:] = batch["text_mask"]
+        return tokens, pad
+
+    def embed_goal(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        g = batch.get("goal_tokens")
+        if g is None:
+            raise HwmError("the hwm variant needs goal_tokens (phi features of the subgoal) in its input")
+        if g.shape[-1] != self.cfg.goal_dim:
+            raise HwmError(f"goal tokens have dimension {g.shape[-1]}, this policy was trained on {self.cfg.goal_dim}")
+        tokens = self.goal_proj(pool_tokens(g, self.cfg.goal_pool)) + self.goal_pos
+        return tokens, torch.ones(tokens.shape[:2], dtype=torch.bool, device=tokens.device)
+
+    def embed_action(self, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        a = self.action_in(x_t)
+        te = sincos_time(t, a.shape[-1])[:, None].expand_as(a)
+        return self.action_time_out(F.silu(self.action_time_in(torch.cat([a, te], -1))))
+
+    # ------------------------------------------------------------------ the shared-attention transformer
+    def _layer(self, i: int, hiddens: list[torch.Tensor | None], experts: list[GemmaModel], cos: torch.Tensor,
+               sin: torch.Tensor, mask: torch.Tensor, past: tuple[torch.Tensor, torch.Tensor] | None
+               ) -> tuple[list[torch.Tensor | None], tuple[torch.Tensor, torch.Tensor]]:
+        cfg = self.cfg
+        qs, ks, vs, lens = [], [], [], []
+        for h, e in zip(hiddens, experts, strict=True):
+            if h is None:
+                lens.append(0)
+                continue
+            layer = e.layers[i]
+            x = layer.input_layernorm(h)
+            b, t, _ = x.shape
+            att = layer.self_attn
+            qs.append(att.q_proj(x).view(b, t, cfg.num_heads, cfg.head_dim).transpose(1, 2))
+            ks.append(att.k_proj(x).view(b, t, cfg.num_kv_heads, cfg.head_dim).transpose(1, 2))
+            vs.append(att.v_proj(x).view(b, t, cfg.num_kv_heads, cfg.head_dim).transpose(1, 2))
+            lens.append(t)
+        q, k, v = torch.cat(qs, 2), torch.cat(ks, 2), torch.cat(vs, 2)
+        q, k = apply_rotary_pos_emb(q, k, cos, sin)
+        if past is not None:
+            k, v = torch.cat([past[0], k], 2), torch.cat([past[1], v], 2)
+        kv = (k, v)
+        rep = cfg.num_heads // cfg.num_kv_heads
+        if rep > 1:
+            k, v = k.repeat_interleave(rep, 1), v.repeat_interleave(rep, 1)
+        out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask[:, None])
+        out = out.transpose(1, 2).reshape(q.shape[0], q.shape[2], cfg.num_heads * cfg.head_dim)
+        new, start = [], 0
+        for h, e, n in zip(hiddens, experts, lens, strict=True):
+            if h is None:
+                new.append(None)
+                continue
+            layer = e.layers[i]
+            h = h + layer.self_attn.o_proj(out[:, start:start + n])
+            h = h + layer.mlp(layer.post_attention_layernorm(h))
+            new.append(h)
+            start += n
+        return new, kv
+
+    def run(self, hiddens: list[torch.Tensor | None], pad: torch.Tensor, ar: torch.Tensor,
+            past: PrefixCache | None = None) -> tuple[list[torch.Tensor | None], list[tuple]]:
+        """Run all layers over the given experts' tokens (None = absent). With ``past``, the tokens are
+        a suffix that also attends to the cached prefix; returns normed outputs and per-layer (K, V)."""
+        experts = [self.understanding, self.goal, self.action]
+        if past is not None:
+            full_pad, full_ar = torch.cat([past.pad, pad], 1), torch.cat([past.ar, ar], 1)
+        else:
+            full_pad, full_ar = pad, ar
+        mask = make_att_2d_masks(full_pad, full_ar)[:, -pad.shape[1]:]
+        pos = (torch.cumsum(full_pad.long(), 1) - 1).clamp(min=0)[:, -pad.shape[1]:]
+        ref = next(h for h in hiddens if h is not None)
+        cos, sin = self.rotary(ref, pos)
+        kvs = []
+        for i in range(self.cfg.num_layers):
+            hiddens, kv = self._layer(i, hiddens, experts, cos, sin, mask, past.kv[i] if past else None)
+            kvs.append(kv)
+        outs = [None if h is None else e.norm(h) for h, e in zip(hiddens, experts, strict=True)]
+        return outs, kvs
+
+    # ------------------------------------------------------------------ training
+    def prefix(self, batch: dict) -> tuple[list[torch.Tensor | None], torch.Tensor, torch.Tensor]:
+        u, pu = self.embed_understanding(batch)
+        b = u.shape[0]
+        hiddens: list[torch.Tensor | None] = [u, None, None]
+        pads, lens, starts = [pu], [u.shape[1]], [False]
+        if self.cfg.uses_goal:
+            g, pg = self.embed_goal(batch)
+            hiddens[1] = g
+            pads.append(pg)
+            lens.append(g.shape[1])
+            starts.append(True)
+        ar = block_ar(lens, starts, b, u.device)
+        return hiddens, torch.cat(pads, 1), ar
+
+    def forward_all(self, batch: dict, x_t: torch.Tensor, t: torch.Tensor
+                    ) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor | None]]:
+        """One pass over prefix + action tokens (training, or sampling without the cache).
+        Returns (velocity [B, k, A], completion logit [B], expert outputs)."""
+        hiddens, pad, ar = self.prefix(batch)
+        a = self.embed_action(x_t, t)
+        hiddens[2] = a
+        b, k = a.shape[:2]
+        pad = torch.cat([pad, torch.ones(b, k, dtype=torch.bool, device=a.device)], 1)
+        ar = torch.cat([ar, block_ar([k], [True], b, a.device)], 1)
+        outs, _ = self.run(hiddens, pad, ar)
+        return self.action_out(outs[2]), self.completion_head(outs[0][:, 0]).squeeze(-1), outs
+
+    def loss(self, batch: dict, generator: torch.Generator | None = None) -> tuple[torch.Tensor, dict]:
+        actions = batch["actions"]
+        noise = torch.randn(actions.shape, generator=generator, device=actions.device)
+        t = sample_time(actions.shape[0], generator, actions.device)
+        x_t, u = noisy_input(actions, noise, t)
+        v, logit, _ = self.forward_all(batch, x_t, t)
+        fl = flow_loss(v, u, ~batch["action_is_pad"])
+        done = batch["done"].float()
+        bce = F.binary_cross_entropy_with_logits(logit, done)
+        with torch.no_grad():
+            pred = logit > 0
+            acc = (pred == done.bool()).float().mean()
+        return fl + self.cfg.completion_weight * bce, {"flow": fl.detach(), "bce": bce.detach(), "done_acc": acc}
+
+    # ------------------------------------------------------------------ inference
+    @torch.no_grad()
+    def encode_prefix(self, batch: dict) -> PrefixCache:
+        hiddens, pad, ar = self.prefix(batch)
+        outs, kvs = self.run(hiddens, pad, ar)
+        return PrefixCache(kvs, pad, ar, self.completion_head(outs[0][:, 0]).squeeze(-1))
+
+    @torch.no_grad()
+    def velocity_cached(self, cache: PrefixCache, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        a = self.embed_action(x_t, t)
+        b, k = a.shape[:2]
+        pad = torch.ones(b, k, dtype=torch.bool, device=a.device)
+        outs, _ = self.run([None, None, a], pad, block_ar([k], [True], b, a.device), past=cache)
+        return self.action_out(outs[2])
+
+    @torch.no_grad()
+    def sample_actions(self, batch: dict, noise: torch.Tensor | None = None, steps: int | None = None,
+                       use_cache: bool = True, generator: torch.Generator | None = None
+                       ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Euler-integrate the flow from noise (t=1) to actions (t=0): (chunk [B, k, A], completion logit [B]).
+        With ``use_cache`` the prefix runs once; otherwise every step recomputes it (for the benchmark)."""
+        cfg = self.cfg
+        b = batch["state"].shape[0]
+        steps = steps or cfg.num_denoise_steps
+        x = noise if noise is not None else torch.randn(b, cfg.chunk_size, cfg.action_dim, generator=generator,
+                                                        device=batch["state"].device)
+        dt = -1.0 / steps
+        if use_cache:
+            cache = self.encode_prefix(batch)
+            logit = cache.completion_logit
+            for s in range(steps):
+                t = torch.full((b,), 1.0 + s * dt, device=x.device)
+                x = x + dt * self.velocity_cached(cache, x, t)
+        else:
+            for s in range(steps):
+                t = torch.full((b,), 1.0 + s * dt, device=x.device)
+                v, logit, _ = self.forward_all(batch, x, t)
+                x = x + dt * v
+        return x, logit
+
+    @torch.no_grad()
+    def completion_logit(self, batch: dict) -> torch.Tensor:
+        """Only the understanding expert runs: [CLS] never attends to goal or action tokens."""
+        u, pu = self.embed_understanding(batch)
+        ar = torch.zeros_like(pu)
+        outs, _ = self.run([u, None, None], pu, ar)
+        return self.completion_head(outs[0][:, 0]).squeeze(-1)

@@ -1,0 +1,202 @@
+"""Serving the guided VLA: a saved policy folder and the per-control-step interface for the runtime.
+
+A policy folder (DESIGN §5)::
+
+    config.json          VlaConfig (type "vla", format version, variant, vocabulary, shapes)
+    model.safetensors    EMA weights; metadata: the normalizer fingerprint (and the encoder's, if used)
+    normalization.json   the statistics and modes the policy was trained with
+
+Loading checks all three and names the mismatch (missing statistics, statistics that differ from what
+the weights were trained with or from the dataset the caller expects, weights that do not fit the config).
+
+Per control step::
+
+    policy = VlaPolicy.load("runs/vla/hwm/model")
+    policy.reset()                                   # new subtask / episode: drop queued actions
+    out = policy.step(obs, "(pick butter_1 table)", goal_tokens=f_pred)   # -> StepOutput(action, done_prob)
+    action = policy.select_action(obs, text, goal_tokens)                 # the action only
+    p = policy.completion_prob(obs, text, goal_tokens)                    # P(a_{m+1} done)
+
+Internally a chunk of k actions is sampled (10 Euler steps over the cached prefix), the first n are
+executed, then it re-plans; a change of the conditioning text or goal also re-plans.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from safetensors import safe_open
+
+from hwm.data.normalize import Normalizer
+from hwm.models.io import WEIGHTS_FILE, CheckpointError, load_config, load_weights, save_config, save_weights
+from hwm.models.vla.configuration_vla import VlaConfig
+from hwm.models.vla.modeling_vla import GuidedVLA
+from hwm.models.vla.text_vla import WordTokenizer, conditioning_text
+
+NORM_FILE = "normalization.json"
+
+
+def save_policy(folder: str | Path, model: GuidedVLA, normalizer: Normalizer,
+                state_dict: dict[str, torch.Tensor] | None = None, encoder_fingerprint: str = "") -> Path:
+    folder = Path(folder)
+    tmp = folder.with_name(folder.name + ".tmp")
+    tmp.mkdir(parents=True, exist_ok=True)
+    save_config(tmp, model.cfg)
+    (tmp / NORM_FILE).write_text(json.dumps({**normalizer.to_dict(), "fingerprint": normalizer.fingerprint()},
+                                            indent=1, sort_keys=True))
+    meta = {"normalizer_fingerprint": normalizer.fingerprint(), "encoder_fingerprint": encoder_fingerprint}
+    if state_dict is not None:
+        live = {k: v.clone() for k, v in model.state_dict().items()}
+        model.load_state_dict(state_dict)
+        save_weights(tmp, model, metadata=meta)
+        model.load_state_dict(live)
+    else:
+        save_weights(tmp, model, metadata=meta)
+    if folder.exists():
+        import shutil
+
+        shutil.rmtree(folder)
+    tmp.rename(folder)
+    return folder
+
+
+def load_policy_parts(folder: str | Path, expected_stats: dict | None = None
+                      ) -> tuple[GuidedVLA, Normalizer, dict[str, str]]:
+    folder = Path(folder)
+    cfg = load_config(folder, VlaConfig)
+    norm_path = folder / NORM_FILE
+    if not norm_path.is_file():
+        raise CheckpointError(f"{folder}: {NORM_FILE} is missing: a policy cannot run without the normalization "
+                              "statistics it was trained with")
+    try:
+        d = json.loads(norm_path.read_text())
+        normalizer = Normalizer.from_dict(d)
+    except (json.JSONDecodeError, KeyError) as err:
+        raise CheckpointError(f"{norm_path}: malformed normalization statistics: {err}") from None
+    weights = folder / WEIGHTS_FILE
+    if not weights.is_file():
+        raise CheckpointError(f"{folder}: {WEIGHTS_FILE} is missing")
+    with safe_open(str(weights), "pt") as f:
+        meta = f.metadata() or {}
+    trained_fp = meta.get("normalizer_fingerprint")
+    if trained_fp != normalizer.fingerprint():
+        raise CheckpointError(f"{norm_path}: statistics (fingerprint {normalizer.fingerprint()}) differ from those "
+                              f"the weights were trained with ({trained_fp}); do not edit or swap {NORM_FILE}")
+    if expected_stats is not None:
+        want = Normalizer(expected_stats, normalizer.modes)
+        if want.fingerprint() != normalizer.fingerprint():
+            diff = sorted(k for k in set(expected_stats) | set(normalizer.stats)
+                          if k in normalizer.modes and expected_stats.get(k) != normalizer.stats.get(k))
+            raise CheckpointError(f"{folder}: trained with other normalization statistics than expected "
+                                  f"(differ for {diff}); retrain, or serve with the policy's own statistics")
+    model = GuidedVLA(cfg)
+    load_weights(folder, model)
+    model.eval().requires_grad_(False)
+    return model, normalizer, meta
+
+
+@dataclass
+class StepOutput:
+    action: np.ndarray  # (5,) env action in [-1, 1]
+    done_prob: float  # completion head: P(the current subtask is done)
+    replanned: bool
+
+
+class VlaPolicy:
+    def __init__(self, model: GuidedVLA, normalizer: Normalizer, seed: int = 0):
+        self.model, self.normalizer, self.cfg = model, normalizer, model.cfg
+        self.tokenizer = WordTokenizer(self.cfg.vocab, self.cfg.max_text_tokens)
+        self.generator = torch.Generator().manual_seed(seed)
+        self.encoder = None
+        self.reset()
+
+    @classmethod
+    def load(cls, folder: str | Path, expected_stats: dict | None = None, seed: int = 0) -> VlaPolicy:
+        model, normalizer, _ = load_policy_parts(folder, expected_stats)
+        return cls(model, normalizer, seed)
+
+    def reset(self) -> None:
+        self._queue: deque[np.ndarray] = deque()
+        self._key: tuple | None = None
+
+    # ------------------------------------------------------------------ inputs
+    def attach_encoder(self, encoder) -> None:
+        """The frozen φ, needed for image_tokenizer='phi' and for :meth:`goal_from_image`."""
+        if self.cfg.goal_dim and encoder.dim != self.cfg.goal_dim:
+            raise CheckpointError(f"encoder dimension {encoder.dim} != the policy's goal_dim {self.cfg.goal_dim}")
+        self.encoder = encoder
+
+    @torch.no_grad()
+    def goal_from_image(self, image: np.ndarray) -> torch.Tensor:
+        """φ tokens [N, D] of a goal image (HWC uint8): the true f_goal."""
+        if self.encoder is None:
+            raise CheckpointError("goal_from_image needs the frozen encoder: call attach_encoder first")
+        x = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1)[None]
+        return self.encoder.encode(x).tokens[0].float()
+
+    def _batch(self, obs: dict, text: str, goal_tokens: torch.Tensor | None) -> dict:
+        cfg = self.cfg
+        missing = [c for c in cfg.cameras if c not in obs]
+        if missing or "observation.state" not in obs:
+            raise CheckpointError(f"observation lacks {missing or ['observation.state']} (has {sorted(obs)})")
+        q = np.asarray(obs["observation.state"], dtype=np.float32)
+        batch = {"state": torch.as_tensor(self.normalizer.normalize("observation.state", q))[None]}
+        imgs = torch.stack([torch.from_numpy(np.ascontiguousarray(obs[c])).permute(2, 0, 1) for c in cfg.cameras])
+        if cfg.image_tokenizer == "conv":
+            x = imgs.float().div_(255.0)
+            if x.shape[-1] != cfg.image_size:
+                x = F.interpolate(x, size=(cfg.image_size, cfg.image_size), mode="bilinear", antialias=True,
+                                  align_corners=False)
+                x = x.mul(255).round().div(255)  # the training frames were stored as uint8 after resizing
+            batch["images"] = x[None]
+        else:
+            if self.encoder is None:
+                raise CheckpointError("image_tokenizer='phi' needs the frozen encoder: call attach_encoder first")
+            with torch.no_grad():
+                batch["image_tokens"] = self.encoder.encode(imgs).tokens.float()[None]
+        ids, mask = self.tokenizer([text])
+        batch["text_ids"], batch["text_mask"] = ids, mask
+        if cfg.uses_goal:
+            if goal_tokens is None:
+                raise CheckpointError("the hwm policy needs goal_tokens (f_pred or f_goal, [N, D]) every step")
+            g = torch.as_tensor(goal_tokens, dtype=torch.float32)
+            batch["goal_tokens"] = g[None] if g.dim() == 2 else g
+        return batch
+
+    def text_for(self, logic_action: str, instruction: str = "") -> str:
+        return conditioning_text(self.cfg.variant, logic_action, instruction)
+
+    # ------------------------------------------------------------------ the per-step interface
+    @torch.no_grad()
+    def step(self, obs: dict, logic_action: str, goal_tokens: torch.Tensor | None = None,
+             instruction: str = "") -> StepOutput:
+        text = self.text_for(logic_action, instruction)
+        key = (text, None if goal_tokens is None else id(goal_tokens))
+        if key != self._key:
+            self._queue.clear()
+            self._key = key
+        batch = self._batch(obs, text, goal_tokens)
+        replanned = not self._queue
+        if replanned:
+            chunk, logit = self.model.sample_actions(batch, generator=self.generator)
+            actions = self.normalizer.unnormalize("action", chunk[0]).numpy()
+            self._queue.extend(np.clip(actions[: self.cfg.n_action_steps], -1.0, 1.0))
+        else:
+            logit = self.model.completion_logit(batch)
+        return StepOutput(self._queue.popleft().astype(np.float32), float(torch.sigmoid(logit[0])), replanned)
+
+    def select_action(self, obs: dict, logic_action: str, goal_tokens: torch.Tensor | None = None,
+                      instruction: str = "") -> np.ndarray:
+        return self.step(obs, logic_action, goal_tokens, instruction).action
+
+    @torch.no_grad()
+    def completion_prob(self, obs: dict, logic_action: str, goal_tokens: torch.Tensor | None = None,
+                        instruction: str = "") -> float:
+        batch = self._batch(obs, self.text_for(logic_action, instruction), goal_tokens)
+        return float(torch.sigmoid(self.model.completion_logit(batch)[0]))

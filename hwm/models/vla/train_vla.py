@@ -1,0 +1,133 @@
+"""``hwm train vla``: flow matching + completion head through the shared trainer (accelerate, AdamW with
+warm-up/cosine, EMA, safetensors checkpoints, resume, metrics.jsonl, curve.png, max_minutes).
+
+The usable policy (EMA weights, config, normalization statistics) is written to ``OUT/model`` at every
+checkpoint, with validation metrics (flow loss, completion precision/recall/F1) when a validation
+dataset is given.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hwm.errors import HwmError
+from hwm.models.io import CheckpointError
+from hwm.models.vla.configuration_vla import VlaConfig
+from hwm.models.vla.data_vla import BatchSampler, VlaData, build_data, encode_goals
+from hwm.models.vla.modeling_vla import GuidedVLA
+from hwm.models.vla.policy_vla import save_policy
+from hwm.models.vla.text_vla import build_vocab, suite_texts
+from hwm.training.loop import TrainConfig, Trainer
+
+
+def prf(pred: np.ndarray, label: np.ndarray) -> dict[str, float]:
+    tp = float((pred & label).sum())
+    p = tp / max(1.0, float(pred.sum()))
+    r = tp / max(1.0, float(label.sum()))
+    return {"precision": p, "recall": r, "f1": 2 * p * r / max(1e-9, p + r)}
+
+
+@torch.no_grad()
+def validate(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor | None, max_frames: int = 2048,
+             seed: int = 0, features=None) -> dict[str, float]:
+    """Flow loss (fixed noise) and completion-head precision/recall/F1 at p > 0.5 on held-out frames."""
+    was = model.training
+    model.eval()
+    cfg = model.cfg
+    sampler = BatchSampler(data, cfg, goal_tokens, seed=seed, train=False, features=features)
+    rng = np.random.default_rng(seed)
+    idx = np.arange(len(data)) if len(data) <= max_frames else np.sort(rng.choice(len(data), max_frames, False))
+    gen = torch.Generator().manual_seed(seed)
+    losses, preds = [], []
+    for i in range(0, len(idx), 256):
+        b = sampler.batch(idx[i:i + 256])
+        _, m = model.loss(b, generator=gen)
+        losses.append(float(m["flow"]) * len(b["state"]))
+        preds.append(model.completion_logit(b).numpy() > 0)
+    model.train(was)
+    out = prf(np.concatenate(preds), data.done[idx])
+    return {"val_flow": sum(losses) / len(idx), **{f"val_done_{k}": v for k, v in out.items()}}
+
+
+def _check_run_config(out: Path, cfg: VlaConfig) -> None:
+    """Resuming a run with another config is a silent failure waiting to happen: refuse it."""
+    saved = out / "run_config.json"
+    mine = dataclasses.asdict(cfg)
+    if saved.is_file():
+        old = json.loads(saved.read_text())
+        ignore = {"steps"}  # extending a run is fine
+        diff = sorted(k for k in set(old) | set(mine) if k not in ignore and old.get(k) != mine.get(k))
+        if diff:
+            raise CheckpointError(f"{out} was trained with another config (differs in {diff}); use another --out "
+                                  "or --no-resume")
+    out.mkdir(parents=True, exist_ok=True)
+    saved.write_text(json.dumps(mine, indent=1, sort_keys=True))
+
+
+def train_vla(cfg: VlaConfig, dataset: str | Path, out: str | Path, val_dataset: str | Path | None = None,
+              resume: bool = True, max_minutes: float | None = None, checkpoint_every: int = 500,
+              cache_dir: str | Path | None = "runs/vla_cache", max_episodes: int | None = None) -> Path:
+    out = Path(out)
+    if not cfg.vocab:
+        from hwm.data.lerobot_format import DatasetReader
+
+        r = DatasetReader(dataset)
+        cfg.vocab = build_vocab(suite_texts() + [e["tasks"][0] for e in r.episodes])
+    encoder, enc_fp = None, ""
+    if cfg.uses_goal or cfg.image_tokenizer == "phi":
+        if not cfg.encoder_path:
+            raise HwmError(f"the {cfg.variant} variant with image_tokenizer={cfg.image_tokenizer} needs encoder_path "
+                           "(the frozen phi, e.g. runs/encoder/tiny)")
+        from hwm.models.encoder.features import encoder_fingerprint
+        from hwm.models.encoder.modeling_encoder import load_frozen_encoder
+
+        encoder = load_frozen_encoder(cfg.encoder_path)
+        enc_fp = encoder_fingerprint(cfg.encoder_path)
+        cfg.goal_dim, cfg.goal_tokens = encoder.dim, encoder.num_tokens
+    _check_run_config(out, cfg)
+    data = build_data(dataset, cfg, cache_dir=cache_dir, max_episodes=max_episodes)
+    val = build_data(val_dataset, cfg, normalizer=data.normalizer, cache_dir=cache_dir) if val_dataset else None
+    goals = encode_goals(data.goal_images, encoder) if cfg.uses_goal else None
+    val_goals = encode_goals(val.goal_images, encoder) if (cfg.uses_goal and val is not None) else None
+    features = val_features = None
+    if cfg.image_tokenizer == "phi":
+        from hwm.models.encoder.features import FeatureCache, default_cache_dir
+
+        features = FeatureCache(default_cache_dir(dataset), cfg.encoder_path)
+        val_features = FeatureCache(default_cache_dir(val_dataset), cfg.encoder_path) if val_dataset else None
+    model = GuidedVLA(cfg)
+    tc = TrainConfig(steps=cfg.steps, lr=cfg.lr, weight_decay=cfg.weight_decay, warmup_steps=cfg.warmup_steps,
+                     ema_decay=cfg.ema_decay, checkpoint_every=checkpoint_every, seed=cfg.seed,
+                     max_minutes=max_minutes, log_every=20)
+    trainer = Trainer(model, tc, out)
+    if resume and trainer.resume():
+        print(f"resumed from step {trainer.step}")
+    sampler = BatchSampler(data, cfg, goals, seed=cfg.seed + trainer.step, features=features)
+    print(f"vla {cfg.variant}: {model.num_parameters / 1e6:.2f}M parameters, {len(data)} frames "
+          f"({len(set(data.episode.tolist()))} episodes), val {len(val) if val else 0} frames")
+
+    def loss_fn(m, batch):
+        return m.loss(batch)
+
+    def on_checkpoint(tr: Trainer) -> None:
+        raw = tr._raw()
+        state = tr.ema_state()
+        if val is not None:
+            live = {k: v.clone() for k, v in raw.state_dict().items()}
+            raw.load_state_dict(state)
+            metrics = validate(raw, val, val_goals, features=val_features)
+            raw.load_state_dict(live)
+            if tr.history:
+                tr.history[-1].update(metrics)  # for curve.png
+            with (out / "metrics.jsonl").open("a") as f:
+                f.write(json.dumps({"step": tr.step, **metrics}) + "\n")
+            print(f"step {tr.step}: " + ", ".join(f"{k} {v:.4f}" for k, v in metrics.items()))
+        save_policy(out / "model", raw, data.normalizer, state, enc_fp)
+
+    trainer.fit(sampler, loss_fn, on_checkpoint)
+    return out / "model"

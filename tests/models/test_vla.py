@@ -1,0 +1,272 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from hwm.data.lerobot_format import CAMERAS, Episode, finalize, stage_episode
+from hwm.errors import HwmError
+from hwm.models.io import CheckpointError
+from hwm.models.vla.configuration_vla import preset
+from hwm.models.vla.modeling_vla import GuidedVLA, block_ar, make_att_2d_masks
+from hwm.models.vla.policy_vla import NORM_FILE, VlaPolicy, load_policy_parts, save_policy
+from hwm.models.vla.text_vla import WordTokenizer, action_sentence, build_vocab, conditioning_text, suite_texts
+
+VOCAB = build_vocab(suite_texts())
+ACTIONS = ["(pick butter_1 table)", "(put-in butter_1 basket_1)"]
+
+
+def _cfg(variant="hwm", **kw):
+    return preset("micro", variant=variant, vocab=VOCAB, goal_dim=24, goal_tokens=16, **kw)
+
+
+def _batch(cfg, b=3, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    ids, mask = WordTokenizer(cfg.vocab, cfg.max_text_tokens)([ACTIONS[i % 2] for i in range(b)])
+    return {"images": torch.rand(b, 2, 3, cfg.image_size, cfg.image_size, generator=g),
+            "state": torch.randn(b, 5, generator=g), "text_ids": ids, "text_mask": mask,
+            "goal_tokens": torch.randn(b, cfg.goal_tokens, cfg.goal_dim, generator=g),
+            "actions": torch.randn(b, cfg.chunk_size, 5, generator=g),
+            "action_is_pad": torch.zeros(b, cfg.chunk_size, dtype=torch.bool),
+            "done": torch.tensor([0.0, 1.0, 0.0])[:b]}
+
+
+def test_mask_rule():
+    ar = block_ar([3, 2, 2], [False, True, True], 1)
+    m = make_att_2d_masks(torch.ones(1, 7, dtype=torch.bool), ar)[0]
+    u, g, a = slice(0, 3), slice(3, 5), slice(5, 7)
+    assert m[u, u].all() and not m[u, g].any() and not m[u, a].any()
+    assert m[g, u].all() and m[g, g].all() and not m[g, a].any()
+    assert m[a].all()
+
+
+def test_mask_property_on_outputs():
+    torch.manual_seed(0)
+    cfg = _cfg()
+    model = GuidedVLA(cfg).eval()
+    b = _batch(cfg)
+    x, t = torch.randn(3, cfg.chunk_size, 5), torch.rand(3)
+    with torch.no_grad():
+        _, _, ref = model.forward_all(b, x, t)
+        _, _, pert_act = model.forward_all(b, x + 5 * torch.randn_like(x), t * 0.3)
+        b2 = dict(b, goal_tokens=b["goal_tokens"] + 5 * torch.randn_like(b["goal_tokens"]))
+        _, _, pert_goal = model.forward_all(b2, x, t)
+        b3 = dict(b, state=b["state"] + 1.0)
+        _, _, pert_und = model.forward_all(b3, x, t)
+    # perturbing goal or action tokens leaves the understanding outputs unchanged
+    assert torch.allclose(ref[0], pert_act[0], atol=1e-5)
+    assert torch.allclose(ref[0], pert_goal[0], atol=1e-5)
+    # perturbing action tokens leaves the goal outputs unchanged
+    assert torch.allclose(ref[1], pert_act[1], atol=1e-5)
+    # ... while the other directions do flow
+    assert not torch.allclose(ref[2], pert_goal[2], atol=1e-3)
+    assert not torch.allclose(ref[1], pert_und[1], atol=1e-3)
+    # text padding does not leak either: an extra padded text position changes nothing
+    b4 = dict(b, text_ids=torch.cat([b["text_ids"], torch.full((3, 1), 7)], 1),
+              text_mask=torch.cat([b["text_mask"], torch.zeros(3, 1, dtype=torch.bool)], 1))
+    with torch.no_grad():
+        _, _, padded = model.forward_all(b4, x, t)
+    assert torch.allclose(ref[0], padded[0][:, :-1], atol=1e-5)
+    assert torch.allclose(ref[2], padded[2], atol=1e-5)
+
+
+@pytest.mark.parametrize("variant", ["unguided", "language", "logic", "hwm"])
+def test_sampling_shapes_and_cache(variant):
+    torch.manual_seed(0)
+    cfg = _cfg(variant)
+    model = GuidedVLA(cfg).eval()
+    assert (model.goal is not None) == (variant == "hwm")
+    b = _batch(cfg)
+    noise = torch.randn(3, cfg.chunk_size, 5)
+    a1, l1 = model.sample_actions(b, noise=noise)
+    a2, l2 = model.sample_actions(b, noise=noise, use_cache=False)
+    assert a1.shape == (3, cfg.chunk_size, 5) and l1.shape == (3,)
+    assert torch.allclose(a1, a2, atol=1e-4) and torch.allclose(l1, l2, atol=1e-5)
+    assert torch.allclose(model.completion_logit(b), l1, atol=1e-5)
+
+
+def test_hwm_variant_needs_goal():
+    with pytest.raises(HwmError, match="goal_dim"):
+        GuidedVLA(preset("micro", vocab=VOCAB))
+    model = GuidedVLA(_cfg()).eval()
+    b = _batch(model.cfg)
+    b.pop("goal_tokens")
+    with pytest.raises(HwmError, match="goal_tokens"):
+        model.sample_actions(b)
+
+
+def test_texts():
+    a = "(put-in butter_1 drawer_1)"
+    assert conditioning_text("logic", a, "x") == a == conditioning_text("hwm", a, "x")
+    assert conditioning_text("language", a, "x") == action_sentence(a) == "put the butter 1 in the drawer 1"
+    assert conditioning_text("unguided", a, "put the butter in the drawer") == "put the butter in the drawer"
+    ids, mask = WordTokenizer(VOCAB, 6)([a, "zzz"])
+    assert mask.tolist() == [[True] * 3, [True, False, False]] and ids[1, 0] == 1  # unknown word
+    ids, mask = WordTokenizer(VOCAB, 2)([a])
+    assert mask.shape == (1, 2)  # truncated
+
+
+# ----------------------------------------------------------------------------- micro dataset + training
+def _episode(seed: int) -> Episode:
+    """Two subtasks; the action is set by the subtask (text/image), so the flow loss can fall."""
+    rng = np.random.default_rng(seed)
+    ep = Episode("short/butter_in_basket", "put the butter in the basket", meta={"seed": seed, "success": True})
+    n = 16
+    for t in range(n):
+        sub = int(t >= n // 2)
+        q = rng.normal(size=5).astype(np.float32)
+        img = np.full((32, 32, 3), (40 * sub + 5 * t) % 255, dtype=np.uint8)
+        a = np.linspace(-0.8, 0.8, 5) * (1 - 2 * sub) + 0.05 * rng.normal(size=5)
+        ep.add({"observation.state": q, "action": a.astype(np.float32),
+                "logic.state": "(handempty)", "logic.action": ACTIONS[sub], "logic.subtask_index": sub,
+                "logic.keyframe": t in (n // 2 - 1, n - 1), "logic.subtask_done": t in (n // 2 - 2, n // 2 - 1, n - 1)},
+               {cam: img for cam in CAMERAS})
+    return ep
+
+
+@pytest.fixture(scope="module")
+def micro_data(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("vla")
+    for i in range(3):
+        stage_episode(tmp / "staging", i, _episode(i), fps=20)
+    finalize(tmp / "ds", tmp / "staging", fps=20)
+    from hwm.models.encoder import VisionEncoder
+    from hwm.models.encoder import preset as enc_preset
+
+    VisionEncoder(enc_preset("micro")).save(tmp / "enc")
+    return tmp
+
+
+@pytest.fixture(scope="module")
+def trained(micro_data):
+    from hwm.models.vla.train_vla import train_vla
+
+    torch.manual_seed(0)
+    cfg = preset("micro", variant="hwm", encoder_path=str(micro_data / "enc"), steps=40, lr=3e-3, ema_decay=0.0,
+                 shift_pixels=1)
+    path = train_vla(cfg, micro_data / "ds", micro_data / "run", val_dataset=micro_data / "ds",
+                     checkpoint_every=20, cache_dir=micro_data / "cache")
+    return micro_data, path
+
+
+def test_loss_decreases_and_checkpoint(trained):
+    tmp, path = trained
+    from hwm.models.encoder import load_frozen_encoder
+    from hwm.models.vla.data_vla import build_data, encode_goals
+    from hwm.models.vla.train_vla import validate
+
+    rows = [json.loads(line) for line in (tmp / "run/metrics.jsonl").read_text().splitlines()]
+    model, norm, _ = load_policy_parts(path)
+    data = build_data(tmp / "ds", model.cfg, normalizer=norm, cache_dir=tmp / "cache")
+    goals = encode_goals(data.goal_images, load_frozen_encoder(tmp / "enc"))
+    torch.manual_seed(0)
+    untrained = validate(GuidedVLA(model.cfg), data, goals)["val_flow"]
+    after = validate(model, data, goals)["val_flow"]
+    assert after < 0.6 * untrained, (untrained, after)
+    assert (tmp / "run/curve.png").is_file()
+    assert {"config.json", "model.safetensors", NORM_FILE} <= {p.name for p in path.iterdir()}
+    assert any("val_done_f1" in r for r in rows)
+
+
+def test_save_load_round_trip_and_serving(trained):
+    tmp, path = trained
+    from hwm.models.encoder import load_frozen_encoder
+
+    a, b = VlaPolicy.load(path, seed=3), VlaPolicy.load(path, seed=3)
+    enc = load_frozen_encoder(tmp / "enc")
+    a.attach_encoder(enc)
+    obs = {c: np.random.default_rng(0).integers(0, 255, (32, 32, 3), dtype=np.uint8) for c in CAMERAS}
+    obs["observation.state"] = np.zeros(5, np.float32)
+    goal = a.goal_from_image(obs[CAMERAS[0]])
+    outs_a = [a.step(obs, ACTIONS[0], goal) for _ in range(3)]
+    outs_b = [b.step(obs, ACTIONS[0], goal) for _ in range(3)]
+    for x, y in zip(outs_a, outs_b, strict=True):
+        assert np.allclose(x.action, y.action, atol=1e-5) and abs(x.done_prob - y.done_prob) < 1e-6
+    assert [o.replanned for o in outs_a] == [True, False, True]  # n = 2 of k = 4
+    assert outs_a[0].action.shape == (5,) and np.all(np.abs(outs_a[0].action) <= 1)
+    assert 0 <= a.completion_prob(obs, ACTIONS[0], goal) <= 1
+    # a new subtask text replans at once
+    assert a.step(obs, ACTIONS[1], goal).replanned
+    with pytest.raises(CheckpointError, match="goal_tokens"):
+        a.step(obs, ACTIONS[0], None)
+
+
+def test_clear_errors(trained, tmp_path):
+    import shutil
+
+    _, path = trained
+    bad = tmp_path / "nostats"
+    shutil.copytree(path, bad)
+    (bad / NORM_FILE).unlink()
+    with pytest.raises(CheckpointError, match="normalization"):
+        VlaPolicy.load(bad)
+    edited = tmp_path / "edited"
+    shutil.copytree(path, edited)
+    d = json.loads((edited / NORM_FILE).read_text())
+    d["stats"]["action"]["q99"] = [2.0] * 5
+    (edited / NORM_FILE).write_text(json.dumps(d))
+    with pytest.raises(CheckpointError, match="differ"):
+        VlaPolicy.load(edited)
+    _, norm, _ = load_policy_parts(path)
+    other = {k: dict(v) for k, v in norm.stats.items()}
+    other["observation.state"]["mean"] = [9.0] * 5
+    with pytest.raises(CheckpointError, match="observation.state"):
+        VlaPolicy.load(path, expected_stats=other)
+    wide = tmp_path / "wide"
+    shutil.copytree(path, wide)
+    c = json.loads((wide / "config.json").read_text())
+    c["width_action"] = 48
+    (wide / "config.json").write_text(json.dumps(c))
+    with pytest.raises(CheckpointError, match="shape mismatch"):
+        VlaPolicy.load(wide)
+    c["variant"] = "nonsense"
+    (wide / "config.json").write_text(json.dumps(c))
+    with pytest.raises(HwmError, match="variant"):
+        VlaPolicy.load(wide)
+
+
+def test_resume_with_other_config_fails(trained):
+    from hwm.models.vla.train_vla import train_vla
+
+    tmp, _ = trained
+    cfg = preset("micro", variant="hwm", encoder_path=str(tmp / "enc"), steps=40, lr=1e-2)
+    with pytest.raises(CheckpointError, match="lr"):
+        train_vla(cfg, tmp / "ds", tmp / "run", cache_dir=tmp / "cache")
+
+
+def test_save_policy_roundtrip_logic(tmp_path):
+    from hwm.data.normalize import Normalizer
+
+    torch.manual_seed(0)
+    model = GuidedVLA(_cfg("logic")).eval()
+    norm = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
+                       "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
+                      {"observation.state": "mean_std", "action": "quantile"})
+    save_policy(tmp_path / "p", model, norm)
+    again, norm2, _ = load_policy_parts(tmp_path / "p")
+    b = _batch(model.cfg)
+    noise = torch.randn(3, model.cfg.chunk_size, 5)
+    assert torch.allclose(model.sample_actions(b, noise=noise)[0], again.sample_actions(b, noise=noise)[0])
+    assert norm2.fingerprint() == norm.fingerprint()
+
+
+def test_eval_rollout_one_subtask(tmp_path):
+    """The eval harness end to end on one layout: expert prefix, snapshot, true goal, restore, policy."""
+    from hwm.data.normalize import Normalizer
+    from hwm.models.vla import eval_vla
+
+    torch.manual_seed(0)
+    model = GuidedVLA(preset("micro", variant="logic", vocab=VOCAB)).eval()
+    norm = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
+                       "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
+                      {"observation.state": "mean_std", "action": "quantile"})
+    save_policy(tmp_path / "p", model, norm)
+    eval_vla._init_worker(str(tmp_path / "p"), None, 1)
+    job = eval_vla.Job("place wooden_tray_1", "short/butter_on_tray", 1, 9_000_001, max_steps=6,
+                       video=str(tmp_path / "v.mp4"))
+    r = eval_vla.run_job(job)
+    assert "skipped" not in r, r
+    assert r["steps"] == 6 and len(r["preds"]) == 6 and r["expert_steps"] > 10
+    assert r["success"] is False and (tmp_path / "v.mp4").is_file()
+    s = eval_vla.summarize([r])
+    assert s["per_primitive"]["place wooden_tray_1"]["n"] == 1
