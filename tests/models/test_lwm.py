@@ -156,3 +156,19 @@ def test_search_with_an_oracle_reaches_the_goal_and_survives_junk():
     assert result.states[-1] == check_plan(problem, result.actions).states[-1]
     stuck = plan_with_lwm(_OracleModel(problem, junk=True), problem, cfg=SearchConfig(proposals=2))
     assert not stuck.reached_goal and "no usable proposal at step 1" in stuck.reason
+
+
+def test_language_baseline_trains_and_is_scored_by_mapping_sentences(trained, tmp_path):
+    from hwm.models.lwm.eval_lwm import evaluate_language
+    from hwm.runtime.planners import LanguagePlanner
+
+    root, _ = trained
+    cfg = preset("micro", steps=30, lr=3e-3, style="language")
+    path = train_lwm(cfg, root / "traces", tmp_path / "lang", checkpoint_every=30)
+    planner = LanguagePlanner(path, max_new_tokens=24)
+    problem = load_task("short/alphabet_soup_in_basket").problem()
+    out = planner.plan(problem, problem.init)
+    assert len(out.actions) == len(out.texts)  # every sentence kept; unmapped ones are None
+    res = evaluate_language(path, n_random=1, max_new_tokens=16)
+    assert set(res) == {"loho", "short-heldout", "random-10-20"}
+    assert all(0.0 <= v["success"] <= 1.0 for v in res.values())

@@ -69,6 +69,8 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--loho-seeds", type=int, default=20, help="sampling seeds per LoHo task")
     p.add_argument("--no-ablations", action="store_true")
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--language-model", type=Path, default=None,
+                   help="also evaluate the language-decomposition baseline (a model trained with --style language)")
     p.set_defaults(func=cmd_eval)
 
 
@@ -79,6 +81,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
     LogicalWorldModel.load(args.model)  # fail fast, with a clear message, before starting workers
     results = evaluate(args.model, args.out, n_random=args.random, loho_seeds=args.loho_seeds,
                        ablations=not args.no_ablations, workers=args.workers)
+    if args.language_model:
+        from hwm.models.lwm.eval_lwm import evaluate_language
+
+        results["language-decomposition"] = evaluate_language(args.language_model, n_random=args.random)
+        (args.out / "lwm_eval.json").write_text(json.dumps(results, indent=2))
     report = format_report(results)
     (args.out / "lwm_eval.md").write_text(report + "\n")
     print(report)

@@ -166,6 +166,33 @@ def evaluate(model_dir: str | Path, out: Path, n_random: int = 30, loho_seeds: i
     return results
 
 
+def evaluate_language(model_dir: str | Path, n_random: int = 30, max_new_tokens: int = 256) -> dict:
+    """The language-decomposition baseline on the same problems: greedy numbered subtask sentences,
+    mapped to actions by the codec's sentence grammar; a sentence that maps to no action fails the plan."""
+    import time
+
+    from hwm.runtime.planners import LanguagePlanner
+
+    planner = LanguagePlanner(model_dir, max_new_tokens=max_new_tokens)
+    rows: dict[str, list[dict]] = {}
+    for ep in eval_problems(n_random):
+        t0 = time.perf_counter()
+        out = planner.plan(ep.problem, ep.problem.init)
+        seconds = time.perf_counter() - t0
+        mapped = [a for a in out.actions if a is not None]
+        ok = out.ok and len(mapped) == len(out.actions) and check_plan(ep.problem, mapped).ok
+        rows.setdefault(ep.suite, []).append({"success": ok, "unmapped": out.info.get("unmapped", 0),
+                                              "length": len(out.actions), "optimal": ep.optimal, "seconds": seconds})
+    result = {}
+    for suite, rs in rows.items():
+        succ = [r for r in rs if r["success"]]
+        gap = statistics.mean(r["length"] / r["optimal"] - 1 for r in succ) if succ else None
+        result[suite] = {"n": len(rs), "success": len(succ) / len(rs), "optimality_gap": gap,
+                         "latency_median_s": statistics.median(r["seconds"] for r in rs),
+                         "unmapped_sentences": sum(r["unmapped"] for r in rs)}
+    return result
+
+
 def _fmt(m: dict, key: str, pct: bool = False) -> str:
     v = m.get(key)
     if v is None:
