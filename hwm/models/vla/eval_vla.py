@@ -241,7 +241,8 @@ def evaluate(model: str | Path, out: str | Path, layouts: int = 50, max_steps: i
             if j.primitive not in seen:
                 seen.add(j.primitive)
                 j.video = str(Path(video_dir) / f"{j.primitive.replace(' ', '_')}_seed{j.seed}.mp4")
-    init = functools.partial(_init_worker, str(model), encoder_path, 1 if workers > 1 else 2)
+    # One thread: batch-1 inference is dispatch-bound, and a second thread stalls when the other core is busy.
+    init = functools.partial(_init_worker, str(model), encoder_path, 1)
     results = list(parallel_map(run_job, jobs, workers=workers, desc="vla eval", initializer=init))
     summary = summarize(results)
     (out / "vla_eval.json").write_text(json.dumps({"summary": summary, "results": results}))

@@ -1,0 +1,64 @@
+"""Guided VLA: latency of one action chunk (k actions, 10 Euler steps), with and without the prefix
+KV cache, and of one completion-head query. Uses a trained policy when one exists (HWM_VLA_MODEL, else
+runs/vla/hwm/model, else runs/vla/logic/model), otherwise a random-init tiny H-WM policy (same shapes)."""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from pathlib import Path
+
+CANDIDATES = [os.environ.get("HWM_VLA_MODEL", ""), "runs/vla/hwm/model", "runs/vla/logic/model"]
+
+
+def _policy():
+    from hwm.models.vla.configuration_vla import preset
+    from hwm.models.vla.modeling_vla import GuidedVLA
+    from hwm.models.vla.policy_vla import load_policy_parts
+    from hwm.models.vla.text_vla import build_vocab, suite_texts
+
+    for c in CANDIDATES:
+        if c and (Path(c) / "config.json").is_file():
+            return load_policy_parts(c)[0], c
+    cfg = preset("tiny", variant="hwm", vocab=build_vocab(suite_texts()), goal_dim=128, goal_tokens=64)
+    return GuidedVLA(cfg).eval(), "random-init tiny hwm"
+
+
+def _median_ms(fn, reps: int) -> float:
+    fn()
+    times = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return 1000 * statistics.median(times)
+
+
+def rows(quick: bool = False) -> list[dict]:
+    import torch
+
+    from hwm.models.vla.text_vla import WordTokenizer
+
+    torch.set_num_threads(1)  # batch-1 inference is dispatch-bound: one thread is fastest (and leaves a core)
+    model, where = _policy()
+    cfg = model.cfg
+    ids, mask = WordTokenizer(cfg.vocab, cfg.max_text_tokens)(["(put-in butter_1 drawer_1)"])
+    batch = {"images": torch.rand(1, len(cfg.cameras), 3, cfg.image_size, cfg.image_size),
+             "state": torch.randn(1, cfg.state_dim), "text_ids": ids, "text_mask": mask}
+    if cfg.uses_goal:
+        batch["goal_tokens"] = torch.randn(1, cfg.goal_tokens, cfg.goal_dim)
+    noise = torch.randn(1, cfg.chunk_size, cfg.action_dim)
+    reps = 10 if quick else 50
+    with torch.no_grad():
+        cached = _median_ms(lambda: model.sample_actions(batch, noise=noise, steps=10), reps)
+        uncached = _median_ms(lambda: model.sample_actions(batch, noise=noise, steps=10, use_cache=False), reps)
+        head = _median_ms(lambda: model.completion_logit(batch), reps)
+    note = f"{where} ({cfg.variant}, {model.num_parameters / 1e6:.2f}M params), batch 1, 1 thread, median of {reps}"
+    return [
+        {"name": f"vla chunk of {cfg.chunk_size}, 10 Euler steps, cached prefix", "value": cached, "unit": "ms",
+         "note": note},
+        {"name": "vla chunk, no cache (prefix recomputed every step)", "value": uncached, "unit": "ms", "note": note},
+        {"name": "vla cache speed-up", "value": uncached / cached, "unit": "x", "note": "no cache / cached"},
+        {"name": "vla completion head query (understanding expert only)", "value": head, "unit": "ms", "note": note},
+    ]
