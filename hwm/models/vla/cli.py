@@ -61,6 +61,7 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--primitive", action="append", default=None, help="only these (e.g. 'pick table')")
     p.add_argument("--max-steps", type=int, default=250)
     p.add_argument("--encoder", default=None, help="frozen phi for f_goal (default: the policy's encoder_path)")
+    p.add_argument("--vwm", default=None, help="use f_pred from this visual world model instead of the true f_goal")
     p.add_argument("--completion-data", type=Path, default=None, help="held-out dataset for completion F1")
     p.add_argument("--video-dir", type=Path, default=None, help="write one video per primitive here")
     p.add_argument("--workers", type=int, default=2)
@@ -76,11 +77,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
         report.append(completion_report(args.model, args.completion_data, args.encoder))
     if args.layouts > 0:
         summary = evaluate(args.model, out, layouts=args.layouts, max_steps=args.max_steps, workers=args.workers,
-                           encoder_path=args.encoder, primitives=args.primitive, video_dir=args.video_dir)
-        report.append(format_report(f"{args.model} ({args.layouts} held-out layouts per primitive)", summary))
+                           encoder_path=args.encoder, primitives=args.primitive, video_dir=args.video_dir,
+                           vwm_path=args.vwm)
+        goal = f", f_pred from {args.vwm}" if args.vwm else ""
+        report.append(format_report(f"{args.model} ({args.layouts} held-out layouts per primitive{goal})", summary))
     text = "\n\n".join(report)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "vla_eval.md").write_text(text + "\n")
+    (out / ("vla_eval_fpred.md" if args.vwm else "vla_eval.md")).write_text(text + "\n")
     print(text)
     return 0
 

@@ -56,13 +56,15 @@ class Job:
     seed: int
     max_steps: int
     video: str | None = None
+    goal_source: str = "true"  # "true": f_goal = phi(expert's end image); "vwm": f_pred from the visual world model
 
 
 _POLICY = None
 _ENCODER = None
+_VWM = None
 
 
-def _init_worker(model: str, encoder_path: str | None, threads: int = 1) -> None:
+def _init_worker(model: str, encoder_path: str | None, threads: int = 1, vwm_path: str | None = None) -> None:
     import torch
 
     from hwm.models.vla.policy_vla import VlaPolicy
@@ -75,6 +77,11 @@ def _init_worker(model: str, encoder_path: str | None, threads: int = 1) -> None
 
         _ENCODER = load_frozen_encoder(encoder_path)
         _POLICY.attach_encoder(_ENCODER)
+    if vwm_path:
+        from hwm.models.vwm.modeling_vwm import VisualWorldModel
+
+        global _VWM
+        _VWM = VisualWorldModel.load(vwm_path)
 
 
 def snapshot(u) -> dict:
@@ -135,7 +142,11 @@ def run_job(job: Job) -> dict:
     expert_steps = gt.n_steps - snap["t"]
     restore(u, snap)
     obs = u.observation()
-    goal = policy.goal_from_image(goal_image) if policy.cfg.uses_goal else None
+    goal = None
+    if policy.cfg.uses_goal and job.goal_source == "vwm":
+        goal = _predict_goal(u, obs, action)
+    elif policy.cfg.uses_goal:
+        goal = policy.goal_from_image(goal_image)
     policy.reset()
     preds, labels, frames, texts = [], [], [], []
     success = head_success = None
@@ -170,7 +181,23 @@ def run_job(job: Job) -> dict:
             "preds": [bool(p) for p in preds], "labels": labels, "seconds": seconds}
 
 
-def make_jobs(layouts: int, max_steps: int, primitives: list[str] | None = None) -> list[Job]:
+def _predict_goal(u, obs: dict, action):
+    """f_pred^{m+1} = VWM(phi(obs_m) per camera, q_m, a_{m+1}, X_{m+1}), X_{m+1} from the true X_m."""
+    import torch
+
+    from hwm.logic.codec import format_action, format_state
+
+    if _VWM is None:
+        raise ValueError("goal_source 'vwm' needs a visual world model (--vwm)")
+    with torch.no_grad():
+        toks = {c: _ENCODER.encode(torch.from_numpy(obs[c]).permute(2, 0, 1)[None]).tokens[0]
+                for c in _VWM.cfg.obs_cameras}
+    nxt = action.apply(u.logical_state)
+    return _VWM.query(toks, obs["observation.state"], format_action(action), format_state(nxt))
+
+
+def make_jobs(layouts: int, max_steps: int, primitives: list[str] | None = None, goal_source: str = "true"
+              ) -> list[Job]:
     jobs = []
     for prim, cases in CASES.items():
         if primitives and prim not in primitives:
@@ -178,7 +205,7 @@ def make_jobs(layouts: int, max_steps: int, primitives: list[str] | None = None)
         for j in range(layouts):
             task, step = cases[j % len(cases)]
             jobs.append(Job(prim, task, step, seeds.check_range(seeds.EVAL.start + SEED_OFFSET + j, "eval"),
-                            max_steps))
+                            max_steps, goal_source=goal_source))
     return jobs
 
 
@@ -224,7 +251,7 @@ def format_report(name: str, summary: dict) -> str:
 
 def evaluate(model: str | Path, out: str | Path, layouts: int = 50, max_steps: int = 250, workers: int = 2,
              encoder_path: str | None = None, primitives: list[str] | None = None,
-             video_dir: str | Path | None = None) -> dict:
+             video_dir: str | Path | None = None, vwm_path: str | None = None) -> dict:
     from hwm.models.vla.policy_vla import load_policy_parts
     from hwm.parallel import parallel_map
 
@@ -234,7 +261,7 @@ def evaluate(model: str | Path, out: str | Path, layouts: int = 50, max_steps: i
     encoder_path = encoder_path or model_cfg.encoder_path
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = make_jobs(layouts, max_steps, primitives)
+    jobs = make_jobs(layouts, max_steps, primitives, "vwm" if vwm_path else "true")
     if video_dir:
         seen = set()
         for j in jobs:
@@ -242,8 +269,9 @@ def evaluate(model: str | Path, out: str | Path, layouts: int = 50, max_steps: i
                 seen.add(j.primitive)
                 j.video = str(Path(video_dir) / f"{j.primitive.replace(' ', '_')}_seed{j.seed}.mp4")
     # One thread: batch-1 inference is dispatch-bound, and a second thread stalls when the other core is busy.
-    init = functools.partial(_init_worker, str(model), encoder_path, 1)
+    init = functools.partial(_init_worker, str(model), encoder_path, 1, vwm_path)
     results = list(parallel_map(run_job, jobs, workers=workers, desc="vla eval", initializer=init))
     summary = summarize(results)
-    (out / "vla_eval.json").write_text(json.dumps({"summary": summary, "results": results}))
+    name = "vla_eval_fpred.json" if vwm_path else "vla_eval.json"
+    (out / name).write_text(json.dumps({"summary": summary, "results": results}))
     return summary
