@@ -66,6 +66,10 @@ def run_benchmark_cli(args: argparse.Namespace) -> int:
         if not sep:
             raise HwmError(f"--set expects KEY=VALUE, got {item!r}")
         options[key.strip()] = _value(val.strip())
+    from hwm.runtime.methods import build_method
+
+    for m in methods:  # fail fast (a missing component, a bad option) before any worker starts
+        build_method(m, args.checkpoints, **options)
     cfg = BenchmarkConfig(methods, tasks, args.episodes, args.first_seed or EVAL.start, args.workers,
                           args.videos, args.checkpoints, options)
     results = run_benchmark(cfg, args.out)

@@ -50,13 +50,16 @@ class SubgoalModel(Protocol):
 
 
 class SubtaskPolicy(Protocol):
-    """The low-level policy: conditioned once per subtask, then queried every control step."""
+    """The low-level policy: conditioned once per subtask, then queried every control step.
+
+    ``step(obs)`` returns the next action and the completion head's P(the subtask is done) for
+    ``obs``, from one pass over the shared prefix; the runtime advances instead of acting when the
+    probability passes its threshold.
+    """
 
     def start(self, env: Any, text: str, action: GroundAction | None, goal: Any) -> None: ...
 
-    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray: ...
-
-    def done_prob(self, obs: dict[str, np.ndarray]) -> float: ...
+    def step(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, float]: ...
 
 
 # ----------------------------------------------------------------------------- untrained parts
@@ -106,10 +109,10 @@ class ExpertPolicy:
         self._action, self._attempt = action, 0
         self._gen = self._expert.execute(action) if action is not None else None
 
-    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+    def step(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, float]:
         while self._gen is not None:
             try:
-                return np.asarray(next(self._gen), dtype=np.float32)
+                return np.asarray(next(self._gen), dtype=np.float32), 0.0
             except StopIteration:
                 self._gen = None
                 # A primitive that ended without its effect (a slipped grasp) is retried, as in the
@@ -118,11 +121,9 @@ class ExpertPolicy:
                         and self._action.applicable(self._env.unwrapped.logical_state)):
                     self._attempt += 1
                     self._gen = self._expert.execute(self._action, self._attempt)
-        return self._expert._hold() if self._expert is not None else np.zeros(5, dtype=np.float32)
+        hold = self._expert._hold() if self._expert is not None else np.zeros(5, dtype=np.float32)
+        # Done once the primitive (which retreats after the effect holds) has finished with the effect.
+        return hold, 1.0 if self._done() else 0.0
 
     def _done(self) -> bool:
         return self._action is not None and self._action.effect_holds(self._env.unwrapped.logical_state)
-
-    def done_prob(self, obs: dict[str, np.ndarray]) -> float:
-        # The primitive also retreats after the effect holds; let it finish first.
-        return 1.0 if self._gen is None and self._done() else 0.0

@@ -99,7 +99,7 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
     u = env.unwrapped
     log = TraceLog(trace)
     t_start = time.perf_counter()
-    timing = {"estimate": 0.0, "plan": 0.0, "subgoal": 0.0, "policy": 0.0, "completion": 0.0, "sim": 0.0}
+    timing = {"estimate": 0.0, "plan": 0.0, "subgoal": 0.0, "policy": 0.0, "sim": 0.0}
     obs, info = env.reset(seed=seed)
     problem = u.task.problem()
     truth = u.logical_state
@@ -133,7 +133,12 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
         probs: list[float] = []
         done = False
         for _ in range(limit):
-            a = timed("policy", method.policy.act, obs)
+            a, p = timed("policy", method.policy.step, obs)
+            if method.planner is not None:  # the unguided policy has no subtasks to complete
+                probs.append(round(float(p), 3))
+                if p > method.completion_threshold:
+                    done = True
+                    break
             t0 = time.perf_counter()
             obs, _, terminated, truncated, info = env.step(a)
             timing["sim"] += time.perf_counter() - t0
@@ -143,12 +148,6 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
             if terminated or truncated:
                 ended = True
                 break
-            if method.planner is not None:
-                p = float(timed("completion", method.policy.done_prob, obs))
-                probs.append(round(p, 3))
-                if p > method.completion_threshold:
-                    done = True
-                    break
         fired += done
         effect = bool(action is not None and action.effect_holds(u.logical_state))
         log("subtask", index=m, text=text, fired=done, steps=len(probs) or limit, effect_holds=effect,

@@ -65,9 +65,10 @@ class TrueSubgoal:
             expert = ExpertPolicy()
             expert.start(twin, "", action, None)
             for _ in range(self.max_steps):
-                if expert.done_prob(None) > 0.5:
+                a, done = expert.step({})
+                if done > 0.5:
                     break
-                twin.step(expert.act({}))
+                twin.step(a)
         return twin.render_camera(self.camera)
 
     def predict(self, obs: dict[str, np.ndarray], text: str, next_state: frozenset[Atom] | None,
@@ -77,3 +78,101 @@ class TrueSubgoal:
         img = torch.from_numpy(self.image(env, action))[None]
         with torch.no_grad():
             return self.encoder.encode(img).tokens[0]
+
+
+def _obs_tokens(encoder: Any, obs: dict[str, np.ndarray], cameras: Any) -> dict[str, Any]:
+    import torch
+
+    imgs = torch.stack([torch.from_numpy(np.ascontiguousarray(obs[f"observation.images.{c}"])).permute(2, 0, 1)
+                        for c in cameras])
+    with torch.no_grad():
+        toks = encoder.encode(imgs).tokens.float()
+    return {c: toks[i] for i, c in enumerate(cameras)}
+
+
+class VwmSubgoal:
+    """The visual world model: one query per subtask gives f_pred^{m+1} (φ tokens)."""
+
+    def __init__(self, folder: str | Path, encoder: str | Path, seed: int = 0):
+        from hwm.models.encoder import load_frozen_encoder
+        from hwm.models.vwm.modeling_vwm import VisualWorldModel
+
+        self.model = VisualWorldModel.load(folder)
+        self.encoder = load_frozen_encoder(encoder)
+        self.seed = seed
+
+    def predict(self, obs: dict[str, np.ndarray], text: str, next_state: frozenset[Atom] | None,
+                env: Any, action: Any) -> Any:
+        from hwm.logic.codec import format_state
+
+        toks = _obs_tokens(self.encoder, obs, self.model.cfg.obs_cameras)
+        state = format_state(next_state) if next_state is not None else "(none)"
+        return self.model.query(toks, obs["observation.state"], text, state, seed=self.seed)
+
+
+class PixelSubgoal:
+    """The pixel-level ablation: generate the subgoal image, then f_pred = φ(that image)."""
+
+    def __init__(self, folder: str | Path, encoder: str | Path):
+        from hwm.models.encoder import load_frozen_encoder
+        from hwm.models.vwm.pixel_vwm import PixelSubgoalGenerator
+
+        self.model = PixelSubgoalGenerator.load(folder)
+        self.encoder = load_frozen_encoder(encoder)
+
+    def predict(self, obs: dict[str, np.ndarray], text: str, next_state: frozenset[Atom] | None,
+                env: Any, action: Any) -> Any:
+        import torch
+        import torch.nn.functional as F
+
+        from hwm.logic.codec import format_state
+
+        cam = self.model.cfg.goal_camera
+        x = torch.from_numpy(np.ascontiguousarray(obs[cam])).permute(2, 0, 1)[None].float() / 255.0
+        size = self.model.cfg.image_size
+        if x.shape[-1] != size:
+            x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True, align_corners=False)
+        q = torch.as_tensor(obs["observation.state"], dtype=torch.float32)[None]
+        state = format_state(next_state) if next_state is not None else "(none)"
+        with torch.no_grad():
+            img = self.model(x, q, self.model.encode_text([text], [state]))
+            return self.encoder.encode(img).tokens[0].float()
+
+
+class VlaSubtaskPolicy:
+    """The guided VLA (any variant) behind the runtime's policy protocol."""
+
+    def __init__(self, folder: str | Path, encoder: str | Path | None = None, seed: int = 0):
+        from hwm.models.vla.policy_vla import VlaPolicy
+
+        self.policy = VlaPolicy.load(folder, seed=seed)
+        if encoder is not None:
+            from hwm.models.encoder import load_frozen_encoder
+
+            self.policy.attach_encoder(load_frozen_encoder(encoder))
+        self.variant = self.policy.cfg.variant
+        self._text, self._goal, self._instruction = "", None, ""
+
+    def start(self, env: Any, text: str, action: Any, goal: Any) -> None:
+        from hwm.logic.codec import format_action
+
+        self.policy.reset()
+        self._goal = goal
+        self._instruction = env.unwrapped.task.instruction
+        # The language variant reads a sentence: keep the planner's own words when they map to no action.
+        self._text = format_action(action) if action is not None else text
+
+    def step(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, float]:
+        if self.variant == "language" and not self._text.startswith("("):
+            out = self._raw_step(obs, self._text)
+        else:
+            out = self.policy.step(obs, self._text, self._goal, self._instruction)
+        return out.action, out.done_prob
+
+    def _raw_step(self, obs: dict[str, np.ndarray], sentence: str) -> Any:
+        saved = self.policy.text_for
+        self.policy.text_for = lambda logic_action, instruction="": sentence  # type: ignore[method-assign]
+        try:
+            return self.policy.step(obs, sentence, self._goal, self._instruction)
+        finally:
+            self.policy.text_for = saved  # type: ignore[method-assign]

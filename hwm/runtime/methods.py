@@ -56,10 +56,81 @@ def _expert(root: str | Path, **opts: Any) -> Method:
 
 @register("lwm-expert", "the logical world model's plan executed by the scripted expert (planner only)")
 def _lwm_expert(root: str | Path, **opts: Any) -> Method:
+    return Method("lwm-expert", _estimator(root, opts), _lwm(root, opts), None, ExpertPolicy(),
+                  **_method_options(opts))
+
+
+def _policy(root: str | Path, name: str) -> Any:
+    from hwm.runtime.learned import VlaSubtaskPolicy
+
+    enc = Path(root) / "encoder"
+    return VlaSubtaskPolicy(component(root, name), enc if (enc / "config.json").is_file() else None)
+
+
+def _lwm(root: str | Path, opts: dict[str, Any]) -> Any:
     from hwm.runtime.planners import LwmPlanner
 
-    return Method("lwm-expert", _estimator(root, opts), LwmPlanner(component(root, "lwm"), **_search_options(opts)),
-                  None, ExpertPolicy(), **_method_options(opts))
+    return LwmPlanner(component(root, "lwm"), **_search_options(opts))
+
+
+def _vwm(root: str | Path) -> Any:
+    from hwm.runtime.learned import VwmSubgoal
+
+    return VwmSubgoal(component(root, "vwm"), component(root, "encoder"))
+
+
+@register("vla", "unguided VLA conditioned on the whole instruction (the paper's pi0.5 row)")
+def _vla(root: str | Path, **opts: Any) -> Method:
+    return Method("vla", GroundTruthState(), None, None, _policy(root, "vla-unguided"), **_method_options(opts))
+
+
+@register("llm-guided", "language-decomposition planner + language-guided VLA")
+def _llm_guided(root: str | Path, **opts: Any) -> Method:
+    from hwm.runtime.planners import LanguagePlanner
+
+    return Method("llm-guided", _estimator(root, opts), LanguagePlanner(component(root, "lwm-language")), None,
+                  _policy(root, "vla-language"), **_method_options(opts))
+
+
+@register("logic-guided", "logical world model + logic-guided VLA (no visual world model)")
+def _logic_guided(root: str | Path, **opts: Any) -> Method:
+    return Method("logic-guided", _estimator(root, opts), _lwm(root, opts), None, _policy(root, "vla-logic"),
+                  **_method_options(opts))
+
+
+@register("hwm", "H-WM: logical world model + visual world model + H-WM VLA")
+def _hwm(root: str | Path, **opts: Any) -> Method:
+    return Method("hwm", _estimator(root, opts), _lwm(root, opts), _vwm(root), _policy(root, "vla-hwm"),
+                  **_method_options(opts))
+
+
+@register("hwm-pixel", "H-WM with pixel-level subgoals (the paper's Stable-Diffusion ablation)")
+def _hwm_pixel(root: str | Path, **opts: Any) -> Method:
+    from hwm.runtime.learned import PixelSubgoal
+
+    return Method("hwm-pixel", _estimator(root, opts), _lwm(root, opts),
+                  PixelSubgoal(component(root, "vwm-pixel"), component(root, "encoder")), _policy(root, "vla-hwm"),
+                  **_method_options(opts))
+
+
+@register("oracle-plan", "classical plan on the true state + visual world model + H-WM VLA")
+def _oracle_plan(root: str | Path, **opts: Any) -> Method:
+    return Method("oracle-plan", GroundTruthState(), ClassicalPlanner(), _vwm(root), _policy(root, "vla-hwm"),
+                  **_method_options(opts))
+
+
+@register("oracle-plan-goal", "classical plan + true subgoal features (expert twin) + H-WM VLA")
+def _oracle_plan_goal(root: str | Path, **opts: Any) -> Method:
+    from hwm.runtime.learned import TrueSubgoal
+
+    return Method("oracle-plan-goal", GroundTruthState(), ClassicalPlanner(), TrueSubgoal(component(root, "encoder")),
+                  _policy(root, "vla-hwm"), **_method_options(opts))
+
+
+@register("oracle-plan-logic", "classical plan on the true state + logic-guided VLA")
+def _oracle_plan_logic(root: str | Path, **opts: Any) -> Method:
+    return Method("oracle-plan-logic", GroundTruthState(), ClassicalPlanner(), None, _policy(root, "vla-logic"),
+                  **_method_options(opts))
 
 
 def _estimator(root: str | Path, opts: dict[str, Any]) -> Any:

@@ -62,8 +62,8 @@ def test_a_failed_plan_ends_the_episode_cleanly_and_estimation_errors_are_logged
 class _StubbornPolicy(ExpertPolicy):
     """Never says done: the runtime must move on at the step limit."""
 
-    def done_prob(self, obs):
-        return 0.0
+    def step(self, obs):
+        return super().step(obs)[0], 0.0
 
 
 def test_the_step_limit_advances_when_the_completion_head_never_fires(env, tmp_path):
