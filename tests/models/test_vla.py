@@ -270,3 +270,19 @@ def test_eval_rollout_one_subtask(tmp_path):
     assert r["success"] is False and (tmp_path / "v.mp4").is_file()
     s = eval_vla.summarize([r])
     assert s["per_primitive"]["place wooden_tray_1"]["n"] == 1
+
+
+def test_warm_start_from_logic(tmp_path):
+    from hwm.data.normalize import Normalizer
+    from hwm.models.vla.train_vla import warm_start
+
+    torch.manual_seed(0)
+    logic = GuidedVLA(_cfg("logic"))
+    norm = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
+                       "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
+                      {"observation.state": "mean_std", "action": "quantile"})
+    save_policy(tmp_path / "logic", logic, norm)
+    hwm = GuidedVLA(_cfg("hwm"))
+    n = warm_start(hwm, tmp_path / "logic")
+    assert n == len(logic.state_dict())
+    assert torch.equal(hwm.action.layers[0].mlp.up_proj.weight, logic.action.layers[0].mlp.up_proj.weight)

@@ -77,6 +77,9 @@ class VlaConfig:
     color_jitter: float = 0.15  # brightness/contrast/saturation factors in [1 - j, 1 + j]
     goal_noise: float = 0.0  # std of Gaussian noise on goal tokens in training (mimics f_pred error)
     balance_primitives: bool = True  # sample subtask types ~ count^-1/2 (rare primitives seen more)
+    # Warm start from another trained policy folder: every tensor whose name and shape match is copied
+    # (e.g. H-WM from logic-guided: understanding and action experts; the goal expert starts fresh).
+    init_from: str | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:

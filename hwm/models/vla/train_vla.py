@@ -54,6 +54,23 @@ def validate(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor | None, 
     return {"val_flow": sum(losses) / len(idx), **{f"val_done_{k}": v for k, v in out.items()}}
 
 
+def warm_start(model: GuidedVLA, folder: str | Path) -> int:
+    """Copy every tensor of a saved policy whose name and shape match; returns how many were copied."""
+    from safetensors.torch import load_file
+
+    from hwm.models.io import WEIGHTS_FILE
+
+    path = Path(folder) / WEIGHTS_FILE
+    if not path.is_file():
+        raise CheckpointError(f"init_from: {path} is missing")
+    src, own = load_file(str(path)), model.state_dict()
+    same = {k: v for k, v in src.items() if k in own and own[k].shape == v.shape}
+    if not same:
+        raise CheckpointError(f"init_from: no tensor of {path} fits this model")
+    model.load_state_dict(same, strict=False)
+    return len(same)
+
+
 def _check_run_config(out: Path, cfg: VlaConfig) -> None:
     """Resuming a run with another config is a silent failure waiting to happen: refuse it."""
     saved = out / "run_config.json"
@@ -101,6 +118,8 @@ def train_vla(cfg: VlaConfig, dataset: str | Path, out: str | Path, val_dataset:
         features = FeatureCache(default_cache_dir(dataset), cfg.encoder_path)
         val_features = FeatureCache(default_cache_dir(val_dataset), cfg.encoder_path) if val_dataset else None
     model = GuidedVLA(cfg)
+    if cfg.init_from:
+        print(f"warm start from {cfg.init_from}: {warm_start(model, cfg.init_from)} tensors copied")
     tc = TrainConfig(steps=cfg.steps, lr=cfg.lr, weight_decay=cfg.weight_decay, warmup_steps=cfg.warmup_steps,
                      ema_decay=cfg.ema_decay, checkpoint_every=checkpoint_every, seed=cfg.seed,
                      max_minutes=max_minutes, log_every=20)
