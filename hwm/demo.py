@@ -1,46 +1,75 @@
 """``hwm demo``: the main job on the built-in default.
 
-Until the learned components exist (runtime issue), the demo runs the best end-to-end job that
-does: plan a LIBERO-LoHo task with the classical planner, then execute the plan in the built-in
-MuJoCo simulator with the scripted expert, print each subtask live and write a video.
+Runs H-WM on a LIBERO-LoHo task with the trained tiny components shipped in ``checkpoints/tiny``:
+the state estimator reads the initial logical state from the image, the logical world model plans,
+the visual world model gives each subtask's latent subgoal, and the guided VLA executes it while its
+completion head says when to move on. It prints the plan and each subtask live, and writes a video,
+the decision trace and a one-task results table to ``--out``.
+
+``--method expert`` runs the classical planner and the scripted expert instead (no learned part).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "demo", help="plan a LoHo task and execute it in the simulator (main job)",
+        "demo", help="run H-WM on a LoHo task in the simulator with the shipped checkpoints (main job)",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--task", default="loho/t1", help="task to run (default: loho/t1)")
-    p.add_argument("--seed", type=int, default=2_000_000, help="layout seed (default: an EVAL seed)")
+    p.add_argument("--seed", type=int, default=2_000_000, help="layout seed (default: the first EVAL seed)")
+    p.add_argument("--method", default="hwm", help="method to run (default: hwm; see `hwm eval --list`)")
+    p.add_argument("--checkpoints", default="checkpoints/tiny", help="folder of trained components")
     p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default: runs/demo)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import gymnasium as gym
     from rich.console import Console
 
-    from hwm.logic.codec import format_action, format_state
-    from hwm.logic.planner import plan
+    import hwm.sim  # noqa: F401
+    from hwm.evaluation.harness import aggregate, episode_path
+    from hwm.runtime.controller import run_episode
+    from hwm.runtime.methods import build_method
+    from hwm.sim.video import VideoWriter
     from hwm.tasks import load_task
 
     console = Console(highlight=False, soft_wrap=True)
     spec = load_task(args.task)
-    problem = spec.problem()
-    result = plan(problem)
-    console.print(f"[bold]{spec.name}[/bold]: {spec.instruction}")
-    console.print(f"initial state: {format_state(problem.init)}")
-    console.print(f"plan ({len(result)} steps, optimal, {result.seconds * 1000:.1f} ms):")
-    for i, a in enumerate(result.actions, 1):
-        console.print(f"  {i}. {format_action(a)}")
-    try:
-        from hwm.sim.demo import execute_demo
-    except ModuleNotFoundError:
-        console.print("[yellow]the simulator is not available; printed the plan only[/yellow]")
-        return 0
-    return execute_demo(spec, list(result.actions), args.seed, args.out, console)
+    console.print(f"[bold]{spec.name}[/bold] ({args.method}, seed {args.seed}): {spec.instruction}")
+    name = args.method
+    if name == "hwm" and not (Path(args.checkpoints) / "manifest.json").is_file():
+        console.print(f"[yellow]no trained components in {args.checkpoints} (manifest.json missing): running the "
+                      "classical planner + scripted expert instead (--method expert)[/yellow]")
+        name = "expert"
+    with console.status("loading components"):
+        method = build_method(name, args.checkpoints)
+    args.method = name
+    env = gym.make("hwm/Tabletop-v0", task=spec, image_size=128)
+    path = episode_path(args.out, args.method, spec.name, args.seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    video = path.with_suffix(".mp4")
+    with VideoWriter(video, fps=20) as writer:
+        def on_frame(obs: dict, text: str) -> None:
+            writer.add([obs["observation.images.agentview"], obs["observation.images.wrist"]], text)
+
+        result = run_episode(env, method, args.seed, trace=path.with_suffix(".jsonl"), on_frame=on_frame,
+                             report=console.print)
+    env.close()
+    path.write_text(json.dumps(result.to_json(), indent=1))
+    aggregate(args.out, [args.method], [spec.name], 1, args.seed)
+    verdict = "[green]success[/green]" if result.success else "[red]failed[/red]"
+    console.print(f"{verdict}: Q-Score {result.q_score:.2f}, {result.control_steps} control steps, "
+                  f"{result.seconds:.1f} s")
+    console.print((args.out / "table.md").read_text())
+    console.print(f"video: {video}\ntrace: {path.with_suffix('.jsonl')}\ntable: {args.out / 'table.md'}")
+    return 0 if result.success else 1
