@@ -144,4 +144,8 @@ def _estimator(root: str | Path, opts: dict[str, Any]) -> Any:
 def build_method(name: str, checkpoints: str | Path = "checkpoints/tiny", **opts: Any) -> Method:
     if name not in METHODS:
         raise HwmError(f"unknown method {name!r}; choose from {sorted(METHODS)}")
+    if (Path(checkpoints) / "manifest.json").is_file():
+        from hwm.runtime.checkpoints import verify
+
+        verify(checkpoints)  # shipped checkpoints: a corrupt file is an error here, not a silent bad result
     return METHODS[name][1](checkpoints, **opts)

@@ -1,0 +1,94 @@
+"""The shipped tiny checkpoints: copy trained component folders into ``checkpoints/tiny`` with a
+manifest that records, for each, the command, config, data and seed that made it, the commit, and a
+sha256 per file (checked when loading, so a truncated or edited file is a loud error).
+
+    python -m hwm.runtime.checkpoints checkpoints/recipe.json --out checkpoints/tiny
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Any
+
+from hwm.errors import HwmError
+
+MANIFEST = "manifest.json"
+LIMIT_MB = 50.0
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float = LIMIT_MB) -> dict[str, Any]:
+    """``recipe``: component name -> {"source": model folder, "command": ..., "data": ..., "seed": ...}."""
+    out = Path(out)
+    entries = {}
+    for name, spec in recipe.items():
+        src = Path(spec["source"])
+        if not (src / "config.json").is_file():
+            raise HwmError(f"{name}: {src} is not a saved model folder (config.json missing)")
+        dst = out / name
+        if dst.exists():
+            shutil.rmtree(dst)
+        files = [p for p in sorted(src.iterdir()) if p.is_file() and p.suffix in (".json", ".safetensors", ".txt")]
+        dst.mkdir(parents=True)
+        for p in files:
+            shutil.copy2(p, dst / p.name)
+        entries[name] = {**{k: v for k, v in spec.items() if k != "source"}, "source": str(src),
+                         "config": json.loads((src / "config.json").read_text()),
+                         "files": {p.name: {"sha256": _sha256(dst / p.name), "bytes": (dst / p.name).stat().st_size}
+                                   for p in files}}
+    total = sum(f["bytes"] for e in entries.values() for f in e["files"].values()) / 2**20
+    if total > limit_mb:
+        raise HwmError(f"the checkpoints take {total:.1f} MB, over the {limit_mb:.0f} MB limit")
+    manifest = {"format_version": 1, "commit": _commit(), "total_mb": round(total, 2), "components": entries}
+    (out / MANIFEST).write_text(json.dumps(manifest, indent=1))
+    return manifest
+
+
+def verify(folder: str | Path) -> dict[str, Any]:
+    """Check every file of a packaged folder against its manifest; HwmError names the first mismatch."""
+    folder = Path(folder)
+    path = folder / MANIFEST
+    if not path.is_file():
+        raise HwmError(f"{folder}: {MANIFEST} is missing (package checkpoints with python -m hwm.runtime.checkpoints)")
+    manifest = json.loads(path.read_text())
+    for name, entry in manifest["components"].items():
+        for fname, info in entry["files"].items():
+            p = folder / name / fname
+            if not p.is_file():
+                raise HwmError(f"{folder}: {name}/{fname} is missing")
+            if p.stat().st_size != info["bytes"] or _sha256(p) != info["sha256"]:
+                raise HwmError(f"{folder}: {name}/{fname} does not match its manifest checksum (corrupt or edited)")
+    return manifest
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("recipe", type=Path, help="JSON: component -> {source, command, data, seed}")
+    ap.add_argument("--out", type=Path, default=Path("checkpoints/tiny"))
+    args = ap.parse_args(argv)
+    m = package(json.loads(args.recipe.read_text()), args.out)
+    print(f"packaged {len(m['components'])} components, {m['total_mb']} MB, into {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
