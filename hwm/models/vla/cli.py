@@ -28,6 +28,8 @@ def register_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-episodes", type=int, default=None)
     p.add_argument("--checkpoint-every", type=int, default=500)
     p.add_argument("--no-resume", action="store_true")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch threads (1 is robust on a shared machine: oversubscribed threads stall)")
     p.set_defaults(func=cmd_train)
 
 
@@ -35,6 +37,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     from hwm.models.vla.configuration_vla import preset
     from hwm.models.vla.train_vla import train_vla
 
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     overrides = parse_overrides(args.set)
     overrides["variant"] = args.variant
     if args.encoder:

@@ -128,10 +128,13 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
             frames = np.flatnonzero(sub == m)
             keys = frames[key[frames]]
             g = int(keys[-1] if len(keys) else frames[-1])
-            if video is None:
-                video = reader.video(ep, GOAL_CAMERA)
             goal_index.append(np.full(len(frames), len(goal_images)))
-            goal_images.append(np.ascontiguousarray(video[g].transpose(2, 0, 1)))
+            if cfg.uses_goal:  # only the goal expert needs the keyframe images (decoding costs minutes)
+                if video is None:
+                    video = reader.video(ep, GOAL_CAMERA)
+                goal_images.append(np.ascontiguousarray(video[g].transpose(2, 0, 1)))
+            else:
+                goal_images.append(None)
             end = at + (frames[-1] + 1 if cfg.trains_on_segments else n)
             seg_end.append(np.full(len(frames), end))
             # The unguided policy's completion head says "is the whole task done?".
@@ -148,7 +151,10 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                    action=np.concatenate(action).astype(np.float32), done=np.concatenate(done),
                    subtask_done=np.concatenate(sdone), episode=np.concatenate(epi), frame=np.concatenate(fidx),
                    seg_end=np.concatenate(seg_end), text=text, logic_action=acts,
-                   goal_index=np.concatenate(goal_index), goal_images=np.stack(goal_images), normalizer=norm)
+                   goal_index=np.concatenate(goal_index),
+                   goal_images=(np.stack(goal_images) if cfg.uses_goal
+                                else np.zeros((len(goal_images), 3, 1, 1), np.uint8)),
+                   normalizer=norm)
 
 
 @torch.no_grad()
