@@ -21,7 +21,7 @@ class LearnedStateEstimator:
 
     def estimate(self, obs: dict[str, np.ndarray], problem: Problem, env: Any) -> frozenset[Atom]:
         candidates = sorted(format_atom(a) for a in problem.candidate_atoms())
-        images = {cam: obs[f"observation.images.{cam}"] for cam in self.model.classifier.cfg.cameras}
+        images = {cam: obs[cam] for cam in self.model.classifier.cfg.cameras}  # full keys, as in the dataset
         est = self.model.estimate(images, obs["observation.state"], candidates)
         return frozenset(parse_atom(a, problem) for a in est.atoms)
 
@@ -83,8 +83,7 @@ class TrueSubgoal:
 def _obs_tokens(encoder: Any, obs: dict[str, np.ndarray], cameras: Any) -> dict[str, Any]:
     import torch
 
-    imgs = torch.stack([torch.from_numpy(np.ascontiguousarray(obs[f"observation.images.{c}"])).permute(2, 0, 1)
-                        for c in cameras])
+    imgs = torch.stack([torch.from_numpy(np.ascontiguousarray(obs[c])).permute(2, 0, 1) for c in cameras])
     with torch.no_grad():
         toks = encoder.encode(imgs).tokens.float()
     return {c: toks[i] for i, c in enumerate(cameras)}

@@ -1,0 +1,62 @@
+"""The whole loop with micro components (random weights): the point is that it runs and logs, not
+that it succeeds."""
+
+import json
+
+import numpy as np
+import pytest
+
+from hwm.data.normalize import Normalizer, compute_stats
+from hwm.evaluation.harness import BenchmarkConfig, run_benchmark
+
+TASK = "short/alphabet_soup_in_basket"  # two steps
+
+
+@pytest.fixture(scope="module")
+def micro_checkpoints(tmp_path_factory):
+    from hwm.models.encoder.configuration_encoder import preset as enc_preset
+    from hwm.models.encoder.modeling_encoder import VisionEncoder
+    from hwm.models.lwm.configuration_lwm import preset as lwm_preset
+    from hwm.models.lwm.modeling_lwm import LogicalWorldModel
+    from hwm.models.lwm.tokenizer_lwm import object_vocabulary, train_tokenizer
+    from hwm.models.state.configuration_state import preset as state_preset
+    from hwm.models.state.modeling_state import StateClassifier
+    from hwm.models.vla.configuration_vla import preset as vla_preset
+    from hwm.models.vla.modeling_vla import GuidedVLA
+    from hwm.models.vla.policy_vla import save_policy
+    from hwm.models.vla.text_vla import build_vocab, suite_texts
+    from hwm.models.vwm.configuration_vwm import preset as vwm_preset
+    from hwm.models.vwm.modeling_vwm import VisualWorldModel
+
+    root = tmp_path_factory.mktemp("ckpt")
+    enc = VisionEncoder(enc_preset("micro"))
+    enc.save(root / "encoder")
+    StateClassifier(state_preset("micro", encoder_path=str(root / "encoder"))).save(root / "state-estimator")
+    VisualWorldModel(vwm_preset("micro")).save(root / "vwm")
+    tok = train_tokenizer(["<state> (handempty) <propose> because: action: add: del: missing: | verdict: ok"],
+                          object_vocabulary())
+    LogicalWorldModel(lwm_preset("micro", vocab_size=len(tok)), tok).save(root / "lwm")
+    rng = np.random.default_rng(0)
+    norm = Normalizer({"observation.state": compute_stats(rng.normal(size=(50, 5))),
+                       "action": compute_stats(rng.uniform(-1, 1, size=(50, 5)))},
+                      {"observation.state": "mean_std", "action": "quantile"})
+    cfg = vla_preset("micro", variant="hwm", vocab=build_vocab(suite_texts()), goal_dim=enc.dim,
+                     goal_tokens=enc.num_tokens, encoder_path=str(root / "encoder"))
+    save_policy(root / "vla-hwm", GuidedVLA(cfg), norm)
+    return root
+
+
+def test_hwm_and_oracle_rows_run_end_to_end_and_log(micro_checkpoints, tmp_path):
+    cfg = BenchmarkConfig(["oracle-plan", "hwm"], [TASK], episodes=1, workers=1, videos=1,
+                          checkpoints=str(micro_checkpoints), options={"subtask_steps": 4, "completion_threshold": 1.1})
+    results = run_benchmark(cfg, tmp_path)
+    assert set(results["methods"]) == {"oracle-plan", "hwm"}
+    ep = tmp_path / "episodes" / "oracle-plan" / TASK.replace("/", "_")
+    trace = [json.loads(line) for line in (ep / f"{cfg.first_seed}.jsonl").open()]
+    subtasks = [e for e in trace if e["event"] == "subtask"]
+    assert len(subtasks) == 2  # the classical plan's two steps, 4 control steps each
+    assert all(len(s["done_probs"]) == 4 and all(0.0 <= p <= 1.0 for p in s["done_probs"]) for s in subtasks)
+    assert (ep / f"{cfg.first_seed}.mp4").stat().st_size > 0
+    hwm_trace = tmp_path / "episodes" / "hwm" / TASK.replace("/", "_") / f"{cfg.first_seed}.jsonl"
+    events = [json.loads(line)["event"] for line in hwm_trace.open()]
+    assert events[:2] == ["estimate", "plan"] and events[-1] == "result"
