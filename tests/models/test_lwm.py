@@ -172,3 +172,19 @@ def test_language_baseline_trains_and_is_scored_by_mapping_sentences(trained, tm
     res = evaluate_language(path, n_random=1, max_new_tokens=16)
     assert set(res) == {"loho", "short-heldout", "random-10-20"}
     assert all(0.0 <= v["success"] <= 1.0 for v in res.values())
+
+
+def test_decoding_never_names_an_object_the_problem_lacks(trained):
+    _, path = trained
+    model = LogicalWorldModel.load(path)
+    problem = load_task("short/alphabet_soup_in_basket").problem()
+    banned = model.absent_object_tokens(sorted(problem.objects))
+    vocab = {i: t for t, i in model.tokenizer.get_vocab().items()}
+    banned_words = {vocab[b[0]] for b in banned}
+    assert "alphabet_soup" not in banned_words and "basket" not in banned_words and "ketchup" in banned_words
+    from hwm.data.traces import search_prompt
+
+    outs = model.generate([search_prompt(problem, problem.init)], num_samples=8, temperature=1.5,
+                          max_new_tokens=40, seed=0, bad_words_ids=banned)[0]
+    words = {w for text in outs for w in model.tokenizer.tokenize(text)}
+    assert not words & banned_words

@@ -123,10 +123,29 @@ class LogicalWorldModel(nn.Module):
                 ids.append(vocab[stop_word])
         return ids
 
+    def absent_object_tokens(self, objects: list[str]) -> list[list[int]] | None:
+        """Token ids of object names that are not in the problem, to forbid while decoding.
+
+        Constrained decoding in the spirit of the strict codec: a tiny model otherwise names objects
+        of other scenes it saw in training. Only for our tokenizer, where an object's class name is one
+        token (``butter`` ``##_1``); a pretrained tokenizer is left unconstrained.
+        """
+        if self.cfg.backbone != "tiny":
+            return None
+        from hwm.models.lwm.tokenizer_lwm import object_vocabulary, split_word
+
+        vocab = self.tokenizer.get_vocab()
+        present = {split_word(o)[0] for o in objects}
+        heads = {split_word(n)[0] for n in object_vocabulary()}
+        banned = [[vocab[h]] for h in sorted(heads - present) if h in vocab]
+        return banned or None
+
     @torch.no_grad()
     def generate(self, prompts: list[str], num_samples: int = 1, temperature: float = 0.0,
-                 max_new_tokens: int = 96, stop_word: str | None = None, seed: int | None = None) -> list[list[str]]:
-        """``num_samples`` continuations per prompt (greedy when temperature is 0)."""
+                 max_new_tokens: int = 96, stop_word: str | None = None, seed: int | None = None,
+                 bad_words_ids: list[list[int]] | None = None) -> list[list[str]]:
+        """``num_samples`` continuations per prompt (greedy when temperature is 0); ``bad_words_ids``
+        are token sequences never generated."""
         self.lm.eval()
         ids, mask = self._left_pad([self.prompt_ids(p) for p in prompts])
         if seed is not None:
@@ -136,7 +155,7 @@ class LogicalWorldModel(nn.Module):
             input_ids=ids, attention_mask=mask, max_new_tokens=max_new_tokens, do_sample=sample,
             temperature=temperature if sample else None, top_p=None, top_k=None,
             num_return_sequences=num_samples if sample else 1, eos_token_id=self._stop_ids(stop_word),
-            pad_token_id=self.tokenizer.pad_token_id,
+            pad_token_id=self.tokenizer.pad_token_id, bad_words_ids=bad_words_ids,
         )
         texts = self.tokenizer.batch_decode(out[:, ids.shape[1]:], skip_special_tokens=True)
         per = num_samples if sample else 1

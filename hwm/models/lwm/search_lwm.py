@@ -35,6 +35,7 @@ class SearchConfig:
     verifier: bool = False
     left_weight: float = 0.5
     seed: int = 0
+    constrain_objects: bool = True  # never decode the name of an object the problem does not have
 
     @classmethod
     def greedy(cls) -> SearchConfig:
@@ -92,10 +93,12 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
     root = Node(start, states=[start], _left_weight=cfg.left_weight)
     beams = [root]
     n_props = n_rejected = 0
+    constrain = cfg.constrain_objects and hasattr(model, "absent_object_tokens")
+    banned = model.absent_object_tokens(sorted(problem.objects)) if constrain else None
     for depth in range(cfg.max_steps):
         prompts = [search_prompt(problem, b.state) for b in beams]
         outs = model.generate(prompts, num_samples=cfg.proposals, temperature=cfg.temperature,
-                              max_new_tokens=80, stop_word="missing", seed=cfg.seed + depth)
+                              max_new_tokens=80, stop_word="missing", seed=cfg.seed + depth, bad_words_ids=banned)
         children: list[tuple[Node, GroundAction, frozenset[Atom], int]] = []
         effects: list[tuple[frozenset[Atom], frozenset[Atom]]] = []
         seen: dict[tuple[int, str, frozenset, frozenset], int] = {}
