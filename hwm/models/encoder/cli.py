@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from hwm.models.encoder.threads import THREADS_HELP, set_threads
 from hwm.models.lwm.cli import parse_overrides
 
 
@@ -25,10 +26,12 @@ def register_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-minutes", type=float, default=None, help="stop (and checkpoint) after this long")
     p.add_argument("--checkpoint-every", type=int, default=200)
     p.add_argument("--no-resume", action="store_true")
+    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
     p.set_defaults(func=cmd_train)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
     from hwm.models.encoder.configuration_encoder import preset
     from hwm.models.encoder.modeling_encoder import VisionEncoder
     from hwm.models.encoder.train_encoder import train_encoder
@@ -51,10 +54,12 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", type=Path, default=Path("runs/encoder/tiny"), help="run folder (with checkpoints/)")
     p.add_argument("--data", type=Path, default=Path("runs/data/short200"))
     p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
     p.set_defaults(func=cmd_eval)
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
     from hwm.models.encoder.eval_encoder import evaluate_encoder
 
     print(evaluate_encoder(args.model, args.data, args.episodes))
@@ -72,10 +77,12 @@ def register_cache(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--encoder", type=Path, default=Path("runs/encoder/tiny/model"))
     p.add_argument("--out", type=Path, default=None, help="default: DATASET/features/phi")
     p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
     p.set_defaults(func=cmd_cache)
 
 
 def cmd_cache(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
     import time
 
     from hwm.models.encoder.features import FeatureCache, cache_features

@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from hwm.models.encoder.threads import THREADS_HELP, set_threads
 from hwm.models.lwm.cli import parse_overrides
 
 
@@ -23,10 +24,12 @@ def register_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-minutes", type=float, default=None)
     p.add_argument("--checkpoint-every", type=int, default=250)
     p.add_argument("--no-resume", action="store_true")
+    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
     p.set_defaults(func=cmd_train)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
     from hwm.models.state.configuration_state import preset
     from hwm.models.state.train_state import train_state
 
@@ -44,10 +47,12 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", type=Path, default=Path("runs/state/tiny/model"))
     p.add_argument("--data", type=Path, default=Path("runs/data/loho_eval"))
     p.add_argument("--all-frames", action="store_true", help="every frame, not only subtask boundaries")
+    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
     p.set_defaults(func=cmd_eval)
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
     from hwm.models.state.modeling_state import StateClassifier
     from hwm.models.state.train_state import evaluate_frames, load_frames
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from hwm.models.encoder.threads import THREADS_HELP, set_threads
 from hwm.models.lwm.cli import parse_overrides
 
 
@@ -25,6 +26,7 @@ def register_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-minutes", type=float, default=None, help="stop (and checkpoint) after this long")
     p.add_argument("--checkpoint-every", type=int, default=250)
     p.add_argument("--no-resume", action="store_true")
+    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
     p.set_defaults(func=cmd_train)
 
     x = sub.add_parser(
@@ -39,10 +41,12 @@ def register_train(sub: argparse._SubParsersAction) -> None:
     x.add_argument("--max-minutes", type=float, default=None)
     x.add_argument("--checkpoint-every", type=int, default=250)
     x.add_argument("--no-resume", action="store_true")
+    x.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
     x.set_defaults(func=cmd_train_pixel)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
     from hwm.models.vwm.configuration_vwm import preset
     from hwm.models.vwm.train_vwm import train_vwm
 
@@ -54,6 +58,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_train_pixel(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
     from hwm.models.vwm.pixel_vwm import pixel_preset, train_pixel
 
     cfg = pixel_preset(args.preset, **parse_overrides(args.set))
@@ -80,10 +85,12 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--state", type=Path, default=None, help="state estimator model folder")
     p.add_argument("--encoder", type=Path, default=None, help="φ for the pixel variant (default: the cache's)")
     p.add_argument("--out", type=Path, default=Path("runs/vwm/eval"))
+    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
     p.set_defaults(func=cmd_eval)
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
     from hwm.models.vwm.eval_vwm import evaluate_vwm, format_report
 
     r = evaluate_vwm(args.model, args.data, args.train_data, args.out, pixel_model=args.pixel,
