@@ -146,7 +146,14 @@ def _png(data, items, row, f_pred, goals, model, pix_imgs, path: Path, n_rows: i
     import matplotlib.pyplot as plt
 
     cam = model.cfg.goal_camera
-    pick = np.linspace(0, len(items) - 1, n_rows).round().astype(int)
+    # half the rows where retrieval was right, half where it was wrong (spread over the episodes)
+    hits = np.flatnonzero(row["hits"])
+    miss = np.flatnonzero(~np.asarray(row["hits"]))
+    n_miss = min(len(miss), n_rows // 2)
+    n_hit = min(len(hits), n_rows - n_miss)
+    pick = sorted([*hits[np.linspace(0, len(hits) - 1, n_hit).round().astype(int)][:n_hit],
+                   *miss[np.linspace(0, len(miss) - 1, n_miss).round().astype(int)][:n_miss]])
+    n_rows = len(pick)
     by_ep: dict[int, list[int]] = {}
     for i, s in enumerate(items):
         by_ep.setdefault(s.episode, []).append(i)
