@@ -138,7 +138,8 @@ def _estimator(root: str | Path, opts: dict[str, Any]) -> Any:
         return GroundTruthState()
     from hwm.runtime.learned import LearnedStateEstimator
 
-    return LearnedStateEstimator(component(root, "state-estimator"))
+    # The shipped encoder, not the path the estimator was trained with (which a fresh clone lacks).
+    return LearnedStateEstimator(component(root, "state-estimator"), component(root, "encoder"))
 
 
 def build_method(name: str, checkpoints: str | Path = "checkpoints/tiny", **opts: Any) -> Method:
