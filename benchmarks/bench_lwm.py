@@ -6,7 +6,7 @@ import os
 import statistics
 from pathlib import Path
 
-MODEL = Path(os.environ.get("HWM_LWM_MODEL", "runs/lwm/tiny/model"))
+MODEL = Path(os.environ.get("HWM_LWM_MODEL", "checkpoints/tiny/lwm"))
 
 
 def rows(quick: bool = False) -> list[dict]:
