@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 from typing import ClassVar
 
 from hwm.errors import HwmError
+from hwm.models.common.presets import pick_preset
 
 
 @dataclass
@@ -62,10 +63,4 @@ PRESETS: dict[str, EncoderConfig] = {
 
 
 def preset(name: str, **overrides) -> EncoderConfig:
-    if name not in PRESETS:
-        raise HwmError(f"unknown encoder preset {name!r}; choose from {sorted(PRESETS)}")
-    known = {f.name for f in fields(EncoderConfig)}
-    bad = sorted(set(overrides) - known)
-    if bad:
-        raise HwmError(f"unknown encoder config field(s) {bad}")
-    return replace(PRESETS[name], **overrides)
+    return pick_preset(PRESETS, name, overrides, "encoder")

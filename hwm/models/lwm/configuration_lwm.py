@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 from hwm.errors import HwmError
+from hwm.models.common.presets import pick_preset
 
 
 @dataclass
@@ -73,10 +74,4 @@ PRESETS: dict[str, LwmConfig] = {
 
 
 def preset(name: str, **overrides) -> LwmConfig:
-    if name not in PRESETS:
-        raise HwmError(f"unknown lwm preset {name!r}; choose from {sorted(PRESETS)}")
-    known = {f.name for f in fields(LwmConfig)}
-    bad = sorted(set(overrides) - known)
-    if bad:
-        raise HwmError(f"unknown lwm config field(s) {bad}")
-    return replace(PRESETS[name], **overrides)
+    return pick_preset(PRESETS, name, overrides, "lwm")

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 from hwm.errors import HwmError
+from hwm.models.common.presets import pick_preset
 
 
 @dataclass
@@ -52,10 +53,4 @@ PRESETS: dict[str, StateConfig] = {
 
 
 def preset(name: str, **overrides) -> StateConfig:
-    if name not in PRESETS:
-        raise HwmError(f"unknown state estimator preset {name!r}; choose from {sorted(PRESETS)}")
-    known = {f.name for f in fields(StateConfig)}
-    bad = sorted(set(overrides) - known)
-    if bad:
-        raise HwmError(f"unknown state estimator config field(s) {bad}")
-    return replace(PRESETS[name], **overrides)
+    return pick_preset(PRESETS, name, overrides, "state estimator")

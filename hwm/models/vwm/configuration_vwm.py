@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 from hwm.errors import HwmError
+from hwm.models.common.presets import pick_preset
 
 
 @dataclass
@@ -81,10 +82,4 @@ PRESETS: dict[str, VwmConfig] = {
 
 
 def preset(name: str, **overrides) -> VwmConfig:
-    if name not in PRESETS:
-        raise HwmError(f"unknown vwm preset {name!r}; choose from {sorted(PRESETS)}")
-    known = {f.name for f in fields(VwmConfig)}
-    bad = sorted(set(overrides) - known)
-    if bad:
-        raise HwmError(f"unknown vwm config field(s) {bad}")
-    return replace(PRESETS[name], **overrides)
+    return pick_preset(PRESETS, name, overrides, "vwm")

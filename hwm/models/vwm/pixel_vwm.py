@@ -12,7 +12,7 @@ in the README.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from hwm.errors import HwmError
+from hwm.models.common.presets import pick_preset
 from hwm.models.io import CheckpointError, load_config, load_weights, save_config, save_weights
 from hwm.models.vwm.text_vwm import SymbolTokenizer
 from hwm.training.loop import TrainConfig, Trainer
@@ -53,12 +53,7 @@ PIXEL_PRESETS = {
 
 
 def pixel_preset(name: str, **overrides) -> PixelConfig:
-    if name not in PIXEL_PRESETS:
-        raise HwmError(f"unknown pixel-vwm preset {name!r}; choose from {sorted(PIXEL_PRESETS)}")
-    bad = sorted(set(overrides) - {f.name for f in fields(PixelConfig)})
-    if bad:
-        raise HwmError(f"unknown pixel-vwm config field(s) {bad}")
-    return replace(PIXEL_PRESETS[name], **overrides)
+    return pick_preset(PIXEL_PRESETS, name, overrides, "pixel-vwm")
 
 
 class _Block(nn.Module):
