@@ -72,4 +72,4 @@ def run(args: argparse.Namespace) -> int:
                   f"{result.seconds:.1f} s")
     console.print((args.out / "table.md").read_text())
     console.print(f"video: {video}\ntrace: {path.with_suffix('.jsonl')}\ntable: {args.out / 'table.md'}")
-    return 0 if result.success else 1
+    return 0  # the episode ran; whether it succeeded is the result above, not an error
