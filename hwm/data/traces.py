@@ -113,7 +113,9 @@ def progress(problem: Problem, state: frozenset[Atom]) -> str:
 
 
 # ----------------------------------------------------------------------------- language baseline
-_LANG = {
+# One sentence per action schema: the language-decomposition planner writes these, the language-guided
+# policy reads them (hwm.models.vla.text_vla), so both sides share this table.
+SENTENCE_TEMPLATES = {
     "pick": "pick up the {0} from the {1}",
     "take-out": "take the {0} out of the {1}",
     "place": "place the {0} on the {1}",
@@ -126,7 +128,7 @@ _LANG = {
 def action_to_sentence(action: GroundAction) -> str:
     """The natural-language subtask for an action, e.g. 'put the butter 1 in the drawer 1'."""
     words = [a.replace("_", " ") for a in action.args]
-    return _LANG[action.name].format(*words)
+    return SENTENCE_TEMPLATES[action.name].format(*words)
 
 
 def sentence_to_action(sentence: str, problem: Problem) -> GroundAction | None:

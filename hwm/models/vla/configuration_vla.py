@@ -10,10 +10,11 @@ One class serves the four variants of the paper's comparison (Table 1):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 from hwm.errors import HwmError
+from hwm.models.common.presets import pick_preset
 
 VARIANTS = ("unguided", "language", "logic", "hwm")
 IMAGE_TOKENIZERS = ("conv", "phi")
@@ -129,10 +130,4 @@ PRESETS: dict[str, VlaConfig] = {
 
 
 def preset(name: str, **overrides) -> VlaConfig:
-    if name not in PRESETS:
-        raise HwmError(f"unknown vla preset {name!r}; choose from {sorted(PRESETS)}")
-    known = {f.name for f in fields(VlaConfig)}
-    bad = sorted(set(overrides) - known)
-    if bad:
-        raise HwmError(f"unknown vla config field(s) {bad}")
-    return replace(PRESETS[name], **overrides)
+    return pick_preset(PRESETS, name, overrides, "vla")

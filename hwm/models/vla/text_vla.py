@@ -11,18 +11,10 @@ from collections.abc import Iterable
 
 import torch
 
+from hwm.data.traces import SENTENCE_TEMPLATES as _SENTENCE
 from hwm.errors import HwmError
 
 PAD, UNK = "[pad]", "[unk]"
-
-_SENTENCE = {
-    "pick": "pick up the {0} from the {1}",
-    "take-out": "take the {0} out of the {1}",
-    "place": "place the {0} on the {1}",
-    "put-in": "put the {0} in the {1}",
-    "open-drawer": "open the {0}",
-    "close-drawer": "close the {0}",
-}
 
 
 def parse_action_text(text: str) -> tuple[str, list[str]]:
