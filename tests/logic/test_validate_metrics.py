@@ -80,3 +80,20 @@ def test_q_score_initial_state_never_counts(t1):
     assert q_score([problem.init], ref).score == 0.0
     with pytest.raises(ValueError):
         q_score([problem.init], [])
+
+
+def test_q_score_is_full_for_a_valid_plan_that_moves_objects_in_another_order():
+    spec = load_task("loho/t2")
+    problem = spec.problem()
+    ref = spec.reference_actions()
+    pairs = [ref[i:i + 2] for i in range(0, len(ref), 2)]  # (pick X, put-in X) per object
+    other = [a for pair in reversed(pairs) for a in pair]
+    states = check_plan(problem, other).states
+    assert check_plan(problem, other).ok and other != ref
+    assert q_score(states, ref).score == 1.0
+    # Within one object the order still matters: putting X in before picking it is impossible, and
+    # closing a drawer counts only after what goes into it.
+    t1 = load_task("loho/t1")
+    ref1 = t1.reference_actions()
+    closed_first = check_plan(t1.problem(), [ref1[-1]]).states  # close the drawer, nothing else
+    assert q_score(closed_first, ref1).counted == (False, False, False, False, True)
