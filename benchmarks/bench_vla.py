@@ -9,7 +9,8 @@ import statistics
 import time
 from pathlib import Path
 
-CANDIDATES = [os.environ.get("HWM_VLA_MODEL", ""), "runs/vla/hwm/model", "runs/vla/logic/model"]
+CANDIDATES = [os.environ.get("HWM_VLA_MODEL", ""), "runs/vla/hwm/model", "runs/vla/logic/model",
+              "checkpoints/tiny/vla-hwm"]
 
 
 def _policy():

@@ -11,9 +11,18 @@ import statistics
 import time
 from pathlib import Path
 
-VWM = Path(os.environ.get("HWM_VWM_MODEL", "runs/vwm/tiny/model"))
-ENCODER = Path(os.environ.get("HWM_ENCODER_MODEL", "runs/encoder/tiny/model"))
-STATE = Path(os.environ.get("HWM_STATE_MODEL", "runs/state/tiny/model"))
+
+def _first(*paths: str) -> Path:
+    """The first of ``paths`` that holds a saved model (a local run, then the shipped checkpoint)."""
+    for p in paths:
+        if p and (Path(p) / "config.json").is_file():
+            return Path(p)
+    return Path(paths[-1])
+
+
+VWM = _first(os.environ.get("HWM_VWM_MODEL", ""), "runs/vwm/tiny/model", "checkpoints/tiny/vwm")
+ENCODER = _first(os.environ.get("HWM_ENCODER_MODEL", ""), "runs/encoder/tiny/model", "checkpoints/tiny/encoder")
+STATE = _first(os.environ.get("HWM_STATE_MODEL", ""), "runs/state/tiny/model", "checkpoints/tiny/state-estimator")
 
 
 def _median_ms(fn, n: int) -> float:
