@@ -53,9 +53,8 @@ def run(args: argparse.Namespace) -> int:
         name = "expert"
     with console.status("loading components"):
         method = build_method(name, args.checkpoints)
-    args.method = name
     env = gym.make("hwm/Tabletop-v0", task=spec, image_size=128)
-    path = episode_path(args.out, args.method, spec.name, args.seed)
+    path = episode_path(args.out, name, spec.name, args.seed)
     path.parent.mkdir(parents=True, exist_ok=True)
     video = path.with_suffix(".mp4")
     with VideoWriter(video, fps=20) as writer:
@@ -66,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
                              report=console.print)
     env.close()
     path.write_text(json.dumps(result.to_json(), indent=1))
-    aggregate(args.out, [args.method], [spec.name], 1, args.seed)
+    aggregate(args.out, [name], [spec.name], 1, args.seed)
     verdict = "[green]success[/green]" if result.success else "[red]failed[/red]"
     console.print(f"{verdict}: Q-Score {result.q_score:.2f}, {result.control_steps} control steps, "
                   f"{result.seconds:.1f} s")

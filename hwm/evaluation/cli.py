@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from hwm.errors import HwmError
+from hwm.training.cli_args import parse_overrides
 
 EXAMPLE = """examples:
   hwm eval --methods hwm,logic-guided,llm-guided,vla --suite loho --episodes 20
@@ -31,12 +31,6 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--list", action="store_true", help="list the methods and exit")
 
 
-def _value(text: str) -> object:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
 
 def run_benchmark_cli(args: argparse.Namespace) -> int:
     from hwm.evaluation.harness import BenchmarkConfig, run_benchmark
@@ -60,12 +54,7 @@ def run_benchmark_cli(args: argparse.Namespace) -> int:
 
     for t in tasks:
         load_task(t)  # a clear error for an unknown task before any worker starts
-    options = {}
-    for item in args.set:
-        key, sep, val = item.partition("=")
-        if not sep:
-            raise HwmError(f"--set expects KEY=VALUE, got {item!r}")
-        options[key.strip()] = _value(val.strip())
+    options = parse_overrides(args.set)
     from hwm.runtime.methods import build_method
 
     for m in methods:  # fail fast (a missing component, a bad option) before any worker starts

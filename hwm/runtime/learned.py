@@ -162,16 +162,6 @@ class VlaSubtaskPolicy:
         self._text = format_action(action) if action is not None else text
 
     def step(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, float]:
-        if self.variant == "language" and not self._text.startswith("("):
-            out = self._raw_step(obs, self._text)
-        else:
-            out = self.policy.step(obs, self._text, self._goal, self._instruction)
+        raw = self._text if self.variant == "language" and not self._text.startswith("(") else None
+        out = self.policy.step(obs, self._text, self._goal, self._instruction, text=raw)
         return out.action, out.done_prob
-
-    def _raw_step(self, obs: dict[str, np.ndarray], sentence: str) -> Any:
-        saved = self.policy.text_for
-        self.policy.text_for = lambda logic_action, instruction="": sentence  # type: ignore[method-assign]
-        try:
-            return self.policy.step(obs, sentence, self._goal, self._instruction)
-        finally:
-            self.policy.text_for = saved  # type: ignore[method-assign]

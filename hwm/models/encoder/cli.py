@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hwm.models.encoder.threads import THREADS_HELP, set_threads
-from hwm.models.lwm.cli import parse_overrides
+from hwm.training.cli_args import THREADS_HELP, add_training_arguments, parse_overrides, set_threads
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -19,14 +18,9 @@ def register_train(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--data", type=Path, nargs="+", default=[Path("runs/data/short200")], help="dataset folder(s)")
     p.add_argument("--out", type=Path, default=Path("runs/encoder/tiny"))
-    p.add_argument("--preset", default="tiny", help="micro, tiny or paper")
-    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
     p.add_argument("--frame-stride", type=int, default=2, help="use every n-th frame")
     p.add_argument("--max-episodes", type=int, default=None)
-    p.add_argument("--max-minutes", type=float, default=None, help="stop (and checkpoint) after this long")
-    p.add_argument("--checkpoint-every", type=int, default=200)
-    p.add_argument("--no-resume", action="store_true")
-    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
+    add_training_arguments(p, checkpoint_every=200)
     p.set_defaults(func=cmd_train)
 
 

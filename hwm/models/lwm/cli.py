@@ -6,21 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from hwm.errors import HwmError
-
-
-def parse_overrides(items: list[str]) -> dict:
-    """``key=value`` pairs; values parsed as JSON when possible (numbers, booleans, lists)."""
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise HwmError(f"--set expects key=value, got {item!r}")
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
-    return out
+from hwm.training.cli_args import add_training_arguments, parse_overrides, set_threads
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -32,17 +18,14 @@ def register_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--traces", type=Path, default=Path("runs/traces/train"), help="folder of trace .jsonl files")
     p.add_argument("--val-traces", type=Path, default=None, help="held-out traces for the validation loss")
     p.add_argument("--out", type=Path, default=Path("runs/lwm/tiny"))
-    p.add_argument("--preset", default="tiny", help="micro, tiny or paper")
     p.add_argument("--style", choices=("cot", "language"), default=None,
                    help="cot (H-WM) or language (the LLM-guided baseline)")
-    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
-    p.add_argument("--max-minutes", type=float, default=None, help="stop (and checkpoint) after this long")
-    p.add_argument("--checkpoint-every", type=int, default=250)
-    p.add_argument("--no-resume", action="store_true")
+    add_training_arguments(p, checkpoint_every=250)
     p.set_defaults(func=cmd_train)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
     from hwm.models.lwm.configuration_lwm import preset
     from hwm.models.lwm.train_lwm import train_lwm
 

@@ -6,8 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from hwm.models.encoder.threads import THREADS_HELP, set_threads
-from hwm.models.lwm.cli import parse_overrides
+from hwm.training.cli_args import THREADS_HELP, add_training_arguments, parse_overrides, set_threads
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -19,12 +18,7 @@ def register_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", type=Path, nargs="+", default=[Path("runs/data/short200")])
     p.add_argument("--val-data", type=Path, default=None, help="held-out dataset: accuracy at subtask boundaries")
     p.add_argument("--out", type=Path, default=Path("runs/state/tiny"))
-    p.add_argument("--preset", default="tiny", help="micro or tiny (paper = a VLM, not trained here)")
-    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
-    p.add_argument("--max-minutes", type=float, default=None)
-    p.add_argument("--checkpoint-every", type=int, default=250)
-    p.add_argument("--no-resume", action="store_true")
-    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
+    add_training_arguments(p, checkpoint_every=250, preset_help="micro or tiny (paper = a VLM, not trained here)")
     p.set_defaults(func=cmd_train)
 
 

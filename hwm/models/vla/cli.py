@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from hwm.models.lwm.cli import parse_overrides
+from hwm.training.cli_args import add_training_arguments, parse_overrides, set_threads
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -21,15 +21,9 @@ def register_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", type=Path, default=Path("runs/data/short800"))
     p.add_argument("--val-data", type=Path, default=None, help="held-out dataset for validation metrics")
     p.add_argument("--out", type=Path, default=None, help="run folder (default runs/vla/VARIANT)")
-    p.add_argument("--preset", default="tiny", help="micro, tiny or paper")
     p.add_argument("--encoder", default=None, help="frozen phi folder (hwm variant), e.g. runs/encoder/tiny")
-    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
-    p.add_argument("--max-minutes", type=float, default=None, help="stop (and checkpoint) after this long")
     p.add_argument("--max-episodes", type=int, default=None)
-    p.add_argument("--checkpoint-every", type=int, default=500)
-    p.add_argument("--no-resume", action="store_true")
-    p.add_argument("--threads", type=int, default=None,
-                   help="torch threads (1 is robust on a shared machine: oversubscribed threads stall)")
+    add_training_arguments(p, checkpoint_every=500)
     p.set_defaults(func=cmd_train)
 
 
@@ -37,10 +31,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from hwm.models.vla.configuration_vla import preset
     from hwm.models.vla.train_vla import train_vla
 
-    if args.threads:
-        import torch
-
-        torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     overrides = parse_overrides(args.set)
     overrides["variant"] = args.variant
     if args.encoder:

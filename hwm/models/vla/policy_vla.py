@@ -175,8 +175,10 @@ class VlaPolicy:
     # ------------------------------------------------------------------ the per-step interface
     @torch.no_grad()
     def step(self, obs: dict, logic_action: str, goal_tokens: torch.Tensor | None = None,
-             instruction: str = "") -> StepOutput:
-        text = self.text_for(logic_action, instruction)
+             instruction: str = "", text: str | None = None) -> StepOutput:
+        """``text`` conditions on these words as they are (e.g. a planner's sentence that maps to no action)
+        instead of the variant's text for ``logic_action``."""
+        text = text if text is not None else self.text_for(logic_action, instruction)
         key = (text, None if goal_tokens is None else id(goal_tokens))
         if key != self._key:
             self._queue.clear()

@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hwm.models.encoder.threads import THREADS_HELP, set_threads
-from hwm.models.lwm.cli import parse_overrides
+from hwm.training.cli_args import THREADS_HELP, add_training_arguments, parse_overrides, set_threads
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -21,12 +20,7 @@ def register_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cache", type=Path, default=None, help="feature cache (default DATA/features/phi)")
     p.add_argument("--val-data", type=Path, default=None, help="held-out dataset (with its feature cache)")
     p.add_argument("--out", type=Path, default=Path("runs/vwm/tiny"))
-    p.add_argument("--preset", default="tiny", help="micro, tiny or paper")
-    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
-    p.add_argument("--max-minutes", type=float, default=None, help="stop (and checkpoint) after this long")
-    p.add_argument("--checkpoint-every", type=int, default=250)
-    p.add_argument("--no-resume", action="store_true")
-    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
+    add_training_arguments(p, checkpoint_every=250)
     p.set_defaults(func=cmd_train)
 
     x = sub.add_parser(
@@ -36,12 +30,7 @@ def register_train(sub: argparse._SubParsersAction) -> None:
     )
     x.add_argument("--data", type=Path, default=Path("runs/data/short200"))
     x.add_argument("--out", type=Path, default=Path("runs/vwm/pixel"))
-    x.add_argument("--preset", default="tiny", help="micro or tiny")
-    x.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
-    x.add_argument("--max-minutes", type=float, default=None)
-    x.add_argument("--checkpoint-every", type=int, default=250)
-    x.add_argument("--no-resume", action="store_true")
-    x.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
+    add_training_arguments(x, checkpoint_every=250, preset_help="micro or tiny")
     x.set_defaults(func=cmd_train_pixel)
 
 
