@@ -188,3 +188,21 @@ def test_decoding_never_names_an_object_the_problem_lacks(trained):
                           max_new_tokens=40, seed=0, bad_words_ids=banned)[0]
     words = {w for text in outs for w in model.tokenizer.tokenize(text)}
     assert not words & banned_words
+
+
+def test_search_drops_proposals_that_return_to_a_visited_state():
+    from hwm.data.traces import search_completion
+    from hwm.models.lwm.search_lwm import Node, _collect
+
+    problem = load_task("loho/t5").problem()
+    step = next(a for a in problem.ground_actions() if a.applicable(problem.init))
+    text = search_completion(problem, step, step.apply(problem.init)).split(" | missing")[0]
+    root = Node(problem.init, states=[problem.init])
+    for avoid, kept in ((True, 0), (False, 1)):
+        children, effects = [], []
+        n, rejected = _collect([[text, text]], [root], problem, SearchConfig(avoid_revisits=avoid),
+                               {problem.init, step.apply(problem.init)}, children, effects)
+        assert (n, rejected, len(children)) == (2, 0, kept)
+    children, effects = [], []
+    _collect([[text, text]], [root], problem, SearchConfig(), {problem.init}, children, effects)
+    assert len(children) == 1 and children[0][3] == 2  # the duplicate became a vote

@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from hwm.data.lerobot_format import CAMERAS, Episode, finalize, stage_episode
+from hwm.errors import HwmError
 from hwm.models.encoder import VisionEncoder
 from hwm.models.encoder import preset as enc_preset
 from hwm.models.encoder.features import cache_features
@@ -117,3 +118,24 @@ def test_train_eval_pipeline_and_checkpoint_errors(micro_data, tmp_path):
     (path / "config.json").write_text(json.dumps({**cfg, "hidden_size": 48, "intermediate_size": 96}))
     with pytest.raises(CheckpointError, match="shape mismatch"):
         VisualWorldModel.load(path)
+
+
+def test_two_datasets_train_as_one_mix(micro_data, tmp_path):
+    import shutil
+
+    from hwm.models.vwm.data_vwm import SubtaskMix
+    from hwm.models.vwm.train_vwm import train_vwm
+
+    ds = micro_data / "ds"
+    twin = tmp_path / "twin"
+    shutil.copytree(ds, twin)
+    mix = SubtaskMix([SubtaskData(ds), SubtaskData(twin)])
+    assert len(mix.items) == 12 and mix.num_episodes == 6
+    path = train_vwm(preset("micro", steps=2), [ds, twin], tmp_path / "vwm", checkpoint_every=2)
+    info = json.loads((tmp_path / "vwm/data_info.json").read_text())
+    assert info["subtasks"] == 12 and VisualWorldModel.load(path) is not None
+    meta_path = next((twin / "features/phi").glob("*.json"))
+    meta = json.loads(meta_path.read_text())
+    meta_path.write_text(json.dumps({**meta, "encoder_sha256": "0" * 16}))
+    with pytest.raises(HwmError, match="different encoders"):
+        SubtaskMix([SubtaskData(ds), SubtaskData(twin)])

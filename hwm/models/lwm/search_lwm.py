@@ -36,6 +36,13 @@ class SearchConfig:
     left_weight: float = 0.5
     seed: int = 0
     constrain_objects: bool = True  # never decode the name of an object the problem does not have
+    # Drop a candidate whose predicted state was already reached in this search: a pick followed by
+    # a place back where it was is a loop, and beams otherwise fill up with such loops.
+    avoid_revisits: bool = True
+    # When every proposal of a step is unusable, draw again (hotter) this many times before giving up.
+    resample: int = 2
+    # Rank also by the goal atoms still missing from the *predicted* state (0 = judge only).
+    goal_weight: float = 0.0
 
     @classmethod
     def greedy(cls) -> SearchConfig:
@@ -93,36 +100,22 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
     root = Node(start, states=[start], _left_weight=cfg.left_weight)
     beams = [root]
     n_props = n_rejected = 0
+    visited: set[frozenset[Atom]] = {start}
     constrain = cfg.constrain_objects and hasattr(model, "absent_object_tokens")
     banned = model.absent_object_tokens(sorted(problem.objects)) if constrain else None
     for depth in range(cfg.max_steps):
         prompts = [search_prompt(problem, b.state) for b in beams]
-        outs = model.generate(prompts, num_samples=cfg.proposals, temperature=cfg.temperature,
-                              max_new_tokens=80, stop_word="missing", seed=cfg.seed + depth, bad_words_ids=banned)
         children: list[tuple[Node, GroundAction, frozenset[Atom], int]] = []
         effects: list[tuple[frozenset[Atom], frozenset[Atom]]] = []
-        seen: dict[tuple[int, str, frozenset, frozenset], int] = {}
-        for bi, (beam, texts) in enumerate(zip(beams, outs, strict=True)):
-            for text in texts:
-                n_props += 1
-                # Generation stops at the "missing" field (not needed to plan): drop what is left of it.
-                text = text.split("| missing")[0].strip()
-                try:
-                    action, add, delete = parse_proposal(text, problem)
-                except HwmError:
-                    n_rejected += 1
-                    continue
-                if cfg.verifier and (not action.applicable(beam.state) or add != action.add
-                                     or delete != action.delete):
-                    n_rejected += 1
-                    continue
-                key = (bi, format_action(action), add, delete)
-                if key in seen:
-                    children[seen[key]] = (*children[seen[key]][:3], children[seen[key]][3] + 1)
-                    continue
-                seen[key] = len(children)
-                children.append((beam, action, apply_effects(beam.state, add, delete), 1))
-                effects.append((add, delete))
+        for attempt in range(1 + cfg.resample):
+            outs = model.generate(prompts, num_samples=cfg.proposals, temperature=cfg.temperature + 0.3 * attempt,
+                                  max_new_tokens=80, stop_word="missing", seed=cfg.seed + depth + 7919 * attempt,
+                                  bad_words_ids=banned)
+            n_props_step, n_rej_step = _collect(outs, beams, problem, cfg, visited, children, effects)
+            n_props += n_props_step
+            n_rejected += n_rej_step
+            if children or (cfg.temperature == 0.0 and cfg.proposals == 1):
+                break  # greedy decoding would only repeat itself
         if not children:
             return _finish(beams[0], False, t0, n_props, n_rejected, f"no usable proposal at step {depth + 1}")
         if cfg.use_judge:
@@ -140,14 +133,55 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
             else:
                 logp, left = math.log(votes / cfg.proposals), 0.0
                 info = {"votes": votes}
+            # Node.score subtracts left_weight * left: fold the missing-goal count into it.
+            left += cfg.goal_weight * len(problem.goal - nxt) / max(cfg.left_weight, 1e-9)
             nodes.append(Node(nxt, [*beam.actions, action], [*beam.states, nxt], [*beam.judgements, info],
                               beam.logp + logp, left, _left_weight=cfg.left_weight))
         nodes.sort(key=lambda n: n.score, reverse=True)
         done = [n for n in nodes if problem.goal <= n.state]
         if done:
             return _finish(done[0], True, t0, n_props, n_rejected)
-        beams = nodes[: cfg.beam_width]
+        unique: dict[frozenset[Atom], Node] = {}
+        for n in nodes:  # best first: two beams reaching one state keep only the better path
+            unique.setdefault(n.state, n)
+        beams = list(unique.values())[: cfg.beam_width]
+        visited.update(n.state for n in beams)
     return _finish(beams[0], False, t0, n_props, n_rejected, f"no plan within {cfg.max_steps} steps")
+
+
+def _collect(outs: list[list[str]], beams: list[Node], problem: Problem, cfg: SearchConfig,
+             visited: set[frozenset[Atom]], children: list, effects: list) -> tuple[int, int]:
+    """Parse one batch of proposals into ``children`` (merging duplicates as votes); returns
+    (proposals, rejected)."""
+    n_props = n_rejected = 0
+    seen = {(id(b), format_action(a), add, delete): k
+            for k, ((b, a, _, _), (add, delete)) in enumerate(zip(children, effects, strict=True))}
+    for beam, texts in zip(beams, outs, strict=True):
+        for text in texts:
+            n_props += 1
+            # Generation stops at the "missing" field (not needed to plan): drop what is left of it.
+            text = text.split("| missing")[0].strip()
+            try:
+                action, add, delete = parse_proposal(text, problem)
+            except HwmError:
+                n_rejected += 1
+                continue
+            if cfg.verifier and (not action.applicable(beam.state) or add != action.add
+                                 or delete != action.delete):
+                n_rejected += 1
+                continue
+            key = (id(beam), format_action(action), add, delete)
+            if key in seen:
+                k = seen[key]
+                children[k] = (*children[k][:3], children[k][3] + 1)
+                continue
+            nxt = apply_effects(beam.state, add, delete)
+            if cfg.avoid_revisits and nxt in visited:
+                continue
+            seen[key] = len(children)
+            children.append((beam, action, nxt, 1))
+            effects.append((add, delete))
+    return n_props, n_rejected
 
 
 def _finish(node: Node, reached: bool, t0: float, n_props: int, n_rejected: int, reason: str = "") -> LwmPlan:

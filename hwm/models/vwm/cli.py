@@ -16,8 +16,10 @@ def register_train(sub: argparse._SubParsersAction) -> None:
         "`hwm data cache-features DATASET` first. Resumes from the newest checkpoint in --out; the usable model "
         "is written to OUT/model.",
     )
-    p.add_argument("--data", type=Path, default=Path("runs/data/short200"))
-    p.add_argument("--cache", type=Path, default=None, help="feature cache (default DATA/features/phi)")
+    p.add_argument("--data", type=Path, nargs="+", default=[Path("runs/data/short200")],
+                   help="one or more datasets, sampled as one (each with its DATA/features/phi cache)")
+    p.add_argument("--cache", type=Path, default=None,
+                   help="feature cache of a single --data (default DATA/features/phi)")
     p.add_argument("--val-data", type=Path, default=None, help="held-out dataset (with its feature cache)")
     p.add_argument("--out", type=Path, default=Path("runs/vwm/tiny"))
     add_training_arguments(p, checkpoint_every=250)

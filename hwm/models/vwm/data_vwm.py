@@ -76,37 +76,80 @@ class SubtaskData:
     def goal(self, s: Subtask) -> torch.Tensor:
         return self.cache.tokens(s.episode, s.goal, self.goal_camera)
 
+    @property
+    def num_episodes(self) -> int:
+        return len(self.reader)
+
     def batch(self, items: Sequence[tuple[Subtask, int]], model) -> dict:
-        return {
-            "obs": torch.stack([self.obs(s.episode, t) for s, t in items]),
-            "goal": torch.stack([self.goal(s) for s, _ in items]),
-            "q": torch.as_tensor(np.stack([self.q(s.episode)[t] for s, t in items])),
-            "text_ids": model.encode_text([s.action for s, _ in items], [s.state for s, _ in items]),
-        }
+        return _batch([(self, s, t) for s, t in items], model)
 
     def sample_batches(self, batch_size: int, first_fraction: float, model, seed: int) -> Iterator[dict]:
-        rng = np.random.default_rng(seed)
-        while True:
-            picks = rng.integers(len(self.items), size=batch_size)
-            items = []
-            for i in picks:
-                s = self.items[i]
-                t = s.first if rng.random() < first_fraction else int(rng.integers(s.first, s.goal + 1))
-                items.append((s, t))
-            yield self.batch(items, model)
+        return _sample_batches([(self, s) for s in self.items], batch_size, first_fraction, model, seed)
 
     def stats(self, max_subtasks: int = 2000, seed: int = 0) -> dict[str, torch.Tensor]:
-        """Per-dimension feature mean/std (all cameras), the std of z_goal - z_obs (goal camera), q mean/std."""
-        rng = np.random.default_rng(seed)
-        pick = rng.permutation(len(self.items))[:max_subtasks]
-        feats, pairs = [], []
-        for i in pick:
-            s = self.items[i]
-            feats.append(self.obs(s.episode, s.first).reshape(-1, self.cache.dim))
-            pairs.append((self.cache.tokens(s.episode, s.first, self.goal_camera), self.goal(s)))
-        f = torch.cat(feats)
-        mean, std = f.mean(0), f.std(0).clamp(min=1e-4)
-        delta = torch.cat([((g - mean) / std - (o - mean) / std) for o, g in pairs])
-        qs = np.concatenate([self.q(ep) for ep in sorted({s.episode for s in self.items})])
-        return {"feat_mean": mean, "feat_std": std, "delta_std": delta.std(0).clamp(min=1e-2),
-                "q_mean": torch.as_tensor(qs.mean(0)), "q_std": torch.as_tensor(qs.std(0) + 1e-3)}
+        return _stats([(self, s) for s in self.items], max_subtasks, seed)
+
+
+class SubtaskMix:
+    """Several datasets (each with its own φ cache from the same encoder) sampled as one."""
+
+    def __init__(self, parts: Sequence[SubtaskData]):
+        if not parts:
+            raise HwmError("SubtaskMix needs at least one dataset")
+        first = parts[0].cache
+        for p in parts[1:]:
+            if (p.cache.dim, p.cache.num_tokens) != (first.dim, first.num_tokens) or \
+                    p.cache.meta.get("encoder_sha256") != first.meta.get("encoder_sha256"):
+                raise HwmError(f"feature caches {first.path} and {p.cache.path} come from different encoders")
+        self.parts = list(parts)
+        self.cache = first
+        self.pairs = [(p, s) for p in self.parts for s in p.items]
+        self.items = [s for _, s in self.pairs]
+
+    @property
+    def num_episodes(self) -> int:
+        return sum(p.num_episodes for p in self.parts)
+
+    def sample_batches(self, batch_size: int, first_fraction: float, model, seed: int) -> Iterator[dict]:
+        return _sample_batches(self.pairs, batch_size, first_fraction, model, seed)
+
+    def stats(self, max_subtasks: int = 2000, seed: int = 0) -> dict[str, torch.Tensor]:
+        return _stats(self.pairs, max_subtasks, seed)
+
+
+def _batch(samples: Sequence[tuple[SubtaskData, Subtask, int]], model) -> dict:
+    return {
+        "obs": torch.stack([d.obs(s.episode, t) for d, s, t in samples]),
+        "goal": torch.stack([d.goal(s) for d, s, _ in samples]),
+        "q": torch.as_tensor(np.stack([d.q(s.episode)[t] for d, s, t in samples])),
+        "text_ids": model.encode_text([s.action for _, s, _ in samples], [s.state for _, s, _ in samples]),
+    }
+
+
+def _sample_batches(pairs: Sequence[tuple[SubtaskData, Subtask]], batch_size: int, first_fraction: float,
+                    model, seed: int) -> Iterator[dict]:
+    rng = np.random.default_rng(seed)
+    while True:
+        samples = []
+        for i in rng.integers(len(pairs), size=batch_size):
+            d, s = pairs[i]
+            t = s.first if rng.random() < first_fraction else int(rng.integers(s.first, s.goal + 1))
+            samples.append((d, s, t))
+        yield _batch(samples, model)
+
+
+def _stats(pairs: Sequence[tuple[SubtaskData, Subtask]], max_subtasks: int, seed: int) -> dict[str, torch.Tensor]:
+    """Per-dimension feature mean/std (all cameras), the std of z_goal - z_obs (goal camera), q mean/std."""
+    rng = np.random.default_rng(seed)
+    feats, obs_goal = [], []
+    for i in rng.permutation(len(pairs))[:max_subtasks]:
+        d, s = pairs[i]
+        feats.append(d.obs(s.episode, s.first).reshape(-1, d.cache.dim))
+        obs_goal.append((d.cache.tokens(s.episode, s.first, d.goal_camera), d.goal(s)))
+    f = torch.cat(feats)
+    mean, std = f.mean(0), f.std(0).clamp(min=1e-4)
+    delta = torch.cat([((g - mean) / std - (o - mean) / std) for o, g in obs_goal])
+    episodes = {(id(d), s.episode): d for d, s in pairs}
+    qs = np.concatenate([d.q(ep) for (_, ep), d in episodes.items()])
+    return {"feat_mean": mean, "feat_std": std, "delta_std": delta.std(0).clamp(min=1e-2),
+            "q_mean": torch.as_tensor(qs.mean(0)), "q_std": torch.as_tensor(qs.std(0) + 1e-3)}

@@ -3,37 +3,42 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
 import torch
 
+from hwm.errors import HwmError
 from hwm.models.vwm.configuration_vwm import VwmConfig
-from hwm.models.vwm.data_vwm import SubtaskData
+from hwm.models.vwm.data_vwm import SubtaskData, SubtaskMix
 from hwm.models.vwm.modeling_vwm import VisualWorldModel
 from hwm.training.loop import TrainConfig, Trainer
 
 
-def train_vwm(cfg: VwmConfig, dataset: str | Path, out: str | Path, cache: str | Path | None = None,
+def train_vwm(cfg: VwmConfig, dataset: str | Path | Sequence[str | Path], out: str | Path,
+              cache: str | Path | None = None,
               val_dataset: str | Path | None = None, val_cache: str | Path | None = None, resume: bool = True,
               max_minutes: float | None = None, checkpoint_every: int = 250) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    data = SubtaskData(dataset, cache, cfg.obs_cameras, cfg.goal_camera)
+    datasets = [dataset] if isinstance(dataset, (str, Path)) else list(dataset)
+    if cache is not None and len(datasets) > 1:
+        raise HwmError("--cache names one feature cache; with several datasets each uses its own DATA/features/phi")
+    parts = [SubtaskData(d, cache, cfg.obs_cameras, cfg.goal_camera) for d in datasets]
+    data = parts[0] if len(parts) == 1 else SubtaskMix(parts)
     model = VisualWorldModel(cfg)
     if data.cache.dim != cfg.feature_dim or data.cache.num_tokens != cfg.feature_tokens:
-        from hwm.errors import HwmError
-
         raise HwmError(f"features in {data.cache.path} are {data.cache.num_tokens} x {data.cache.dim}, the vwm "
                        f"config expects {cfg.feature_tokens} x {cfg.feature_dim} (--set feature_tokens=... "
                        "feature_dim=...)")
     model.set_stats(**data.stats())
-    info = {"subtasks": len(data.items), "episodes": len(data.reader), "parameters": model.num_parameters,
-            "dataset": str(dataset), "encoder": data.cache.meta["encoder_path"],
+    info = {"subtasks": len(data.items), "episodes": data.num_episodes, "parameters": model.num_parameters,
+            "dataset": ",".join(str(d) for d in datasets), "encoder": data.cache.meta["encoder_path"],
             "encoder_sha256": data.cache.meta["encoder_sha256"], "config": asdict(cfg)}
     (out / "data_info.json").write_text(json.dumps(info, indent=2))
     print(f"vwm: {model.num_parameters / 1e6:.2f}M parameters, {len(data.items)} subtasks of "
-          f"{len(data.reader)} episodes")
+          f"{data.num_episodes} episodes")
     val = None
     if val_dataset is not None:
         vdata = SubtaskData(val_dataset, val_cache, cfg.obs_cameras, cfg.goal_camera)
