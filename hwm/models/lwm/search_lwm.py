@@ -15,12 +15,13 @@ runs without it. ``use_judge=False`` ranks by how many samples agree instead. Gr
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import dataclass, field
 
 from hwm.data.traces import apply_effects, judge_prompt, search_prompt
 from hwm.errors import HwmError
-from hwm.logic.codec import format_action, parse_action, parse_state
+from hwm.logic.codec import EMPTY_STATE, format_action, parse_action, parse_state
 from hwm.logic.core import Atom, GroundAction, Problem
 from hwm.models.lwm.modeling_lwm import LogicalWorldModel
 
@@ -41,6 +42,10 @@ class SearchConfig:
     avoid_revisits: bool = True
     # When every proposal of a step is unusable, draw again (hotter) this many times before giving up.
     resample: int = 2
+    # Reject a proposal that contradicts the state it was proposed from: its stated reasons
+    # ("because") must hold there and its "del" atoms must be there. This checks the model's output
+    # against its own state only; it knows nothing of the action schemas (that is the verifier).
+    self_consistent: bool = True
     # Rank also by the goal atoms still missing from the *predicted* state (0 = judge only).
     goal_weight: float = 0.0
 
@@ -75,6 +80,26 @@ class LwmPlan:
     proposals: int
     rejected: int
     reason: str = ""
+
+
+_NEGATED = re.compile(r"\(not (\([^()]*\))\)")
+
+
+def parse_because(text: str, problem: Problem) -> tuple[frozenset[Atom], frozenset[Atom]]:
+    """``(on a b) (not (closed d))`` → (atoms that must hold, atoms that must not); raises HwmError."""
+    negated = " ".join(_NEGATED.findall(text))
+    positive = " ".join(_NEGATED.sub(" ", text).split())
+    return parse_state(positive or EMPTY_STATE, problem), parse_state(negated or EMPTY_STATE, problem)
+
+
+def consistent(text: str, problem: Problem, state: frozenset[Atom], delete: frozenset[Atom]) -> bool:
+    """Whether a proposal's own claims hold in ``state`` (see ``SearchConfig.self_consistent``)."""
+    fields = dict(part.strip().partition(": ")[::2] for part in text.split(" | "))
+    try:
+        must, must_not = parse_because(fields.get("because", EMPTY_STATE).strip(), problem)
+    except HwmError:
+        return False
+    return must <= state and not (must_not & state) and delete <= state
 
 
 def parse_proposal(text: str, problem: Problem) -> tuple[GroundAction, frozenset[Atom], frozenset[Atom]]:
@@ -164,6 +189,9 @@ def _collect(outs: list[list[str]], beams: list[Node], problem: Problem, cfg: Se
             try:
                 action, add, delete = parse_proposal(text, problem)
             except HwmError:
+                n_rejected += 1
+                continue
+            if cfg.self_consistent and not consistent(text, problem, beam.state, delete):
                 n_rejected += 1
                 continue
             if cfg.verifier and (not action.applicable(beam.state) or add != action.add
