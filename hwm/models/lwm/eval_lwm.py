@@ -127,6 +127,8 @@ def evaluate(model_dir: str | Path, out: Path, n_random: int = 30, loho_seeds: i
     configs = {"search": SearchConfig()}
     if ablations:
         configs |= {"greedy": SearchConfig.greedy(), "search-no-judge": SearchConfig(use_judge=False),
+                    # the search as it was before the consistency filter, revisit check and redraws
+                    "search-plain": SearchConfig(self_consistent=False, avoid_revisits=False, resample=0),
                     "search+verifier": SearchConfig(verifier=True)}
     configs = {k: dataclasses.replace(c, **(search_overrides or {})) for k, c in configs.items()}
     jobs = []

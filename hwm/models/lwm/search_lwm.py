@@ -46,8 +46,11 @@ class SearchConfig:
     # ("because") must hold there and its "del" atoms must be there. This checks the model's output
     # against its own state only; it knows nothing of the action schemas (that is the verifier).
     self_consistent: bool = True
+    # When no beam has a usable child, continue from the best alternatives set aside at the latest
+    # step that had some (depth-first backtracking), instead of giving up.
+    backtrack: bool = True
     # Rank also by the goal atoms still missing from the *predicted* state (0 = judge only).
-    goal_weight: float = 0.0
+    goal_weight: float = 1.0
 
     @classmethod
     def greedy(cls) -> SearchConfig:
@@ -126,6 +129,7 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
     beams = [root]
     n_props = n_rejected = 0
     visited: set[frozenset[Atom]] = {start}
+    reserve: list[Node] = []  # ranked alternatives not kept in the beam, newest step first
     constrain = cfg.constrain_objects and hasattr(model, "absent_object_tokens")
     banned = model.absent_object_tokens(sorted(problem.objects)) if constrain else None
     for depth in range(cfg.max_steps):
@@ -141,6 +145,10 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
             n_rejected += n_rej_step
             if children or (cfg.temperature == 0.0 and cfg.proposals == 1):
                 break  # greedy decoding would only repeat itself
+        if not children and cfg.backtrack and reserve:
+            beams, reserve = reserve[: cfg.beam_width], reserve[cfg.beam_width:]
+            visited.update(n.state for n in beams)
+            continue
         if not children:
             return _finish(beams[0], False, t0, n_props, n_rejected, f"no usable proposal at step {depth + 1}")
         if cfg.use_judge:
@@ -169,7 +177,8 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
         unique: dict[frozenset[Atom], Node] = {}
         for n in nodes:  # best first: two beams reaching one state keep only the better path
             unique.setdefault(n.state, n)
-        beams = list(unique.values())[: cfg.beam_width]
+        ranked = [n for n in unique.values() if n.state not in visited]
+        beams, reserve = ranked[: cfg.beam_width], ranked[cfg.beam_width:] + reserve
         visited.update(n.state for n in beams)
     return _finish(beams[0], False, t0, n_props, n_rejected, f"no plan within {cfg.max_steps} steps")
 
