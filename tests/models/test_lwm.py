@@ -206,3 +206,48 @@ def test_search_drops_proposals_that_return_to_a_visited_state():
     children, effects = [], []
     _collect([[text, text]], [root], problem, SearchConfig(), {problem.init}, children, effects)
     assert len(children) == 1 and children[0][3] == 2  # the duplicate became a vote
+
+
+class _DeadEndModel(_OracleModel):
+    """At the start, proposes a tempting step (judged best) from which nothing usable follows, and
+    the planner's step; elsewhere behaves like the oracle."""
+
+    def __init__(self, problem):
+        super().__init__(problem)
+        from hwm.logic import plan
+
+        self.good = plan(problem).actions[0]
+        self.trap = next(a for a in problem.ground_actions() if a.applicable(problem.init) and a != self.good)
+
+    def generate(self, prompts, num_samples=1, **kw):
+        from hwm.data.traces import search_completion
+        from hwm.logic import parse_state
+
+        out = []
+        for prompt in prompts:
+            state = parse_state(prompt.split("<state> ")[1].split("\n")[0])
+            if state == self.problem.init:
+                out.append([search_completion(self.problem, a, a.apply(state)).split(" | missing")[0]
+                            for a in (self.trap, self.good)])
+            elif state == self.trap.apply(self.problem.init):
+                out.append(["garbage"] * num_samples)
+            else:
+                out.extend(super().generate([prompt], num_samples, **kw))
+        return out
+
+    def judge(self, prompts):
+        from hwm.logic.codec import format_action
+        from hwm.models.lwm.modeling_lwm import Judgement
+
+        trap = format_action(self.trap)
+        return [Judgement(0.95 if f"<action> {trap}\n" in p else 0.5, "ok", 1, "ok") for p in prompts]
+
+
+def test_search_backtracks_out_of_a_dead_end():
+    problem = load_task("loho/t5").problem()
+    cfg = SearchConfig(beam_width=1, proposals=2, resample=0, goal_weight=0.0)
+    found = plan_with_lwm(_DeadEndModel(problem), problem, cfg=cfg)
+    assert found.reached_goal and check_plan(problem, found.actions).ok
+    assert found.actions[0] != _DeadEndModel(problem).trap  # it left the trap for the set-aside step
+    stuck = plan_with_lwm(_DeadEndModel(problem), problem, cfg=SearchConfig(**{**cfg.__dict__, "backtrack": False}))
+    assert not stuck.reached_goal and "no usable proposal at step 2" in stuck.reason
