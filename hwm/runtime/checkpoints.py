@@ -19,6 +19,9 @@ from hwm.errors import HwmError
 
 MANIFEST = "manifest.json"
 LIMIT_MB = 50.0
+# With float16=True, float32 tensors of at least this many elements are stored as float16 (the
+# loaders copy them into the float32 parameters); biases, norms and statistics stay float32.
+HALF_MIN_ELEMENTS = 1024
 
 
 def _sha256(path: Path) -> str:
@@ -36,8 +39,27 @@ def _commit() -> str:
         return "unknown"
 
 
-def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float = LIMIT_MB) -> dict[str, Any]:
-    """``recipe``: component name -> {"source": model folder, "command": ..., "data": ..., "seed": ...}."""
+def _store_half(src: Path, dst: Path) -> None:
+    import torch
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    with safe_open(str(src), "pt") as f:
+        meta = f.metadata() or {}
+        tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (safe_open is not a dict)
+
+    for k, t in tensors.items():
+        if t.dtype == torch.float32 and t.numel() >= HALF_MIN_ELEMENTS:
+            tensors[k] = t.half()
+    save_file(tensors, str(dst), metadata={**meta, "hwm_stored_dtype": f"float16 (tensors >= {HALF_MIN_ELEMENTS})"})
+
+
+def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float = LIMIT_MB,
+            float16: bool = False) -> dict[str, Any]:
+    """``recipe``: component name -> {"source": model folder, "command": ..., "data": ..., "seed": ...}.
+
+    ``float16`` halves the weight files (see ``HALF_MIN_ELEMENTS``); the source folders are untouched.
+    """
     out = Path(out)
     entries = {}
     for name, spec in recipe.items():
@@ -50,8 +72,12 @@ def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float 
         files = [p for p in sorted(src.iterdir()) if p.is_file() and p.suffix in (".json", ".safetensors", ".txt")]
         dst.mkdir(parents=True)
         for p in files:
-            shutil.copy2(p, dst / p.name)
+            if float16 and p.suffix == ".safetensors":
+                _store_half(p, dst / p.name)
+            else:
+                shutil.copy2(p, dst / p.name)
         entries[name] = {**{k: v for k, v in spec.items() if k != "source"}, "source": str(src),
+                         "stored_dtype": "float16" if float16 else "float32",
                          "config": json.loads((src / "config.json").read_text()),
                          "files": {p.name: {"sha256": _sha256(dst / p.name), "bytes": (dst / p.name).stat().st_size}
                                    for p in files}}
@@ -84,8 +110,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("recipe", type=Path, help="JSON: component -> {source, command, data, seed}")
     ap.add_argument("--out", type=Path, default=Path("checkpoints/tiny"))
+    ap.add_argument("--float16", action="store_true",
+                    help=f"store float32 tensors of >= {HALF_MIN_ELEMENTS} elements as float16 (half the size)")
     args = ap.parse_args(argv)
-    m = package(json.loads(args.recipe.read_text()), args.out)
+    m = package(json.loads(args.recipe.read_text()), args.out, float16=args.float16)
     print(f"packaged {len(m['components'])} components, {m['total_mb']} MB, into {args.out}")
     return 0
 

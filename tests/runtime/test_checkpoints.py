@@ -19,3 +19,24 @@ def test_packaged_checkpoints_verify_and_a_corrupt_file_is_named(tmp_path):
         verify(tmp_path / "ckpt")
     with pytest.raises(HwmError, match="limit"):
         package(recipe, tmp_path / "small", limit_mb=1e-6)
+
+
+def test_float16_packaging_halves_the_weights_and_the_model_still_loads(tmp_path):
+    import torch
+
+    enc = VisionEncoder(preset("micro"))
+    enc.save(tmp_path / "run" / "encoder")
+    recipe = {"encoder": {"source": str(tmp_path / "run" / "encoder"), "command": "...", "seed": 0}}
+    full = package(recipe, tmp_path / "f32")["components"]["encoder"]["files"]["model.safetensors"]["bytes"]
+    half = package(recipe, tmp_path / "f16", float16=True)
+    assert half["components"]["encoder"]["stored_dtype"] == "float16"
+    assert half["components"]["encoder"]["files"]["model.safetensors"]["bytes"] < 0.7 * full
+    verify(tmp_path / "f16")
+    from hwm.models.encoder.modeling_encoder import load_frozen_encoder
+
+    loaded = load_frozen_encoder(tmp_path / "f16" / "encoder")
+    assert all(p.dtype == torch.float32 for p in loaded.parameters())
+    images = torch.rand(2, 3, 32, 32)  # any size: resized to the encoder's input
+    with torch.no_grad():
+        a, b = enc.eval().encode(images).tokens, loaded.encode(images).tokens
+    assert torch.allclose(a, b, atol=5e-2) and not torch.equal(a, b)
