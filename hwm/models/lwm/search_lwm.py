@@ -145,6 +145,8 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
             n_rejected += n_rej_step
             if children or (cfg.temperature == 0.0 and cfg.proposals == 1):
                 break  # greedy decoding would only repeat itself
+        if cfg.avoid_revisits:  # alternatives set aside earlier may have been reached since
+            reserve = [n for n in reserve if n.state not in visited]
         if not children and cfg.backtrack and reserve:
             beams, reserve = reserve[: cfg.beam_width], reserve[cfg.beam_width:]
             visited.update(n.state for n in beams)
@@ -177,7 +179,7 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
         unique: dict[frozenset[Atom], Node] = {}
         for n in nodes:  # best first: two beams reaching one state keep only the better path
             unique.setdefault(n.state, n)
-        ranked = [n for n in unique.values() if n.state not in visited]
+        ranked = list(unique.values())  # (with avoid_revisits, _collect already dropped visited states)
         beams, reserve = ranked[: cfg.beam_width], ranked[cfg.beam_width:] + reserve
         visited.update(n.state for n in beams)
     return _finish(beams[0], False, t0, n_props, n_rejected, f"no plan within {cfg.max_steps} steps")
