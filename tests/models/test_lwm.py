@@ -251,3 +251,30 @@ def test_search_backtracks_out_of_a_dead_end():
     assert found.actions[0] != _DeadEndModel(problem).trap  # it left the trap for the set-aside step
     stuck = plan_with_lwm(_DeadEndModel(problem), problem, cfg=SearchConfig(**{**cfg.__dict__, "backtrack": False}))
     assert not stuck.reached_goal and "no usable proposal at step 2" in stuck.reason
+
+
+class _LoopModel(_OracleModel):
+    """Proposes the planner's first step, and from there only the step that undoes it."""
+
+    def generate(self, prompts, num_samples=1, **_):
+        from hwm.data.traces import search_completion
+        from hwm.logic import parse_state, plan
+
+        first = plan(self.problem).actions[0]
+        after = first.apply(self.problem.init)
+        undo = next(a for a in self.problem.ground_actions()
+                    if a.applicable(after) and a.apply(after) == self.problem.init)
+        out = []
+        for prompt in prompts:
+            state = parse_state(prompt.split("<state> ")[1].split("\n")[0])
+            step = first if state == self.problem.init else undo
+            out.append([search_completion(self.problem, step, step.apply(state)).split(" | missing")[0]] * num_samples)
+        return out
+
+
+def test_search_without_the_revisit_check_loops_but_does_not_crash():
+    problem = load_task("loho/t5").problem()
+    looping = plan_with_lwm(_LoopModel(problem), problem, cfg=SearchConfig(avoid_revisits=False, max_steps=5))
+    assert not looping.reached_goal and len(looping.actions) == 5 and "within 5 steps" in looping.reason
+    cut = plan_with_lwm(_LoopModel(problem), problem, cfg=SearchConfig(max_steps=5))
+    assert len(cut.actions) == 1 and "no usable proposal at step 2" in cut.reason
