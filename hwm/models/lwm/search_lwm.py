@@ -63,14 +63,12 @@ class Node:
     actions: list[GroundAction] = field(default_factory=list)
     states: list[frozenset[Atom]] = field(default_factory=list)
     judgements: list[dict] = field(default_factory=list)
-    logp: float = 0.0
-    left: float = 0.0
+    logp: float = 0.0  # summed over the path
+    cost: float = 0.0  # estimated cost to go from this node's state
 
     @property
     def score(self) -> float:
-        return self.logp - self._left_weight * self.left
-
-    _left_weight: float = 0.5
+        return self.logp - self.cost
 
 
 @dataclass
@@ -95,18 +93,18 @@ def parse_because(text: str, problem: Problem) -> tuple[frozenset[Atom], frozens
     return parse_state(positive or EMPTY_STATE, problem), parse_state(negated or EMPTY_STATE, problem)
 
 
-def consistent(text: str, problem: Problem, state: frozenset[Atom], delete: frozenset[Atom]) -> bool:
-    """Whether a proposal's own claims hold in ``state`` (see ``SearchConfig.self_consistent``)."""
-    fields = dict(part.strip().partition(": ")[::2] for part in text.split(" | "))
+def consistent(because: str, problem: Problem, state: frozenset[Atom], delete: frozenset[Atom]) -> bool:
+    """Whether a proposal's own claims (its ``because`` text and ``del`` atoms) hold in ``state``
+    (see ``SearchConfig.self_consistent``)."""
     try:
-        must, must_not = parse_because(fields.get("because", EMPTY_STATE).strip(), problem)
+        must, must_not = parse_because(because, problem)
     except HwmError:
         return False
     return must <= state and not (must_not & state) and delete <= state
 
 
-def parse_proposal(text: str, problem: Problem) -> tuple[GroundAction, frozenset[Atom], frozenset[Atom]]:
-    """``action: X | because: ... | add: ... | del: ...`` → (action, add, del); raises HwmError."""
+def proposal_fields(text: str) -> dict[str, str]:
+    """``because: ... | action: X | add: ... | del: ...`` → {field: value}; raises HwmError."""
     fields: dict[str, str] = {}
     for part in text.split(" | "):
         key, sep, value = part.strip().partition(": ")
@@ -116,6 +114,15 @@ def parse_proposal(text: str, problem: Problem) -> tuple[GroundAction, frozenset
     for key in ("action", "add", "del"):
         if key not in fields:
             raise HwmError(f"proposal lacks {key!r}")
+    return fields
+
+
+def parse_proposal(text: str, problem: Problem) -> tuple[GroundAction, frozenset[Atom], frozenset[Atom]]:
+    """``action: X | because: ... | add: ... | del: ...`` → (action, add, del); raises HwmError."""
+    return _parse_fields(proposal_fields(text), problem)
+
+
+def _parse_fields(fields: dict[str, str], problem: Problem) -> tuple[GroundAction, frozenset[Atom], frozenset[Atom]]:
     action = parse_action(fields["action"], problem)
     return action, parse_state(fields["add"], problem), parse_state(fields["del"], problem)
 
@@ -125,7 +132,7 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
     cfg = cfg or SearchConfig()
     t0 = time.perf_counter()
     start = problem.init if init is None else init
-    root = Node(start, states=[start], _left_weight=cfg.left_weight)
+    root = Node(start, states=[start])
     beams = [root]
     n_props = n_rejected = 0
     visited: set[frozenset[Atom]] = {start}
@@ -168,10 +175,9 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
             else:
                 logp, left = math.log(votes / cfg.proposals), 0.0
                 info = {"votes": votes}
-            # Node.score subtracts left_weight * left: fold the missing-goal count into it.
-            left += cfg.goal_weight * len(problem.goal - nxt) / max(cfg.left_weight, 1e-9)
+            cost = cfg.left_weight * left + cfg.goal_weight * len(problem.goal - nxt)
             nodes.append(Node(nxt, [*beam.actions, action], [*beam.states, nxt], [*beam.judgements, info],
-                              beam.logp + logp, left, _left_weight=cfg.left_weight))
+                              beam.logp + logp, cost))
         nodes.sort(key=lambda n: n.score, reverse=True)
         done = [n for n in nodes if problem.goal <= n.state]
         if done:
@@ -198,11 +204,13 @@ def _collect(outs: list[list[str]], beams: list[Node], problem: Problem, cfg: Se
             # Generation stops at the "missing" field (not needed to plan): drop what is left of it.
             text = text.split("| missing")[0].strip()
             try:
-                action, add, delete = parse_proposal(text, problem)
+                fields = proposal_fields(text)
+                action, add, delete = _parse_fields(fields, problem)
             except HwmError:
                 n_rejected += 1
                 continue
-            if cfg.self_consistent and not consistent(text, problem, beam.state, delete):
+            if cfg.self_consistent and not consistent(fields.get("because", EMPTY_STATE), problem,
+                                                      beam.state, delete):
                 n_rejected += 1
                 continue
             if cfg.verifier and (not action.applicable(beam.state) or add != action.add

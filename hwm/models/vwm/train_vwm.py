@@ -25,8 +25,7 @@ def train_vwm(cfg: VwmConfig, dataset: str | Path | Sequence[str | Path], out: s
     datasets = [dataset] if isinstance(dataset, (str, Path)) else list(dataset)
     if cache is not None and len(datasets) > 1:
         raise HwmError("--cache names one feature cache; with several datasets each uses its own DATA/features/phi")
-    parts = [SubtaskData(d, cache, cfg.obs_cameras, cfg.goal_camera) for d in datasets]
-    data = parts[0] if len(parts) == 1 else SubtaskMix(parts)
+    data = SubtaskMix([SubtaskData(d, cache, cfg.obs_cameras, cfg.goal_camera) for d in datasets])
     model = VisualWorldModel(cfg)
     if data.cache.dim != cfg.feature_dim or data.cache.num_tokens != cfg.feature_tokens:
         raise HwmError(f"features in {data.cache.path} are {data.cache.num_tokens} x {data.cache.dim}, the vwm "
