@@ -86,6 +86,7 @@ def record_episode(job: GenerateJob, index: int) -> Episode:
             "logic.subtask_index": rec.subtask_index, "logic.keyframe": bool(rec.keyframe),
             "logic.subtask_done": bool(act.effect_holds(rec.logic_state)),
             "logic.attempt": rec.attempt, "logic.injected": bool(rec.injected),
+            "logic.target_position": np.asarray(rec.target_position, dtype=np.float32),
         }, images)
 
     result = run_expert(env, seed=seed, on_step=on_step, imperfections=imp)

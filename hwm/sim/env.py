@@ -185,6 +185,21 @@ class TabletopEnv(gym.Env):
         g = self.scene.gripper_qpos
         return np.array([q[g[0]], q[g[1]], q[g[2]], q[g[3]], q[g[4]] + q[g[5]]])
 
+    def entity_position(self, name: str) -> np.ndarray:
+        """World xyz of a named entity: an object's centre, a drawer's handle, a region's site centre.
+
+        Recorded per frame as the subtask's target (``logic.target_position``), the supervision of
+        the policies' grounding head."""
+        obj = self.scene.objects.get(name)
+        if obj is not None:
+            return self.data.xpos[obj.body].copy()
+        region = self.scene.regions.get(name)
+        if region is None:
+            raise SimError(f"unknown entity {name!r}; the scene has objects {sorted(self.scene.objects)} "
+                           f"and regions {sorted(self.scene.regions)}")
+        site = region.handle_site if region.handle_site >= 0 else region.site
+        return self.data.site_xpos[site].copy()
+
     @property
     def logical_state(self) -> frozenset[Atom]:
         return self._state

@@ -407,6 +407,7 @@ class StepRecord:
     injected: bool = False
     keyframe: bool = False
     instruction: str = ""
+    target_position: np.ndarray | None = None  # world xyz of the action's first argument, this moment
 
     def as_frame(self) -> dict[str, Any]:
         """The record as LeRobot-style columns (DESIGN §5 keys)."""
@@ -522,7 +523,8 @@ class ExpertRollout:
                         note = stop.value or ""
                         break
                     rec = StepRecord(u.t, obs, a, state, info["logic.state_text"], text, m,
-                                     attempt, expert.injected, instruction=u.task.instruction)
+                                     attempt, expert.injected, instruction=u.task.instruction,
+                                     target_position=u.entity_position(action.args[0]))
                     obs, _, terminated, truncated, info = env.step(a)
                     state = info["logic.state"]
                     if pending is not None:

@@ -65,3 +65,18 @@ class CameraRenderer:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def project_points(model: mujoco.MjModel, data: mujoco.MjData, camera: str, points: np.ndarray) -> np.ndarray:
+    """World points [..., 3] -> image coordinates [..., 2] of ``camera`` (pinhole, square image):
+    x to the right and y downwards, both in [-1, 1] across the image (outside when out of view).
+
+    MuJoCo cameras look along their -z axis with +y up; ``data`` must have run ``mj_forward``."""
+    cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+    if cam < 0:
+        raise SimError(f"the scene has no camera {camera!r}")
+    rot = data.cam_xmat[cam].reshape(3, 3)  # columns: the camera's x, y, z axes in the world
+    local = (np.asarray(points, dtype=np.float64) - data.cam_xpos[cam]) @ rot
+    depth = np.maximum(-local[..., 2], 1e-6)
+    t = np.tan(np.deg2rad(model.cam_fovy[cam]) / 2)
+    return np.stack([local[..., 0] / depth / t, -local[..., 1] / depth / t], -1)

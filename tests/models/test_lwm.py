@@ -278,3 +278,26 @@ def test_search_without_the_revisit_check_loops_but_does_not_crash():
     assert not looping.reached_goal and len(looping.actions) == 5 and "within 5 steps" in looping.reason
     cut = plan_with_lwm(_LoopModel(problem), problem, cfg=SearchConfig(max_steps=5))
     assert len(cut.actions) == 1 and "no usable proposal at step 2" in cut.reason
+
+
+def test_incomplete_state_believes_the_proposals_reasons_instead_of_rejecting_them():
+    from hwm.data.traces import search_completion
+    from hwm.models.lwm.search_lwm import Node, _collect
+
+    problem = load_task("loho/t5").problem()
+    step = next(a for a in problem.ground_actions() if a.applicable(problem.init) and a.pre)
+    text = search_completion(problem, step, step.apply(problem.init)).split(" | missing")[0]
+    hidden = sorted(step.pre)[0]
+    partial = problem.init - {hidden}  # a precondition the estimator missed
+    root = Node(partial, states=[partial])
+    for incomplete, kept in ((False, 0), (True, 1)):
+        children, effects = [], []
+        _, rejected = _collect([[text]], [root], problem, SearchConfig(incomplete_state=incomplete), {partial},
+                               children, effects)
+        assert (rejected, len(children)) == (1 - kept, kept)
+    # The believed precondition is restored, so the predicted next state is the true one.
+    assert children[0][2] == step.apply(problem.init)
+    # A reason that contradicts a known atom still rejects.
+    wrong = text.replace("because: ", f"because: (not {sorted(problem.init - {hidden})[0]}) ", 1)
+    _, rejected = _collect([[wrong]], [root], problem, SearchConfig(incomplete_state=True), {partial}, [], [])
+    assert rejected == 1

@@ -8,6 +8,7 @@ from hwm.data.lerobot_format import CAMERAS, Episode, finalize, stage_episode
 from hwm.errors import HwmError
 from hwm.models.io import CheckpointError
 from hwm.models.vla.configuration_vla import preset
+from hwm.models.vla.data_vla import BatchSampler
 from hwm.models.vla.modeling_vla import GuidedVLA, block_ar, make_att_2d_masks
 from hwm.models.vla.policy_vla import NORM_FILE, VlaPolicy, load_policy_parts, save_policy
 from hwm.models.vla.text_vla import WordTokenizer, action_sentence, build_vocab, conditioning_text, suite_texts
@@ -28,7 +29,7 @@ def _batch(cfg, b=3, seed=0):
             "goal_tokens": torch.randn(b, cfg.goal_tokens, cfg.goal_dim, generator=g),
             "actions": torch.randn(b, cfg.chunk_size, 5, generator=g),
             "action_is_pad": torch.zeros(b, cfg.chunk_size, dtype=torch.bool),
-            "done": torch.tensor([0.0, 1.0, 0.0])[:b]}
+            "done": torch.tensor([0.0, 1.0, 0.0])[:b], "target": torch.randn(b, 3, generator=g)}
 
 
 def test_mask_rule():
@@ -107,8 +108,9 @@ def test_texts():
 
 
 # ----------------------------------------------------------------------------- micro dataset + training
-def _episode(seed: int) -> Episode:
-    """Two subtasks; the action is set by the subtask (text/image), so the flow loss can fall."""
+def _episode(seed: int, target: bool = True) -> Episode:
+    """Two subtasks; the action and the target's offset from the gripper are set by the subtask
+    (text/image), so the flow and grounding losses can fall."""
     rng = np.random.default_rng(seed)
     ep = Episode("short/butter_in_basket", "put the butter in the basket", meta={"seed": seed, "success": True})
     n = 16
@@ -117,10 +119,12 @@ def _episode(seed: int) -> Episode:
         q = rng.normal(size=5).astype(np.float32)
         img = np.full((32, 32, 3), (40 * sub + 5 * t) % 255, dtype=np.uint8)
         a = np.linspace(-0.8, 0.8, 5) * (1 - 2 * sub) + 0.05 * rng.normal(size=5)
-        ep.add({"observation.state": q, "action": a.astype(np.float32),
-                "logic.state": "(handempty)", "logic.action": ACTIONS[sub], "logic.subtask_index": sub,
-                "logic.keyframe": t in (n // 2 - 1, n - 1), "logic.subtask_done": t in (n // 2 - 2, n // 2 - 1, n - 1)},
-               {cam: img for cam in CAMERAS})
+        row = {"observation.state": q, "action": a.astype(np.float32),
+               "logic.state": "(handempty)", "logic.action": ACTIONS[sub], "logic.subtask_index": sub,
+               "logic.keyframe": t in (n // 2 - 1, n - 1), "logic.subtask_done": t in (n // 2 - 2, n // 2 - 1, n - 1)}
+        if target:
+            row["logic.target_position"] = q[:3] + np.array([0.2 * (1 - 2 * sub), 0.1, -0.1], np.float32)
+        ep.add(row, {cam: img for cam in CAMERAS})
     return ep
 
 
@@ -163,6 +167,14 @@ def test_loss_decreases_and_checkpoint(trained):
     untrained = validate(GuidedVLA(model.cfg), data, goals)["val_flow"]
     after = validate(model, data, goals)["val_flow"]
     assert after < 0.6 * untrained, (untrained, after)
+    # The grounding head learned where the target is (offsets are 24 cm long; chance ~ their spread).
+    ground0, ground1 = (validate(m, data, goals)["val_ground_cm"] for m in (GuidedVLA(model.cfg), model))
+    assert ground1 < 0.5 * ground0, (ground0, ground1)
+    assert model.locate_target(next(iter(BatchSampler(data, model.cfg, goals, train=False)))).shape == (8, 3)
+    from hwm.models.vla.train_vla import grounding_errors
+
+    per = grounding_errors(model, data, goals)
+    assert set(per) == {"pick", "put-in"} and per["pick"]["n"] == 3
     assert (tmp / "run/curve.png").is_file()
     assert {"config.json", "model.safetensors", NORM_FILE} <= {p.name for p in path.iterdir()}
     assert any("val_done_f1" in r for r in rows)
@@ -223,6 +235,17 @@ def test_clear_errors(trained, tmp_path):
     (wide / "config.json").write_text(json.dumps(c))
     with pytest.raises(HwmError, match="variant"):
         VlaPolicy.load(wide)
+
+
+def test_grounding_needs_target_column(tmp_path):
+    from hwm.models.vla.data_vla import build_data
+
+    stage_episode(tmp_path / "staging", 0, _episode(0, target=False), fps=20)
+    finalize(tmp_path / "ds", tmp_path / "staging", fps=20)
+    with pytest.raises(HwmError, match="logic.target_position"):
+        build_data(tmp_path / "ds", _cfg("logic"), cache_dir=None)
+    data = build_data(tmp_path / "ds", _cfg("logic", grounding_weight=0.0), cache_dir=None)
+    assert data.target is None
 
 
 def test_resume_with_other_config_fails(trained):
@@ -286,3 +309,18 @@ def test_warm_start_from_logic(tmp_path):
     n = warm_start(hwm, tmp_path / "logic")
     assert n == len(logic.state_dict())
     assert torch.equal(hwm.action.layers[0].mlp.up_proj.weight, logic.action.layers[0].mlp.up_proj.weight)
+
+
+def test_augment_reports_how_far_the_content_moved():
+    from hwm.models.vla.data_vla import augment
+
+    cfg = _cfg("logic", color_jitter=0.0, shift_pixels=3)
+    s = cfg.image_size
+    img = torch.zeros(4, 2, 3, s, s)
+    img[:, :, :, 10, 20] = 1.0  # one bright pixel at x = 20, y = 10
+    out, moved = augment(img, cfg, torch.Generator().manual_seed(0))
+    for b in range(4):
+        for c in range(2):
+            y, x = np.unravel_index(int(out[b, c, 0].argmax()), (s, s))
+            assert np.allclose([(x - 20) * 2 / s, (y - 10) * 2 / s], moved[b, c].numpy())
+    assert moved.abs().max() > 0

@@ -30,7 +30,8 @@ def _episode(seed: int, n: int = 10) -> Episode:
                 "logic.state": ("(handempty) " + REST) if not held else HELD,
                 "logic.action": "(pick black_bowl_1 table)" if sub == 0 else "(place black_bowl_1 table)",
                 "logic.subtask_index": sub, "logic.keyframe": t in (n // 2 - 1, n - 1),
-                "logic.subtask_done": t in (n // 2 - 1, n - 1)},
+                "logic.subtask_done": t in (n // 2 - 1, n - 1),
+                "logic.target_position": np.array([0.01 * t, 0.0, 0.1], np.float32)},
                {cam: img for cam in CAMERAS})
     return ep
 
@@ -53,7 +54,8 @@ def _batch(model: VisualWorldModel, b: int = 8, seed: int = 0) -> dict:
     actions = ["(pick butter_1 table)" if i % 2 else "(place butter_1 table)" for i in range(b)]
     goal = obs[:, 0] + torch.tensor([1.0 if i % 2 else -1.0 for i in range(b)])[:, None, None]
     return {"obs": obs, "goal": goal, "q": torch.randn(b, 5, generator=g),
-            "text_ids": model.encode_text(actions, ["(handempty)"] * b)}
+            "text_ids": model.encode_text(actions, ["(handempty)"] * b),
+            "target": torch.randn(b, 3, generator=g) * 0.1}
 
 
 def test_shapes_query_and_conditioning():
@@ -86,7 +88,25 @@ def test_denoiser_loss_falls_on_a_micro_dataset():
         opt.step()
         losses.append(float(loss.detach()))
     assert np.mean(losses[-10:]) < 0.6 * np.mean(losses[:5])
-    assert {"flow", "swd"} <= set(m)
+    assert {"flow", "swd", "ground_cm"} <= set(m)
+
+
+def test_grounding_head_learns_where_the_named_target_is():
+    torch.manual_seed(0)
+    model = VisualWorldModel(preset("micro"))
+    batch = _batch(model, 8)
+    batch["target"] = torch.tensor([[0.1, 0.05, 0.0] if i % 2 else [-0.1, 0.0, 0.05] for i in range(8)])
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    errors = []
+    for _ in range(40):
+        loss, m = model.loss(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        errors.append(float(m["ground_cm"]))
+    assert errors[-1] < 0.3 * errors[0], errors
+    without = VisualWorldModel(preset("micro", grounding_weight=0.0))
+    assert without.grounding_head is None and "ground_cm" not in without.loss(batch)[1]
 
 
 def test_train_eval_pipeline_and_checkpoint_errors(micro_data, tmp_path):

@@ -129,3 +129,22 @@ def test_episode_truncates_at_max_steps():
     env.reset(seed=SEED)
     flags = [env.step(np.zeros(5, np.float32))[3] for _ in range(3)]
     assert flags == [False, False, True]
+
+
+def test_projected_object_centre_is_where_the_object_is_drawn():
+    from hwm.sim.render import project_points
+
+    env = TabletopEnv("short/pick_tomato_sauce", image_size=96, cameras=("agentview",))
+    obs, _ = env.reset(seed=TEST.start)
+    before = obs[image_key("agentview")].astype(int)
+    uv = project_points(env.model, env.data, "agentview", env.entity_position("tomato_sauce_1"))
+    env.set_object_pose("tomato_sauce_1", (5.0, 5.0, -1.0))  # far out of view
+    after = env.observation()[image_key("agentview")].astype(int)
+    rows, cols = np.nonzero(np.abs(before - after).sum(-1) > 30)
+    assert len(rows) > 20  # the object covered some pixels
+    centre = np.array([cols.mean(), rows.mean()]) / 96 * 2 - 1
+    assert np.abs(centre - uv).max() < 0.08, (centre, uv)  # within ~4 px of 96
+    with pytest.raises(SimError, match="no camera"):
+        project_points(env.model, env.data, "nope", np.zeros(3))
+    with pytest.raises(SimError, match="unknown entity"):
+        env.entity_position("nothing_1")

@@ -141,7 +141,9 @@ def evaluate(model_dir: str | Path, out: Path, n_random: int = 30, loho_seeds: i
     for frac in dropouts:
         for ep in problems:
             if ep.suite != "short-heldout":
-                jobs.append((f"dropout-{frac}", ep.name, asdict(configs["search"]), frac))
+                # The search is told the state may be incomplete; the classical planner cannot use that.
+                jobs.append((f"dropout-{frac}", ep.name,
+                             asdict(dataclasses.replace(configs["search"], incomplete_state=True)), frac))
     jobs = [(*j, i) for i, j in enumerate(jobs)]
     # Longest first: random problems are slow, keep both workers busy to the end.
     jobs.sort(key=lambda j: 0 if j[1].startswith("random") else 1)

@@ -46,6 +46,11 @@ class SearchConfig:
     # ("because") must hold there and its "del" atoms must be there. This checks the model's output
     # against its own state only; it knows nothing of the action schemas (that is the verifier).
     self_consistent: bool = True
+    # The start state may lack true atoms (a state estimator's miss, the robustness eval's dropout).
+    # Then a stated reason or "del" atom absent from the state is not a contradiction but the
+    # model's inference of a hidden fact: it is believed (added to the state) instead of rejected.
+    # Only reasons that contradict the state ("(not p)" with p present) still reject.
+    incomplete_state: bool = False
     # When no beam has a usable child, continue from the best alternatives set aside at the latest
     # step that had some (depth-first backtracking), instead of giving up.
     backtrack: bool = True
@@ -101,6 +106,19 @@ def consistent(because: str, problem: Problem, state: frozenset[Atom], delete: f
     except HwmError:
         return False
     return must <= state and not (must_not & state) and delete <= state
+
+
+def believed_state(because: str, problem: Problem, state: frozenset[Atom], delete: frozenset[Atom]
+                   ) -> frozenset[Atom] | None:
+    """For a possibly incomplete ``state``: the state completed with the proposal's claimed atoms,
+    or None when a claim contradicts it (see ``SearchConfig.incomplete_state``)."""
+    try:
+        must, must_not = parse_because(because, problem)
+    except HwmError:
+        return None
+    if must_not & state:
+        return None
+    return state | must | delete
 
 
 def proposal_fields(text: str) -> dict[str, str]:
@@ -209,11 +227,17 @@ def _collect(outs: list[list[str]], beams: list[Node], problem: Problem, cfg: Se
             except HwmError:
                 n_rejected += 1
                 continue
-            if cfg.self_consistent and not consistent(fields.get("because", EMPTY_STATE), problem,
-                                                      beam.state, delete):
+            base = beam.state
+            because = fields.get("because", EMPTY_STATE)
+            if cfg.self_consistent and cfg.incomplete_state:
+                base = believed_state(because, problem, beam.state, delete)
+                if base is None:
+                    n_rejected += 1
+                    continue
+            elif cfg.self_consistent and not consistent(because, problem, beam.state, delete):
                 n_rejected += 1
                 continue
-            if cfg.verifier and (not action.applicable(beam.state) or add != action.add
+            if cfg.verifier and (not action.applicable(base) or add != action.add
                                  or delete != action.delete):
                 n_rejected += 1
                 continue
@@ -222,7 +246,7 @@ def _collect(outs: list[list[str]], beams: list[Node], problem: Problem, cfg: Se
                 k = seen[key]
                 children[k] = (*children[k][:3], children[k][3] + 1)
                 continue
-            nxt = apply_effects(beam.state, add, delete)
+            nxt = apply_effects(base, add, delete)
             if cfg.avoid_revisits and nxt in visited:
                 continue
             seen[key] = len(children)

@@ -90,7 +90,7 @@ def completion_report(model: Path, data: Path, encoder_path: str | None) -> str:
 
     from hwm.models.vla.data_vla import build_data, encode_goals
     from hwm.models.vla.policy_vla import load_policy_parts
-    from hwm.models.vla.train_vla import validate
+    from hwm.models.vla.train_vla import grounding_errors, validate
 
     torch.set_num_threads(2)
     net, normalizer, _ = load_policy_parts(model)
@@ -102,7 +102,15 @@ def completion_report(model: Path, data: Path, encoder_path: str | None) -> str:
 
         goals = encode_goals(d.goal_images, load_frozen_encoder(encoder_path or cfg.encoder_path))
     m = validate(net, d, goals, max_frames=10**9)
-    (model.parent / "completion.json").write_text(json.dumps(m, indent=1))
-    return (f"completion head on every frame of {data} ({len(d)} frames, {len(set(d.episode.tolist()))} episodes): "
+    text = (f"completion head on every frame of {data} ({len(d)} frames, {len(set(d.episode.tolist()))} episodes): "
             f"precision {m['val_done_precision']:.3f}, recall {m['val_done_recall']:.3f}, F1 {m['val_done_f1']:.3f}; "
             f"flow loss {m['val_flow']:.4f}")
+    if net.grounding_head is not None and d.target is not None:
+        g = grounding_errors(net, d, goals)
+        m["grounding_first_frame"] = g
+        text += ("\n\ngrounding head, target offset at each subtask's first frame (median cm; chance = always the "
+                 "mean offset):\n\n| primitive | n | error | chance |\n|---|---|---|---|\n")
+        text += "\n".join(f"| {k} | {v['n']} | {v['median_cm']:.1f} | {v['chance_median_cm']:.1f} |"
+                           for k, v in g.items())
+    (model.parent / "completion.json").write_text(json.dumps(m, indent=1))
+    return text

@@ -48,6 +48,9 @@ class VlaConfig:
     conv_channels: list[int] = field(default_factory=lambda: [32, 64, 96])
     image_grid: int = 4  # conv tokens per camera = grid x grid (plus one spatial-softmax keypoint token)
     keypoints: int = 16
+    # FiLM the conv features by the instruction (RT-1 style), so the keypoints find the named object.
+    # False for policies saved before it existed.
+    film_text: bool = False
     cameras: list[str] = field(default_factory=lambda: ["observation.images.agentview",
                                                         "observation.images.wrist"])
     state_dim: int = 5
@@ -67,6 +70,12 @@ class VlaConfig:
     # per action token (the only mode implemented; adaRMSNorm would need a patched Gemma norm).
     time_conditioning: str = "concat"
     completion_weight: float = 0.5  # weight of the completion-head BCE next to the flow loss
+    # Grounding head: an MLP on [CLS] regresses where a_{m+1}'s first argument is, relative to the
+    # gripper (dataset column logic.target_position, in units of grounding_scale metres). Without it
+    # the tiny policy never binds an object's name to its appearance and grasps the wrong object.
+    # 0 disables the head (policies saved before it existed load with 0).
+    grounding_weight: float = 0.0
+    grounding_scale: float = 0.1
     # Training
     steps: int = 6000
     batch_size: int = 64
@@ -96,6 +105,8 @@ class VlaConfig:
             raise HwmError(f"time_conditioning {self.time_conditioning!r} is not implemented (use 'concat')")
         if self.num_heads % self.num_kv_heads:
             raise HwmError("num_heads must be a multiple of num_kv_heads")
+        if self.grounding_weight < 0 or self.grounding_scale <= 0:
+            raise HwmError("grounding_weight must be >= 0 and grounding_scale > 0")
         if not 1 <= self.n_action_steps <= self.chunk_size:
             raise HwmError(f"n_action_steps must be in [1, chunk_size={self.chunk_size}], got {self.n_action_steps}")
 
@@ -115,9 +126,9 @@ PRESETS: dict[str, VlaConfig] = {
                        width_goal=32, width_action=32, mlp_understanding=64, mlp_goal=64, mlp_action=64,
                        image_size=32, conv_channels=[8, 16, 16], image_grid=2, keypoints=4, chunk_size=4,
                        n_action_steps=2, num_denoise_steps=3, steps=20, batch_size=8, warmup_steps=2,
-                       max_text_tokens=12, goal_pool=4),
+                       max_text_tokens=12, goal_pool=4, grounding_weight=1.0, film_text=True),
     # CPU default: ~2.5M parameters, 64 px, chunk 10, execute 5.
-    "tiny": VlaConfig(),
+    "tiny": VlaConfig(grounding_weight=1.0, film_text=True),
     # The paper (pi0.5 recipe): PaliGemma-initialised understanding expert (Gemma 2B: 18 layers, 8 heads,
     # 1 KV head, head_dim 256, width 2048), Gemma-300M-sized goal and action experts (width 1024), 224 px
     # phi tokens, chunk 10 (openpi pi05_libero), lr 5e-5, 60k steps.
@@ -125,7 +136,8 @@ PRESETS: dict[str, VlaConfig] = {
                        num_heads=8, num_kv_heads=1, head_dim=256, width_understanding=2048, width_goal=1024,
                        width_action=1024, mlp_understanding=16384, mlp_goal=4096, mlp_action=4096,
                        image_tokenizer="phi", image_size=224, max_text_tokens=48, goal_pool=256,
-                       steps=60_000, batch_size=32, lr=5e-5, warmup_steps=1000, ema_decay=0.999),
+                       steps=60_000, batch_size=32, lr=5e-5, warmup_steps=1000, ema_decay=0.999,
+                       grounding_weight=1.0),
 }
 
 

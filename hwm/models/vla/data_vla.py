@@ -29,6 +29,7 @@ from hwm.models.vla.configuration_vla import VlaConfig
 from hwm.models.vla.text_vla import WordTokenizer, conditioning_text, parse_action_text
 
 GOAL_CAMERA = "observation.images.agentview"
+TARGET_KEY = "logic.target_position"
 
 
 def primitive_type(logic_action: str) -> str:
@@ -60,6 +61,8 @@ class VlaData:
     goal_index: np.ndarray  # [F] row in goal_images
     goal_images: np.ndarray  # [G, 3, H, W] uint8 keyframes at the dataset's resolution (phi input)
     normalizer: Normalizer
+    target: np.ndarray | None = None  # [F, 3] target offset from the gripper / grounding_scale (or None)
+    target_px: np.ndarray | None = None  # [F, 2] the target in cameras[0]'s image, [-1, 1] (built-in scenes)
 
     def __len__(self) -> int:
         return len(self.state)
@@ -110,7 +113,15 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
     norm = normalizer or Normalizer(reader.stats, DEFAULT_MODES)
     episodes = range(len(reader) if max_episodes is None else min(max_episodes, len(reader)))
     images = load_frames(reader, cfg, Path(cache_dir) if cache_dir else None, len(episodes))
+    has_target = TARGET_KEY in reader.info["features"]
+    if cfg.grounding_weight > 0 and not has_target:
+        raise HwmError(f"{reader.root} has no {TARGET_KEY} column, which the grounding head (grounding_weight="
+                       f"{cfg.grounding_weight}) learns from: regenerate it with `hwm data generate`, "
+                       "or train with --set grounding_weight=0")
     state, action, done, sdone, epi, fidx, seg_end, text, acts, goal_index = ([] for _ in range(10))
+    target, target_px = [], []
+    project = static_camera_projector(reader.episodes[0]["hwm"].get("task", ""), cfg.cameras[0]) \
+        if has_target else None
     goal_images = []
     at = 0
     for ep in episodes:
@@ -121,7 +132,13 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
         d = np.asarray(reader.column(ep, "logic.subtask_done"), dtype=bool)
         instr = reader.episodes[ep]["tasks"][0]
         video = None
-        state.append(norm.normalize("observation.state", reader.column(ep, "observation.state")))
+        q = np.asarray(reader.column(ep, "observation.state"), dtype=np.float32)
+        state.append(norm.normalize("observation.state", q))
+        if has_target:  # offset from the TCP (q[:3]), so the head's answer is also the reach direction
+            world = np.asarray(reader.column(ep, TARGET_KEY), dtype=np.float32)
+            target.append((world - q[:, :3]) / cfg.grounding_scale)
+            if project is not None:
+                target_px.append(project(world))
         action.append(norm.normalize("action", reader.column(ep, "action")))
         last = sub.max()
         for m in np.unique(sub):
@@ -154,7 +171,30 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                    goal_index=np.concatenate(goal_index),
                    goal_images=(np.stack(goal_images) if cfg.uses_goal
                                 else np.zeros((len(goal_images), 3, 1, 1), np.uint8)),
-                   normalizer=norm)
+                   normalizer=norm, target=np.concatenate(target).astype(np.float32) if has_target else None,
+                   target_px=np.concatenate(target_px).astype(np.float32) if target_px else None)
+
+
+def static_camera_projector(task: str, camera: str):
+    """World xyz [T, 3] -> the built-in simulator's image coordinates of ``camera`` [T, 2], or None
+    when the task is not built in or the camera moves (the wrist camera: it would need each frame's pose)."""
+    from hwm.tasks import list_tasks
+
+    if task not in list_tasks():
+        return None
+    from hwm.sim.env import TabletopEnv
+    from hwm.sim.render import project_points
+
+    env = TabletopEnv(task, cameras=())
+    env.reset(seed=0)
+    name = camera.removeprefix("observation.images.")
+    import mujoco
+
+    cam = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+    if cam < 0 or env.model.cam_bodyid[cam] != 0:
+        return None
+    model, data = env.model, env.data
+    return lambda points: project_points(model, data, name, points)
 
 
 @torch.no_grad()
@@ -166,16 +206,20 @@ def encode_goals(goal_images: np.ndarray, encoder, batch: int = 128) -> torch.Te
     return torch.cat(out)
 
 
-def augment(images: torch.Tensor, cfg: VlaConfig, gen: torch.Generator) -> torch.Tensor:
-    """Random shift (pad + crop, per sample and camera) and colour jitter. [B, C, 3, S, S] in [0, 1]."""
+def augment(images: torch.Tensor, cfg: VlaConfig, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """Random shift (pad + crop, per sample and camera) and colour jitter. [B, C, 3, S, S] in [0, 1].
+
+    Also returns how far the content moved, [B, C, 2] in image coordinates (x, y in [-1, 1] units)."""
     b, c, _, s, _ = images.shape
     x = images.reshape(b * c, 3, s, s)
     p = cfg.shift_pixels
+    moved = torch.zeros(b, c, 2)
     if p:
         padded = F.pad(x, (p, p, p, p), mode="replicate")
         dx = torch.randint(0, 2 * p + 1, (b * c,), generator=gen)
         dy = torch.randint(0, 2 * p + 1, (b * c,), generator=gen)
         x = torch.stack([padded[i, :, dy[i]:dy[i] + s, dx[i]:dx[i] + s] for i in range(b * c)])
+        moved = torch.stack([p - dx, p - dy], -1).reshape(b, c, 2).float() * 2 / s
     j = cfg.color_jitter
     if j:
         def factor() -> torch.Tensor:
@@ -186,7 +230,7 @@ def augment(images: torch.Tensor, cfg: VlaConfig, gen: torch.Generator) -> torch
         gray = x.mean(dim=1, keepdim=True)
         x = (x - gray) * factor() + gray
         x = x.clamp(0, 1)
-    return x.reshape(b, c, 3, s, s)
+    return x.reshape(b, c, 3, s, s), moved
 
 
 class BatchSampler:
@@ -215,9 +259,16 @@ class BatchSampler:
         out = {"state": torch.from_numpy(d.state[idx]), "text_ids": ids, "text_mask": mask,
                "actions": torch.from_numpy(d.action[steps]), "action_is_pad": torch.from_numpy(pad),
                "done": torch.from_numpy(d.done[idx]).float()}
+        if d.target is not None:
+            out["target"] = torch.from_numpy(d.target[idx])
         if cfg.image_tokenizer == "conv":
             images = torch.from_numpy(d.images[idx]).float().div_(255.0)
-            out["images"] = augment(images, cfg, self.gen) if self.train else images
+            moved = torch.zeros(len(idx), images.shape[1], 2)
+            if self.train:
+                images, moved = augment(images, cfg, self.gen)
+            out["images"] = images
+            if d.target_px is not None:
+                out["target_px"] = torch.from_numpy(d.target_px[idx]) + moved[:, 0]
         else:
             out["image_tokens"] = torch.stack([torch.stack([
                 self.features.tokens(int(d.episode[i]), int(d.frame[i]), cam) for cam in cfg.cameras]) for i in idx])

@@ -14,6 +14,8 @@ actions, its keys/values are computed once per chunk and reused by every Euler s
 
 Time conditioning: concatenation (pi0): each action token is MLP([W a_i, sincos(t)]).
 Completion head: an MLP on the final [CLS] state, logit of "is a_{m+1} done?".
+Grounding head (training only): an MLP on [CLS] regressing where a_{m+1}'s object is, relative to
+the gripper; it forces the understanding expert to find the named object in the image.
 """
 
 from __future__ import annotations
@@ -56,11 +58,22 @@ def block_ar(lengths: list[int], starts_block: list[bool], batch: int, device=No
 
 # ----------------------------------------------------------------------------- inputs
 class ConvTokenizer(nn.Module):
-    """Raw pixels -> grid x grid patch tokens + one spatial-softmax keypoint token, per camera."""
+    """Raw pixels -> grid x grid patch tokens + one spatial-softmax keypoint token, per camera.
+
+    With ``film_text`` the instruction modulates the conv features before the last block (FiLM, as in
+    RT-1's language-conditioned image tokenizer): the keypoints can then track *the named* object
+    instead of whatever is salient, and pooling no longer averages it away with its neighbours."""
+
+    FILM_AFTER = 8  # index in ``net`` after which FiLM applies (the third block's activation)
 
     def __init__(self, cfg: VlaConfig, width: int):
         super().__init__()
         c = cfg.conv_channels
+        self.film = None
+        if cfg.film_text:
+            self.film = nn.Linear(width, 2 * c[2])
+            nn.init.zeros_(self.film.weight)  # starts as the identity (warm starts keep their behaviour)
+            nn.init.zeros_(self.film.bias)
         self.net = nn.Sequential(
             nn.Conv2d(3, c[0], 5, 2, 2), nn.GroupNorm(4, c[0]), nn.SiLU(),
             nn.Conv2d(c[0], c[1], 3, 2, 1), nn.GroupNorm(4, c[1]), nn.SiLU(),
@@ -77,15 +90,26 @@ class ConvTokenizer(nn.Module):
     def num_tokens(self) -> int:
         return self.grid * self.grid + 1
 
-    def forward(self, img: torch.Tensor) -> torch.Tensor:
-        f = self.net((img - 0.5) / 0.25)  # [B, C, h, w]
+    def forward(self, img: torch.Tensor, text: torch.Tensor | None = None) -> torch.Tensor:
+        """img [B, 3, S, S] in [0, 1]; text [B, W], a summary of the instruction (FiLM only)."""
+        f = (img - 0.5) / 0.25
+        for i, layer in enumerate(self.net):
+            f = layer(f)
+            if i == self.FILM_AFTER and self.film is not None:
+                if text is None:
+                    raise HwmError("this image tokenizer is text-conditioned (film_text): pass the text summary")
+                gamma, beta = self.film(text)[:, :, None, None].chunk(2, dim=1)
+                f = f * (1 + gamma) + beta  # [B, C, h, w]
         h, w = f.shape[-2:]
         patches = F.adaptive_avg_pool2d(f, self.grid).flatten(2).transpose(1, 2)  # [B, g*g, C]
         att = self.kp(f).flatten(2).softmax(-1)  # [B, K, h*w]
         ys, xs = torch.meshgrid(torch.linspace(-1, 1, h, device=f.device), torch.linspace(-1, 1, w, device=f.device),
                                 indexing="ij")
         kx, ky = att @ xs.reshape(-1, 1), att @ ys.reshape(-1, 1)  # [B, K, 1]
-        kp = self.kp_proj(torch.cat([kx, ky], -1).flatten(1))[:, None]
+        kxy = torch.cat([kx, ky], -1)
+        kp = self.kp_proj(kxy.flatten(1))[:, None]
+        # Keypoints in image coordinates ([-1, 1] across the image; the grid above spans cell centres).
+        self.last_keypoints = ((kxy + 1) * (h - 1) / 2 + 0.5) * 2 / h - 1  # [B, K, 2], for the loss
         return torch.cat([self.patch(patches), kp], 1) + self.pos
 
 
@@ -168,6 +192,8 @@ class GuidedVLA(nn.Module):
         self.action_time_out = nn.Linear(wa, wa)
         self.action_out = nn.Linear(wa, cfg.action_dim)
         self.completion_head = nn.Sequential(nn.Linear(wu, wu), nn.SiLU(), nn.Linear(wu, 1))
+        self.grounding_head = (nn.Sequential(nn.Linear(wu, wu), nn.SiLU(), nn.Linear(wu, 3))
+                               if cfg.grounding_weight > 0 else None)
 
     def _load_paligemma(self, path: str | None) -> None:
         """Initialise the understanding expert from a local PaliGemma checkpoint (no downloads)."""
@@ -194,19 +220,23 @@ class GuidedVLA(nn.Module):
         """[CLS] + image tokens per camera + q + text -> (tokens [B, Tu, Wu], pad [B, Tu])."""
         cfg = self.cfg
         b = batch["state"].shape[0]
+        emb = self.understanding.embed_tokens(batch["text_ids"])  # scaled by sqrt(width), as in Gemma
         parts = [self.cls.expand(b, -1, -1)]
         if cfg.image_tokenizer == "conv":
             imgs = batch["images"]  # [B, C, 3, S, S] in [0, 1]
             if imgs.shape[1] != len(cfg.cameras) or imgs.shape[-1] != cfg.image_size:
                 raise HwmError(f"images must be [B, {len(cfg.cameras)}, 3, {cfg.image_size}, {cfg.image_size}], "
                                f"got {list(imgs.shape)}")
-            parts += [tok(imgs[:, i]) for i, tok in enumerate(self.image_tok)]
+            summary = None
+            if cfg.film_text:  # mean of the instruction's word embeddings, unit scale
+                m = batch["text_mask"].to(emb.dtype)[..., None]
+                summary = F.layer_norm((emb * m).sum(1) / m.sum(1).clamp(min=1), emb.shape[-1:])
+            parts += [tok(imgs[:, i], summary) for i, tok in enumerate(self.image_tok)]
         else:
             toks = batch["image_tokens"]  # [B, C, N, D]
             parts += [self.image_proj[i](pool_tokens(toks[:, i], cfg.goal_pool)) + self.image_pos[i]
                       for i in range(len(cfg.cameras))]
         parts.append(self.state_proj(batch["state"])[:, None])
-        emb = self.understanding.embed_tokens(batch["text_ids"])  # scaled by sqrt(width), as in Gemma
         parts.append(emb)
         tokens = torch.cat(parts, 1)
         pad = torch.ones(tokens.shape[:2], dtype=torch.bool, device=tokens.device)
@@ -320,14 +350,35 @@ class GuidedVLA(nn.Module):
         noise = torch.randn(actions.shape, generator=generator, device=actions.device)
         t = sample_time(actions.shape[0], generator, actions.device)
         x_t, u = noisy_input(actions, noise, t)
-        v, logit, _ = self.forward_all(batch, x_t, t)
+        v, logit, outs = self.forward_all(batch, x_t, t)
         fl = flow_loss(v, u, ~batch["action_is_pad"])
         done = batch["done"].float()
         bce = F.binary_cross_entropy_with_logits(logit, done)
         with torch.no_grad():
             pred = logit > 0
             acc = (pred == done.bool()).float().mean()
-        return fl + self.cfg.completion_weight * bce, {"flow": fl.detach(), "bce": bce.detach(), "done_acc": acc}
+        total = fl + self.cfg.completion_weight * bce
+        metrics = {"flow": fl.detach(), "bce": bce.detach(), "done_acc": acc}
+        if self.grounding_head is not None:
+            target = batch.get("target")
+            if target is None:
+                raise HwmError("grounding_weight > 0 needs the target position in the batch (dataset column "
+                               "logic.target_position; regenerate the data, or set grounding_weight=0)")
+            pos = self.grounding_head(outs[0][:, 0])
+            total = total + self.cfg.grounding_weight * F.smooth_l1_loss(pos, target)
+            with torch.no_grad():  # mean error in cm, the figure that says whether the object was found
+                metrics["ground_cm"] = (pos - target).norm(dim=-1).mean() * self.cfg.grounding_scale * 100
+            px = batch.get("target_px")
+            if px is not None and self.cfg.image_tokenizer == "conv":
+                # Dense supervision: keypoint 0 of the first camera sits on the named object in its image.
+                kp = self.image_tok[0].last_keypoints[:, 0]
+                seen = (px.abs() < 1).all(-1).float()
+                err = ((kp - px) ** 2).sum(-1)
+                total = total + self.cfg.grounding_weight * (err * seen).sum() / seen.sum().clamp(min=1)
+                with torch.no_grad():  # in pixels of the policy's image
+                    d = err.sqrt() * self.cfg.image_size / 2
+                    metrics["kp_px"] = (d * seen).sum() / seen.sum().clamp(min=1)
+        return total, metrics
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
@@ -368,6 +419,15 @@ class GuidedVLA(nn.Module):
                 v, logit, _ = self.forward_all(batch, x, t)
                 x = x + dt * v
         return x, logit
+
+    @torch.no_grad()
+    def locate_target(self, batch: dict) -> torch.Tensor:
+        """The grounding head's estimate of the target's offset from the gripper, metres [B, 3]."""
+        if self.grounding_head is None:
+            raise HwmError("this policy has no grounding head (trained with grounding_weight=0)")
+        u, pu = self.embed_understanding(batch)
+        outs, _ = self.run([u, None, None], pu, torch.zeros_like(pu))
+        return self.grounding_head(outs[0][:, 0]) * self.cfg.grounding_scale
 
     @torch.no_grad()
     def completion_logit(self, batch: dict) -> torch.Tensor:

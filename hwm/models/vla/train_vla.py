@@ -21,7 +21,7 @@ from hwm.models.vla.configuration_vla import VlaConfig
 from hwm.models.vla.data_vla import BatchSampler, VlaData, build_data, encode_goals
 from hwm.models.vla.modeling_vla import GuidedVLA
 from hwm.models.vla.policy_vla import save_policy
-from hwm.models.vla.text_vla import build_vocab, suite_texts
+from hwm.models.vla.text_vla import build_vocab, parse_action_text, suite_texts
 from hwm.training.loop import TrainConfig, Trainer
 
 
@@ -43,15 +43,45 @@ def validate(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor | None, 
     rng = np.random.default_rng(seed)
     idx = np.arange(len(data)) if len(data) <= max_frames else np.sort(rng.choice(len(data), max_frames, False))
     gen = torch.Generator().manual_seed(seed)
-    losses, preds = [], []
+    losses, ground, preds = [], [], []
     for i in range(0, len(idx), 256):
         b = sampler.batch(idx[i:i + 256])
         _, m = model.loss(b, generator=gen)
         losses.append(float(m["flow"]) * len(b["state"]))
+        if "ground_cm" in m:
+            ground.append(float(m["ground_cm"]) * len(b["state"]))
         preds.append(model.completion_logit(b).numpy() > 0)
     model.train(was)
     out = prf(np.concatenate(preds), data.done[idx])
-    return {"val_flow": sum(losses) / len(idx), **{f"val_done_{k}": v for k, v in out.items()}}
+    extra = {"val_ground_cm": sum(ground) / len(idx)} if ground else {}
+    return {"val_flow": sum(losses) / len(idx), **{f"val_done_{k}": v for k, v in out.items()}, **extra}
+
+
+@torch.no_grad()
+def grounding_errors(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor | None = None,
+                     features=None) -> dict[str, dict[str, float]]:
+    """Grounding-head error (cm) at the first frame of every subtask, per primitive: the moment the
+    target is farthest away and must be found in the image. Also the error of always answering the
+    training mean offset of that primitive, the chance level."""
+    if data.target is None:
+        raise HwmError("the dataset has no logic.target_position column")
+    was = model.training
+    model.eval()
+    sampler = BatchSampler(data, model.cfg, goal_tokens, train=False, features=features)
+    first = np.flatnonzero(np.r_[True, (data.episode[1:] != data.episode[:-1])
+                                 | (np.asarray(data.logic_action[1:]) != np.asarray(data.logic_action[:-1]))])
+    pred = torch.cat([model.locate_target(sampler.batch(first[i:i + 256])) for i in range(0, len(first), 256)])
+    model.train(was)
+    true = torch.from_numpy(data.target[first]) * model.cfg.grounding_scale
+    err = (pred - true).norm(dim=-1).numpy() * 100
+    names = np.array([parse_action_text(data.logic_action[i])[0] for i in first])
+    out = {}
+    for name in sorted(set(names)):
+        sel = names == name
+        chance = (true[sel] - true[sel].mean(0)).norm(dim=-1).numpy() * 100
+        out[name] = {"n": int(sel.sum()), "median_cm": float(np.median(err[sel])),
+                     "chance_median_cm": float(np.median(chance))}
+    return out
 
 
 def warm_start(model: GuidedVLA, folder: str | Path) -> int:

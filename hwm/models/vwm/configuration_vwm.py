@@ -46,6 +46,12 @@ class VwmConfig:
     swd_weight: float = 1.0
     flow_weight: float = 1.0
     swd_projections: int = 64
+    # Grounding head: an MLP on the understanding expert's q token regresses where a_{m+1}'s first
+    # argument is relative to the gripper (dataset column logic.target_position, in grounding_scale
+    # metres), so the prefix locates the named object the goal image must show moved. 0 = no head
+    # (models saved before it existed load with 0).
+    grounding_weight: float = 0.0
+    grounding_scale: float = 0.1
     # Training
     steps: int = 4000
     batch_size: int = 64
@@ -70,14 +76,15 @@ PRESETS: dict[str, VwmConfig] = {
     "micro": VwmConfig(hidden_size=32, pred_hidden_size=32, num_layers=2, num_heads=2, num_kv_heads=1,
                        head_dim=16, intermediate_size=64, pred_intermediate_size=64, feature_dim=32,
                        feature_tokens=16, steps=60, batch_size=8, warmup_steps=5, flow_steps=4,
-                       swd_projections=16),
-    "tiny": VwmConfig(),
+                       swd_projections=16, grounding_weight=1.0),
+    "tiny": VwmConfig(grounding_weight=1.0),
     # The paper: PaliGemma (Gemma-2B: 18 layers, 8 heads, 1 KV head, head_dim 256) + SigLIP-so400m
     # features (256 x 1152); prediction head 2048 -> 4096 -> features; 100k steps.
     "paper": VwmConfig(backbone="pretrained", pretrained_path="/path/to/paligemma-3b-pt-224",
                        hidden_size=2048, pred_hidden_size=2048, num_layers=18, num_heads=8, num_kv_heads=1,
                        head_dim=256, intermediate_size=16384, pred_intermediate_size=4096, feature_dim=1152,
-                       feature_tokens=256, obs_pool=1, steps=100_000, batch_size=32, lr=5e-5, warmup_steps=1000),
+                       feature_tokens=256, obs_pool=1, steps=100_000, batch_size=32, lr=5e-5, warmup_steps=1000,
+                       grounding_weight=1.0),
 }
 
 

@@ -21,6 +21,8 @@ from hwm.data.lerobot_format import DatasetReader
 from hwm.errors import HwmError
 from hwm.models.encoder.features import FeatureCache, camera_key, default_cache_dir
 
+TARGET_KEY = "logic.target_position"
+
 
 @dataclass(frozen=True)
 class Subtask:
@@ -64,11 +66,23 @@ class SubtaskData:
         if not self.items:
             raise HwmError(f"no subtasks in {dataset}")
         self._q: dict[int, np.ndarray] = {}
+        self._target: dict[int, np.ndarray] = {}
+        self.has_target = TARGET_KEY in self.reader.info["features"]
 
     def q(self, ep: int) -> np.ndarray:
         if ep not in self._q:
             self._q[ep] = self.reader.column(ep, "observation.state")
         return self._q[ep]
+
+    def target(self, ep: int) -> np.ndarray:
+        """World xyz of each frame's a_{m+1} first argument, minus the gripper's: (T, 3) metres."""
+        if not self.has_target:
+            raise HwmError(f"{self.reader.root} has no {TARGET_KEY} column (the grounding head's target): "
+                           "regenerate it with `hwm data generate`, or train with --set grounding_weight=0")
+        if ep not in self._target:
+            q = np.asarray(self.q(ep), dtype=np.float32)
+            self._target[ep] = np.asarray(self.reader.column(ep, TARGET_KEY), dtype=np.float32) - q[:, :3]
+        return self._target[ep]
 
     def obs(self, ep: int, t: int) -> torch.Tensor:
         return torch.stack([self.cache.tokens(ep, t, c) for c in self.cameras])  # (C, N, D)
@@ -118,12 +132,15 @@ class SubtaskMix:
 
 
 def _batch(samples: Sequence[tuple[SubtaskData, Subtask, int]], model) -> dict:
-    return {
+    out = {
         "obs": torch.stack([d.obs(s.episode, t) for d, s, t in samples]),
         "goal": torch.stack([d.goal(s) for d, s, _ in samples]),
         "q": torch.as_tensor(np.stack([d.q(s.episode)[t] for d, s, t in samples])),
         "text_ids": model.encode_text([s.action for _, s, _ in samples], [s.state for _, s, _ in samples]),
     }
+    if model.cfg.grounding_weight > 0:
+        out["target"] = torch.as_tensor(np.stack([d.target(s.episode)[t] for d, s, t in samples]))
+    return out
 
 
 def _sample_batches(pairs: Sequence[tuple[SubtaskData, Subtask]], batch_size: int, first_fraction: float,

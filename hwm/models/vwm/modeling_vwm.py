@@ -78,6 +78,8 @@ class VisualWorldModel(nn.Module):
         self.goal_pos = nn.Parameter(torch.randn(cfg.feature_tokens, hp) * 0.02)
         self.time_mlp = nn.Sequential(nn.Linear(hp, hp), nn.SiLU(), nn.Linear(hp, hp))
         self.head = nn.Sequential(nn.Linear(hp, 2 * hp), nn.GELU(), nn.Linear(2 * hp, d))  # x2 then back
+        self.grounding_head = (nn.Sequential(nn.Linear(h, h), nn.SiLU(), nn.Linear(h, 3))
+                               if cfg.grounding_weight > 0 else None)
         for name, size in (("feat_mean", d), ("feat_std", d), ("delta_std", d), ("q_mean", cfg.state_dim),
                            ("q_std", cfg.state_dim)):
             self.register_buffer(name, torch.zeros(size) if "mean" in name else torch.ones(size))
@@ -136,6 +138,12 @@ class VisualWorldModel(nn.Module):
     def prefix(self, obs: torch.Tensor, q: torch.Tensor, text_ids: torch.Tensor) -> tuple[list, torch.Tensor]:
         """Understanding expert over (obs φ tokens (B, C, N, D) raw, q (B, S) raw, text ids (B, L)).
         Returns the per-layer keys/values and the key-validity mask (B, L_prefix)."""
+        kvs, valid, _ = self._prefix(obs, q, text_ids)
+        return kvs, valid
+
+    def _prefix(self, obs: torch.Tensor, q: torch.Tensor, text_ids: torch.Tensor
+                ) -> tuple[list, torch.Tensor, torch.Tensor]:
+        """As ``prefix``, plus the understanding expert's output at the q token (B, H)."""
         b, c = obs.shape[:2]
         z = self.standardize(obs)
         img = torch.cat([self._pool(z[:, i]) for i in range(c)], dim=1)
@@ -146,8 +154,8 @@ class VisualWorldModel(nn.Module):
         valid = torch.cat([torch.ones(b, img.shape[1] + 1, dtype=torch.bool, device=x.device),
                            text_ids != self.tokenizer.pad_id], dim=1)
         pos = torch.arange(x.shape[1], device=x.device)[None].expand(b, -1)
-        _, kvs = self._layers(self.und, x, pos, valid[:, None, None, :])
-        return kvs, valid
+        out, kvs = self._layers(self.und, x, pos, valid[:, None, None, :])
+        return kvs, valid, out[:, img.shape[1]]
 
     def velocity(self, x_t: torch.Tensor, t: torch.Tensor, z_obs_goal: torch.Tensor, kvs: list,
                  valid: torch.Tensor) -> torch.Tensor:
@@ -186,13 +194,21 @@ class VisualWorldModel(nn.Module):
         noise = torch.randn_like(x)
         t = sample_time(x.shape[0], device=x.device)
         x_t, u = noisy_input(x, noise, t)
-        kvs, valid = self.prefix(obs, batch["q"], batch["text_ids"])
+        kvs, valid, q_out = self._prefix(obs, batch["q"], batch["text_ids"])
         v = self.velocity(x_t, t, z_obs_goal, kvs, valid)
         l_flow = flow_loss(v, u)
         x0 = x_t - t[:, None, None] * v
         l_swd = sliced_wasserstein(self._from_target(x0, z_obs_goal), z_goal, cfg.swd_projections).mean()
         loss = cfg.flow_weight * l_flow + cfg.swd_weight * l_swd
-        return loss, {"flow": l_flow.detach(), "swd": l_swd.detach()}
+        metrics = {"flow": l_flow.detach(), "swd": l_swd.detach()}
+        if self.grounding_head is not None:
+            if "target" not in batch:
+                raise ValueError("grounding_weight > 0 needs batch['target'] (dataset column logic.target_position)")
+            target = batch["target"] / cfg.grounding_scale
+            pos = self.grounding_head(q_out)
+            loss = loss + cfg.grounding_weight * F.smooth_l1_loss(pos, target)
+            metrics["ground_cm"] = ((pos - target).norm(dim=-1).mean() * cfg.grounding_scale * 100).detach()
+        return loss, metrics
 
     @torch.no_grad()
     def predict(self, obs: torch.Tensor, q: torch.Tensor, text_ids: torch.Tensor, steps: int | None = None,
