@@ -26,6 +26,7 @@ Reward is 1.0 on a step where the goal holds, else 0.0; the episode terminates o
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -279,3 +280,22 @@ class TabletopEnv(gym.Env):
             "task": self.task.name,
             "step": self.t,
         }
+
+
+def static_camera_projector(task: str, camera: str) -> Callable[[np.ndarray], np.ndarray] | None:
+    """World xyz [..., 3] -> image coordinates of ``camera`` in ``task``'s scene ([..., 2], see
+    :func:`hwm.sim.render.project_points`), or None when the task is not built in or the camera moves
+    (the wrist camera would need each frame's gripper pose). Used to supervise grounding in image space."""
+    from hwm.sim.render import project_points
+    from hwm.tasks import list_tasks
+
+    if task not in list_tasks():
+        return None
+    env = TabletopEnv(task, cameras=())
+    env.reset(seed=0)
+    name = camera.removeprefix("observation.images.")
+    cam = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+    if cam < 0 or env.model.cam_bodyid[cam] != 0:
+        return None
+    model, data = env.model, env.data
+    return lambda points: project_points(model, data, name, points)

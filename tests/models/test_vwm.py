@@ -20,7 +20,8 @@ HELD = "(grasped black_bowl_1) (on butter_1 table) (on butter_2 table) (on choco
 
 def _episode(seed: int, n: int = 10) -> Episode:
     rng = np.random.default_rng(seed)
-    ep = Episode("short/pick_bowl", "pick up the black bowl", meta={"seed": 2_000_000 + seed})
+    ep = Episode("short/pick_bowl", "pick up the black bowl",
+                 meta={"seed": 2_000_000 + seed, "task": "short/pick_bowl"})
     for t in range(n):
         sub = 0 if t < n // 2 else 1
         img = np.full((32, 32, 3), 40, dtype=np.uint8)
@@ -96,6 +97,7 @@ def test_grounding_head_learns_where_the_named_target_is():
     model = VisualWorldModel(preset("micro"))
     batch = _batch(model, 8)
     batch["target"] = torch.tensor([[0.1, 0.05, 0.0] if i % 2 else [-0.1, 0.0, 0.05] for i in range(8)])
+    batch["target_px"] = torch.tensor([[0.6, -0.6] if i % 2 else [-0.3, 0.4] for i in range(8)])
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
     errors = []
     for _ in range(40):
@@ -105,6 +107,11 @@ def test_grounding_head_learns_where_the_named_target_is():
         opt.step()
         errors.append(float(m["ground_cm"]))
     assert errors[-1] < 0.3 * errors[0], errors
+    assert float(m["locate_acc"]) == 1.0  # the named target's token is found
+    from hwm.models.vwm.modeling_vwm import target_cell
+
+    cell, seen = target_cell(torch.tensor([[-0.99, -0.99], [0.99, 0.99], [0.1, -0.6], [1.5, 0.0]]), 4)
+    assert cell.tolist()[:3] == [0, 15, 0 * 4 + 2] and seen.tolist() == [1, 1, 1, 0]
     without = VisualWorldModel(preset("micro", grounding_weight=0.0))
     assert without.grounding_head is None and "ground_cm" not in without.loss(batch)[1]
 

@@ -108,9 +108,12 @@ def completion_report(model: Path, data: Path, encoder_path: str | None) -> str:
     if net.grounding_head is not None and d.target is not None:
         g = grounding_errors(net, d, goals)
         m["grounding_first_frame"] = g
-        text += ("\n\ngrounding head, target offset at each subtask's first frame (median cm; chance = always the "
-                 "mean offset):\n\n| primitive | n | error | chance |\n|---|---|---|---|\n")
-        text += "\n".join(f"| {k} | {v['n']} | {v['median_cm']:.1f} | {v['chance_median_cm']:.1f} |"
-                           for k, v in g.items())
+        text += ("\n\ngrounding at each subtask's first frame: the head's target offset (median cm) and keypoint 0 "
+                 "against the target's image position (median px of the policy's image); chance = always the "
+                 "mean:\n\n| primitive | n | offset error | chance | keypoint error | chance |\n"
+                 "|---|---|---|---|---|---|\n")
+        text += "\n".join(f"| {k} | {v['n']} | {v['median_cm']:.1f} | {v['chance_median_cm']:.1f} | "
+                           f"{v.get('keypoint_median_px', float('nan')):.1f} | "
+                           f"{v.get('keypoint_chance_px', float('nan')):.1f} |" for k, v in g.items())
     (model.parent / "completion.json").write_text(json.dumps(m, indent=1))
     return text

@@ -120,8 +120,11 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                        "or train with --set grounding_weight=0")
     state, action, done, sdone, epi, fidx, seg_end, text, acts, goal_index = ([] for _ in range(10))
     target, target_px = [], []
-    project = static_camera_projector(reader.episodes[0]["hwm"].get("task", ""), cfg.cameras[0]) \
-        if has_target else None
+    project = None
+    if has_target:
+        from hwm.sim.env import static_camera_projector
+
+        project = static_camera_projector(reader.episodes[0]["hwm"].get("task", ""), cfg.cameras[0])
     goal_images = []
     at = 0
     for ep in episodes:
@@ -174,27 +177,6 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                    normalizer=norm, target=np.concatenate(target).astype(np.float32) if has_target else None,
                    target_px=np.concatenate(target_px).astype(np.float32) if target_px else None)
 
-
-def static_camera_projector(task: str, camera: str):
-    """World xyz [T, 3] -> the built-in simulator's image coordinates of ``camera`` [T, 2], or None
-    when the task is not built in or the camera moves (the wrist camera: it would need each frame's pose)."""
-    from hwm.tasks import list_tasks
-
-    if task not in list_tasks():
-        return None
-    from hwm.sim.env import TabletopEnv
-    from hwm.sim.render import project_points
-
-    env = TabletopEnv(task, cameras=())
-    env.reset(seed=0)
-    name = camera.removeprefix("observation.images.")
-    import mujoco
-
-    cam = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
-    if cam < 0 or env.model.cam_bodyid[cam] != 0:
-        return None
-    model, data = env.model, env.data
-    return lambda points: project_points(model, data, name, points)
 
 
 @torch.no_grad()

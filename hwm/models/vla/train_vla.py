@@ -70,8 +70,17 @@ def grounding_errors(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor 
     sampler = BatchSampler(data, model.cfg, goal_tokens, train=False, features=features)
     first = np.flatnonzero(np.r_[True, (data.episode[1:] != data.episode[:-1])
                                  | (np.asarray(data.logic_action[1:]) != np.asarray(data.logic_action[:-1]))])
-    pred = torch.cat([model.locate_target(sampler.batch(first[i:i + 256])) for i in range(0, len(first), 256)])
+    preds, kps = [], []
+    for i in range(0, len(first), 256):
+        preds.append(model.locate_target(sampler.batch(first[i:i + 256])))
+        if model.cfg.image_tokenizer == "conv":  # keypoint 0 of the first camera, set by that forward pass
+            kps.append(model.image_tok[0].last_keypoints[:, 0])
+    pred = torch.cat(preds)
     model.train(was)
+    kp_err = None
+    if kps and data.target_px is not None:
+        kp_err = (torch.cat(kps) - torch.from_numpy(data.target_px[first])).norm(dim=-1).numpy()
+        kp_err = kp_err * model.cfg.image_size / 2  # pixels of the policy's image
     true = torch.from_numpy(data.target[first]) * model.cfg.grounding_scale
     err = (pred - true).norm(dim=-1).numpy() * 100
     names = np.array([parse_action_text(data.logic_action[i])[0] for i in first])
@@ -81,6 +90,11 @@ def grounding_errors(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor 
         chance = (true[sel] - true[sel].mean(0)).norm(dim=-1).numpy() * 100
         out[name] = {"n": int(sel.sum()), "median_cm": float(np.median(err[sel])),
                      "chance_median_cm": float(np.median(chance))}
+        if kp_err is not None:
+            px = torch.from_numpy(data.target_px[first][sel])
+            out[name] |= {"keypoint_median_px": float(np.median(kp_err[sel])),
+                          "keypoint_chance_px": float(np.median((px - px.mean(0)).norm(dim=-1).numpy()
+                                                                * model.cfg.image_size / 2))}
     return out
 
 

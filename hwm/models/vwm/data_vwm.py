@@ -67,7 +67,14 @@ class SubtaskData:
             raise HwmError(f"no subtasks in {dataset}")
         self._q: dict[int, np.ndarray] = {}
         self._target: dict[int, np.ndarray] = {}
+        self._target_px: dict[int, np.ndarray] = {}
         self.has_target = TARGET_KEY in self.reader.info["features"]
+        self._project = None
+        if self.has_target:
+            from hwm.sim.env import static_camera_projector
+
+            self._project = static_camera_projector(self.reader.episodes[0]["hwm"].get("task", ""),
+                                                    self.goal_camera)
 
     def q(self, ep: int) -> np.ndarray:
         if ep not in self._q:
@@ -83,6 +90,15 @@ class SubtaskData:
             q = np.asarray(self.q(ep), dtype=np.float32)
             self._target[ep] = np.asarray(self.reader.column(ep, TARGET_KEY), dtype=np.float32) - q[:, :3]
         return self._target[ep]
+
+    def target_px(self, ep: int) -> np.ndarray | None:
+        """The target in the goal camera's image, (T, 2) in [-1, 1]; None if it cannot be projected."""
+        if self._project is None:
+            return None
+        if ep not in self._target_px:
+            world = np.asarray(self.reader.column(ep, TARGET_KEY), dtype=np.float32)
+            self._target_px[ep] = self._project(world).astype(np.float32)
+        return self._target_px[ep]
 
     def obs(self, ep: int, t: int) -> torch.Tensor:
         return torch.stack([self.cache.tokens(ep, t, c) for c in self.cameras])  # (C, N, D)
@@ -140,6 +156,9 @@ def _batch(samples: Sequence[tuple[SubtaskData, Subtask, int]], model) -> dict:
     }
     if model.cfg.grounding_weight > 0:
         out["target"] = torch.as_tensor(np.stack([d.target(s.episode)[t] for d, s, t in samples]))
+        px = [d.target_px(s.episode) for d, s, _ in samples]
+        if all(p is not None for p in px):
+            out["target_px"] = torch.as_tensor(np.stack([p[t] for p, (_, _, t) in zip(px, samples, strict=True)]))
     return out
 
 

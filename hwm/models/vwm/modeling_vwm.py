@@ -54,6 +54,14 @@ def time_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
     return torch.cat([ang.sin(), ang.cos()], dim=-1)
 
 
+def target_cell(px: torch.Tensor, grid: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Image coordinates (B, 2) in [-1, 1] (x right, y down) -> (row-major cell of a grid x grid
+    token map (B,), whether the point is in view (B,) float)."""
+    col = ((px[:, 0] + 1) / 2 * grid).floor().clamp(0, grid - 1).long()
+    row = ((px[:, 1] + 1) / 2 * grid).floor().clamp(0, grid - 1).long()
+    return row * grid + col, (px.abs() < 1).all(-1).float()
+
+
 class VisualWorldModel(nn.Module):
     def __init__(self, cfg: VwmConfig):
         super().__init__()
@@ -80,6 +88,8 @@ class VisualWorldModel(nn.Module):
         self.head = nn.Sequential(nn.Linear(hp, 2 * hp), nn.GELU(), nn.Linear(2 * hp, d))  # x2 then back
         self.grounding_head = (nn.Sequential(nn.Linear(h, h), nn.SiLU(), nn.Linear(h, 3))
                                if cfg.grounding_weight > 0 else None)
+        # Dense grounding: which of the goal camera's (pooled) obs tokens holds the named target.
+        self.locate_head = nn.Linear(h, 1) if cfg.grounding_weight > 0 else None
         for name, size in (("feat_mean", d), ("feat_std", d), ("delta_std", d), ("q_mean", cfg.state_dim),
                            ("q_std", cfg.state_dim)):
             self.register_buffer(name, torch.zeros(size) if "mean" in name else torch.ones(size))
@@ -143,7 +153,7 @@ class VisualWorldModel(nn.Module):
 
     def _prefix(self, obs: torch.Tensor, q: torch.Tensor, text_ids: torch.Tensor
                 ) -> tuple[list, torch.Tensor, torch.Tensor]:
-        """As ``prefix``, plus the understanding expert's output at the q token (B, H)."""
+        """As ``prefix``, plus the understanding expert's outputs (B, L_prefix, H): image tokens, q, text."""
         b, c = obs.shape[:2]
         z = self.standardize(obs)
         img = torch.cat([self._pool(z[:, i]) for i in range(c)], dim=1)
@@ -155,7 +165,7 @@ class VisualWorldModel(nn.Module):
                            text_ids != self.tokenizer.pad_id], dim=1)
         pos = torch.arange(x.shape[1], device=x.device)[None].expand(b, -1)
         out, kvs = self._layers(self.und, x, pos, valid[:, None, None, :])
-        return kvs, valid, out[:, img.shape[1]]
+        return kvs, valid, out
 
     def velocity(self, x_t: torch.Tensor, t: torch.Tensor, z_obs_goal: torch.Tensor, kvs: list,
                  valid: torch.Tensor) -> torch.Tensor:
@@ -194,7 +204,7 @@ class VisualWorldModel(nn.Module):
         noise = torch.randn_like(x)
         t = sample_time(x.shape[0], device=x.device)
         x_t, u = noisy_input(x, noise, t)
-        kvs, valid, q_out = self._prefix(obs, batch["q"], batch["text_ids"])
+        kvs, valid, und_out = self._prefix(obs, batch["q"], batch["text_ids"])
         v = self.velocity(x_t, t, z_obs_goal, kvs, valid)
         l_flow = flow_loss(v, u)
         x0 = x_t - t[:, None, None] * v
@@ -204,10 +214,20 @@ class VisualWorldModel(nn.Module):
         if self.grounding_head is not None:
             if "target" not in batch:
                 raise ValueError("grounding_weight > 0 needs batch['target'] (dataset column logic.target_position)")
+            n_obs = cfg.feature_tokens // cfg.obs_pool ** 2
+            c = obs.shape[1]
             target = batch["target"] / cfg.grounding_scale
-            pos = self.grounding_head(q_out)
+            pos = self.grounding_head(und_out[:, c * n_obs])  # the q token
             loss = loss + cfg.grounding_weight * F.smooth_l1_loss(pos, target)
             metrics["ground_cm"] = ((pos - target).norm(dim=-1).mean() * cfg.grounding_scale * 100).detach()
+            if "target_px" in batch:
+                gi = cfg.obs_cameras.index(cfg.goal_camera)
+                logits = self.locate_head(und_out[:, gi * n_obs:(gi + 1) * n_obs]).squeeze(-1)  # (B, n_obs)
+                cell, seen = target_cell(batch["target_px"], round(n_obs ** 0.5))
+                ce = F.cross_entropy(logits, cell, reduction="none")
+                loss = loss + cfg.grounding_weight * (ce * seen).sum() / seen.sum().clamp(min=1)
+                hit = (logits.argmax(-1) == cell).float()
+                metrics["locate_acc"] = ((hit * seen).sum() / seen.sum().clamp(min=1)).detach()
         return loss, metrics
 
     @torch.no_grad()

@@ -61,6 +61,7 @@ def train_vwm(cfg: VwmConfig, dataset: str | Path | Sequence[str | Path], out: s
             raw.train()
             tr.history[-1] |= {"val_flow": float(m["flow"]), "val_swd": float(m["swd"])}
             ground = f" target error {float(m['ground_cm']):.1f} cm" if "ground_cm" in m else ""
+            ground += f" target cell found {float(m['locate_acc']):.0%}" if "locate_acc" in m else ""
             print(f"step {tr.step}: val flow {float(m['flow']):.4f} swd {float(m['swd']):.4f} "
                   f"cos(f_pred, f_goal) {float(cos):.3f}{ground}")
         raw.save(out / "model")
