@@ -102,7 +102,9 @@ class ConvTokenizer(nn.Module):
                 f = f * (1 + gamma) + beta  # [B, C, h, w]
         h, w = f.shape[-2:]
         patches = F.adaptive_avg_pool2d(f, self.grid).flatten(2).transpose(1, 2)  # [B, g*g, C]
-        att = self.kp(f).flatten(2).softmax(-1)  # [B, K, h*w]
+        logits = self.kp(f).flatten(2)  # [B, K, h*w]
+        att = logits.softmax(-1)
+        self.last_keypoint_logits = logits  # for the grounding loss
         ys, xs = torch.meshgrid(torch.linspace(-1, 1, h, device=f.device), torch.linspace(-1, 1, w, device=f.device),
                                 indexing="ij")
         kx, ky = att @ xs.reshape(-1, 1), att @ ys.reshape(-1, 1)  # [B, K, 1]
@@ -370,13 +372,18 @@ class GuidedVLA(nn.Module):
                 metrics["ground_cm"] = (pos - target).norm(dim=-1).mean() * self.cfg.grounding_scale * 100
             px = batch.get("target_px")
             if px is not None and self.cfg.image_tokenizer == "conv":
-                # Dense supervision: keypoint 0 of the first camera sits on the named object in its image.
-                kp = self.image_tok[0].last_keypoints[:, 0]
+                # Dense supervision: keypoint 0 of the first camera is a heatmap over its feature cells,
+                # trained (cross-entropy) to put its mass on the cell of the named object.
+                tok = self.image_tok[0]
+                logits = tok.last_keypoint_logits[:, 0]  # [B, h*w]
+                side = math.isqrt(logits.shape[-1])
+                col = ((px[:, 0] + 1) / 2 * side).floor().clamp(0, side - 1).long()
+                row = ((px[:, 1] + 1) / 2 * side).floor().clamp(0, side - 1).long()
                 seen = (px.abs() < 1).all(-1).float()
-                err = ((kp - px) ** 2).sum(-1)
-                total = total + self.cfg.grounding_weight * (err * seen).sum() / seen.sum().clamp(min=1)
-                with torch.no_grad():  # in pixels of the policy's image
-                    d = err.sqrt() * self.cfg.image_size / 2
+                ce = F.cross_entropy(logits, row * side + col, reduction="none")
+                total = total + self.cfg.grounding_weight * (ce * seen).sum() / seen.sum().clamp(min=1)
+                with torch.no_grad():  # distance of the expected keypoint, in pixels of the policy's image
+                    d = (tok.last_keypoints[:, 0] - px).norm(dim=-1) * self.cfg.image_size / 2
                     metrics["kp_px"] = (d * seen).sum() / seen.sum().clamp(min=1)
         return total, metrics
 
