@@ -51,6 +51,10 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--random", type=int, default=30, help="random problems of 10-20 steps")
     p.add_argument("--loho-seeds", type=int, default=20, help="sampling seeds per LoHo task")
     p.add_argument("--no-ablations", action="store_true")
+    p.add_argument("--dropouts", default="0.1,0.2,0.4",
+                   help="fractions of initial atoms removed for the robustness rows ('' = none)")
+    p.add_argument("--dropout-draws", type=int, default=1,
+                   help="different random removals per problem and fraction")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--language-model", type=Path, default=None,
                    help="also evaluate the language-decomposition baseline (a model trained with --style language)")
@@ -63,7 +67,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     LogicalWorldModel.load(args.model)  # fail fast, with a clear message, before starting workers
     results = evaluate(args.model, args.out, n_random=args.random, loho_seeds=args.loho_seeds,
-                       ablations=not args.no_ablations, workers=args.workers)
+                       ablations=not args.no_ablations, workers=args.workers,
+                       dropouts=tuple(float(x) for x in args.dropouts.split(",") if x.strip()),
+                       dropout_draws=args.dropout_draws)
     if args.language_model:
         from hwm.models.lwm.eval_lwm import evaluate_language
 

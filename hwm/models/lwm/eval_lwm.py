@@ -103,10 +103,10 @@ def _init(model_dir: str, n_random: int) -> None:
     _WORKER["problems"] = {ep.name: ep for ep in eval_problems(n_random)}
 
 
-def _run(job: tuple[str, str, dict, float, int]) -> tuple[int, str, str, dict, dict | None]:
-    name, problem_name, cfg, frac, order = job
+def _run(job: tuple[str, str, dict, float, int, int]) -> tuple[int, str, str, dict, dict | None]:
+    name, problem_name, cfg, frac, draw, order = job
     ep = _WORKER["problems"][problem_name]
-    init = drop_atoms(ep.problem.init, frac, zlib.crc32(ep.name.encode())) if frac else ep.problem.init
+    init = drop_atoms(ep.problem.init, frac, zlib.crc32(ep.name.encode()) + draw) if frac else ep.problem.init
     row = {"problem": ep.name, **_one(_WORKER["model"], ep, SearchConfig(**cfg), init)}
     classical = _classical(ep, init) if frac else None
     return order, name, ep.suite, row, classical
@@ -114,8 +114,10 @@ def _run(job: tuple[str, str, dict, float, int]) -> tuple[int, str, str, dict, d
 
 def evaluate(model_dir: str | Path, out: Path, n_random: int = 30, loho_seeds: int = 20,
              dropouts: tuple[float, ...] = (0.1, 0.2, 0.4), ablations: bool = True, workers: int = 2,
-             search_overrides: dict | None = None) -> dict:
+             search_overrides: dict | None = None, dropout_draws: int = 1) -> dict:
     """Run every configuration on every held-out problem (in ``workers`` processes) and summarize.
+
+    Robustness rows remove ``dropout_draws`` different random subsets of the initial atoms per problem.
 
     ``search_overrides`` (e.g. ``{"max_steps": 2}``) change every configuration; for quick checks.
     """
@@ -137,13 +139,14 @@ def evaluate(model_dir: str | Path, out: Path, n_random: int = 30, loho_seeds: i
             if name != "search" and ep.suite == "short-heldout":
                 continue
             for s in range(loho_seeds if ep.suite == "loho" and name == "search" else 1):
-                jobs.append((name, ep.name, asdict(SearchConfig(**{**asdict(cfg), "seed": s * 1000})), 0.0))
+                jobs.append((name, ep.name, asdict(SearchConfig(**{**asdict(cfg), "seed": s * 1000})), 0.0, 0))
     for frac in dropouts:
         for ep in problems:
             if ep.suite != "short-heldout":
                 # The search is told the state may be incomplete; the classical planner cannot use that.
-                jobs.append((f"dropout-{frac}", ep.name,
-                             asdict(dataclasses.replace(configs["search"], incomplete_state=True)), frac))
+                for draw in range(dropout_draws):
+                    jobs.append((f"dropout-{frac}", ep.name,
+                                 asdict(dataclasses.replace(configs["search"], incomplete_state=True)), frac, draw))
     jobs = [(*j, i) for i, j in enumerate(jobs)]
     # Longest first: random problems are slow, keep both workers busy to the end.
     jobs.sort(key=lambda j: 0 if j[1].startswith("random") else 1)
