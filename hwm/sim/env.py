@@ -282,10 +282,12 @@ class TabletopEnv(gym.Env):
         }
 
 
-def static_camera_projector(task: str, camera: str) -> Callable[[np.ndarray], np.ndarray] | None:
-    """World xyz [..., 3] -> image coordinates of ``camera`` in ``task``'s scene ([..., 2], see
-    :func:`hwm.sim.render.project_points`), or None when the task is not built in or the camera moves
-    (the wrist camera would need each frame's gripper pose). Used to supervise grounding in image space."""
+
+def camera_projector(task: str, camera: str) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
+    """``f(points [T, 3], q [T, 5]) -> [T, 2]``: world points in ``camera``'s image at each frame (see
+    :func:`hwm.sim.render.project_points`), for ``task``'s scene. A static camera ignores q; the wrist
+    camera is placed by each frame's recorded TCP pose q = (x, y, z, yaw, opening). None when the task
+    is not built in. Used to supervise grounding in image space."""
     from hwm.sim.render import project_points
     from hwm.tasks import list_tasks
 
@@ -294,8 +296,21 @@ def static_camera_projector(task: str, camera: str) -> Callable[[np.ndarray], np
     env = TabletopEnv(task, cameras=())
     env.reset(seed=0)
     name = camera.removeprefix("observation.images.")
-    cam = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
-    if cam < 0 or env.model.cam_bodyid[cam] != 0:
-        return None
     model, data = env.model, env.data
-    return lambda points: project_points(model, data, name, points)
+    cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+    if cam < 0:
+        return None
+    if model.cam_bodyid[cam] == 0:
+        return lambda points, q: project_points(model, data, name, points)
+    g = env.scene.gripper_qpos
+
+    def moving(points: np.ndarray, q: np.ndarray) -> np.ndarray:
+        out = np.empty((len(points), 2))
+        for t in range(len(points)):
+            data.qpos[list(g[:4])] = q[t, :4]
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_camlight(model, data)
+            out[t] = project_points(model, data, name, points[t])
+        return out
+
+    return moving

@@ -324,3 +324,18 @@ def test_augment_reports_how_far_the_content_moved():
             y, x = np.unravel_index(int(out[b, c, 0].argmax()), (s, s))
             assert np.allclose([(x - 20) * 2 / s, (y - 10) * 2 / s], moved[b, c].numpy())
     assert moved.abs().max() > 0
+
+
+def test_heatmap_target_is_a_distribution_whose_mean_is_the_position():
+    from hwm.models.vla.modeling_vla import heatmap_target
+
+    side = 8
+    px = torch.tensor([[0.13, -0.4], [-0.8, 0.85], [0.0, 0.0]])
+    w = heatmap_target(px, side)
+    assert torch.allclose(w.sum(-1), torch.ones(3))
+    centres = -1 + (2 * torch.arange(side) + 1) / side
+    ys, xs = torch.meshgrid(centres, centres, indexing="ij")
+    mean = torch.stack([(w * xs.flatten()).sum(-1), (w * ys.flatten()).sum(-1)], -1)
+    assert torch.allclose(mean, px, atol=1e-5)
+    corner = heatmap_target(torch.tensor([[-0.99, -0.99]]), side)  # beyond the last centre: clamped
+    assert corner[0, 0] == 1.0

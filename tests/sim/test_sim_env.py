@@ -148,3 +148,21 @@ def test_projected_object_centre_is_where_the_object_is_drawn():
         project_points(env.model, env.data, "nope", np.zeros(3))
     with pytest.raises(SimError, match="unknown entity"):
         env.entity_position("nothing_1")
+
+
+def test_wrist_camera_projection_follows_the_gripper_pose():
+    from hwm.sim.env import camera_projector
+
+    env = TabletopEnv("short/pick_tomato_sauce", image_size=96, cameras=("wrist",))
+    env.reset(seed=TEST.start)
+    p = env.entity_position("tomato_sauce_1")
+    env.set_gripper(p[0] - 0.05, p[1] + 0.02, p[2] + 0.15)
+    before = env.observation()[image_key("wrist")].astype(int)
+    q = env.measured_pose()[None]
+    uv = camera_projector("short/pick_tomato_sauce", "observation.images.wrist")(p[None], q)[0]
+    env.set_object_pose("tomato_sauce_1", (5.0, 5.0, -1.0))
+    after = env.observation()[image_key("wrist")].astype(int)
+    rows, cols = np.nonzero(np.abs(before - after).sum(-1) > 30)
+    centre = np.array([cols.mean(), rows.mean()]) / 96 * 2 - 1
+    assert np.abs(uv).max() < 1 and np.abs(centre - uv).max() < 0.15, (centre, uv)
+    assert camera_projector("not/a_task", "agentview") is None

@@ -62,7 +62,7 @@ class VlaData:
     goal_images: np.ndarray  # [G, 3, H, W] uint8 keyframes at the dataset's resolution (phi input)
     normalizer: Normalizer
     target: np.ndarray | None = None  # [F, 3] target offset from the gripper / grounding_scale (or None)
-    target_px: np.ndarray | None = None  # [F, 2] the target in cameras[0]'s image, [-1, 1] (built-in scenes)
+    target_px: np.ndarray | None = None  # [F, C, 2] the target in each camera's image, [-1, 1] (built-in scenes)
 
     def __len__(self) -> int:
         return len(self.state)
@@ -120,11 +120,14 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                        "or train with --set grounding_weight=0")
     state, action, done, sdone, epi, fidx, seg_end, text, acts, goal_index = ([] for _ in range(10))
     target, target_px = [], []
-    project = None
+    projectors = None
     if has_target:
-        from hwm.sim.env import static_camera_projector
+        from hwm.sim.env import camera_projector
 
-        project = static_camera_projector(reader.episodes[0]["hwm"].get("task", ""), cfg.cameras[0])
+        task = reader.episodes[0]["hwm"].get("task", "")
+        projectors = [camera_projector(task, cam) for cam in cfg.cameras]
+        if any(p is None for p in projectors):
+            projectors = None
     goal_images = []
     at = 0
     for ep in episodes:
@@ -140,8 +143,8 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
         if has_target:  # offset from the TCP (q[:3]), so the head's answer is also the reach direction
             world = np.asarray(reader.column(ep, TARGET_KEY), dtype=np.float32)
             target.append((world - q[:, :3]) / cfg.grounding_scale)
-            if project is not None:
-                target_px.append(project(world))
+            if projectors is not None:
+                target_px.append(np.stack([p(world, q) for p in projectors], 1))
         action.append(norm.normalize("action", reader.column(ep, "action")))
         last = sub.max()
         for m in np.unique(sub):
@@ -250,7 +253,7 @@ class BatchSampler:
                 images, moved = augment(images, cfg, self.gen)
             out["images"] = images
             if d.target_px is not None:
-                out["target_px"] = torch.from_numpy(d.target_px[idx]) + moved[:, 0]
+                out["target_px"] = torch.from_numpy(d.target_px[idx]) + moved  # [B, C, 2]
         else:
             out["image_tokens"] = torch.stack([torch.stack([
                 self.features.tokens(int(d.episode[i]), int(d.frame[i]), cam) for cam in cfg.cameras]) for i in idx])

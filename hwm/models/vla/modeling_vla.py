@@ -115,6 +115,23 @@ class ConvTokenizer(nn.Module):
         return torch.cat([self.patch(patches), kp], 1) + self.pos
 
 
+def heatmap_target(px: torch.Tensor, side: int) -> torch.Tensor:
+    """Image positions [B, 2] in [-1, 1] (x right, y down) -> [B, side*side] weights on a side x side grid
+    of cell centres: bilinear, so the weighted mean of the centres is the position (clamped inside)."""
+    g = ((px + 1) / 2 * side - 0.5).clamp(0, side - 1)  # continuous cell coordinates
+    lo = g.floor().clamp(max=side - 2).long() if side > 1 else g.floor().long()
+    w = g - lo
+    out = torch.zeros(px.shape[0], side, side, device=px.device)
+    b = torch.arange(px.shape[0], device=px.device)
+    for dy in (0, 1):
+        for dx in (0, 1):
+            wy = w[:, 1] if dy else 1 - w[:, 1]
+            wx = w[:, 0] if dx else 1 - w[:, 0]
+            out.index_put_((b, (lo[:, 1] + dy).clamp(max=side - 1), (lo[:, 0] + dx).clamp(max=side - 1)),
+                           wy * wx, accumulate=True)
+    return out.flatten(1)
+
+
 def pool_tokens(tokens: torch.Tensor, max_tokens: int) -> torch.Tensor:
     """Average-pool a square grid of N tokens [B, N, D] down to at most ``max_tokens``."""
     n = tokens.shape[1]
@@ -370,21 +387,24 @@ class GuidedVLA(nn.Module):
             total = total + self.cfg.grounding_weight * F.smooth_l1_loss(pos, target)
             with torch.no_grad():  # mean error in cm, the figure that says whether the object was found
                 metrics["ground_cm"] = (pos - target).norm(dim=-1).mean() * self.cfg.grounding_scale * 100
-            px = batch.get("target_px")
+            px = batch.get("target_px")  # [B, C, 2]
             if px is not None and self.cfg.image_tokenizer == "conv":
-                # Dense supervision: keypoint 0 of the first camera is a heatmap over its feature cells,
-                # trained (cross-entropy) to put its mass on the cell of the named object.
-                tok = self.image_tok[0]
-                logits = tok.last_keypoint_logits[:, 0]  # [B, h*w]
-                side = math.isqrt(logits.shape[-1])
-                col = ((px[:, 0] + 1) / 2 * side).floor().clamp(0, side - 1).long()
-                row = ((px[:, 1] + 1) / 2 * side).floor().clamp(0, side - 1).long()
-                seen = (px.abs() < 1).all(-1).float()
-                ce = F.cross_entropy(logits, row * side + col, reduction="none")
-                total = total + self.cfg.grounding_weight * (ce * seen).sum() / seen.sum().clamp(min=1)
-                with torch.no_grad():  # distance of the expected keypoint, in pixels of the policy's image
-                    d = (tok.last_keypoints[:, 0] - px).norm(dim=-1) * self.cfg.image_size / 2
-                    metrics["kp_px"] = (d * seen).sum() / seen.sum().clamp(min=1)
+                # Dense supervision: keypoint 0 of each camera is a heatmap over its feature cells, trained
+                # (cross-entropy) towards the bilinear split of the named object's image position over
+                # the four nearest cell centres, so its expected position is the object's, not a cell's.
+                ce_sum, d_sum, n_seen = 0.0, 0.0, 0.0
+                for c, tok in enumerate(self.image_tok):
+                    logits = tok.last_keypoint_logits[:, 0]  # [B, h*w]
+                    seen = (px[:, c].abs() < 1).all(-1).float()
+                    soft = heatmap_target(px[:, c], math.isqrt(logits.shape[-1]))
+                    ce = -(soft * logits.log_softmax(-1)).sum(-1)
+                    ce_sum = ce_sum + (ce * seen).sum()
+                    with torch.no_grad():  # distance of the expected keypoint, pixels of the policy's image
+                        d_sum = d_sum + ((tok.last_keypoints[:, 0] - px[:, c]).norm(dim=-1) * seen).sum()
+                    n_seen = n_seen + seen.sum()
+                n_seen = torch.as_tensor(n_seen).clamp(min=1)
+                total = total + self.cfg.grounding_weight * ce_sum / n_seen
+                metrics["kp_px"] = d_sum / n_seen * self.cfg.image_size / 2
         return total, metrics
 
     # ------------------------------------------------------------------ inference

@@ -79,7 +79,7 @@ def grounding_errors(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor 
     model.train(was)
     kp_err = None
     if kps and data.target_px is not None:
-        kp_err = (torch.cat(kps) - torch.from_numpy(data.target_px[first])).norm(dim=-1).numpy()
+        kp_err = (torch.cat(kps) - torch.from_numpy(data.target_px[first, 0])).norm(dim=-1).numpy()
         kp_err = kp_err * model.cfg.image_size / 2  # pixels of the policy's image
     true = torch.from_numpy(data.target[first]) * model.cfg.grounding_scale
     err = (pred - true).norm(dim=-1).numpy() * 100
@@ -91,7 +91,7 @@ def grounding_errors(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor 
         out[name] = {"n": int(sel.sum()), "median_cm": float(np.median(err[sel])),
                      "chance_median_cm": float(np.median(chance))}
         if kp_err is not None:
-            px = torch.from_numpy(data.target_px[first][sel])
+            px = torch.from_numpy(data.target_px[first, 0][sel])
             out[name] |= {"keypoint_median_px": float(np.median(kp_err[sel])),
                           "keypoint_chance_px": float(np.median((px - px.mean(0)).norm(dim=-1).numpy()
                                                                 * model.cfg.image_size / 2))}

@@ -71,10 +71,9 @@ class SubtaskData:
         self.has_target = TARGET_KEY in self.reader.info["features"]
         self._project = None
         if self.has_target:
-            from hwm.sim.env import static_camera_projector
+            from hwm.sim.env import camera_projector
 
-            self._project = static_camera_projector(self.reader.episodes[0]["hwm"].get("task", ""),
-                                                    self.goal_camera)
+            self._project = camera_projector(self.reader.episodes[0]["hwm"].get("task", ""), self.goal_camera)
 
     def q(self, ep: int) -> np.ndarray:
         if ep not in self._q:
@@ -97,7 +96,7 @@ class SubtaskData:
             return None
         if ep not in self._target_px:
             world = np.asarray(self.reader.column(ep, TARGET_KEY), dtype=np.float32)
-            self._target_px[ep] = self._project(world).astype(np.float32)
+            self._target_px[ep] = self._project(world, np.asarray(self.q(ep))).astype(np.float32)
         return self._target_px[ep]
 
     def obs(self, ep: int, t: int) -> torch.Tensor:
