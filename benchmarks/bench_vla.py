@@ -1,6 +1,7 @@
 """Guided VLA: latency of one action chunk (k actions, 10 Euler steps), with and without the prefix
 KV cache, and of one completion-head query. Uses a trained policy when one exists (HWM_VLA_MODEL, else
-runs/vla/hwm/model, else runs/vla/logic/model), otherwise a random-init tiny H-WM policy (same shapes)."""
+the shipped checkpoints/tiny/vla-hwm, else runs/vla/hwm/model), otherwise a random-init tiny H-WM
+policy (same shapes)."""
 
 from __future__ import annotations
 
@@ -9,8 +10,8 @@ import statistics
 import time
 from pathlib import Path
 
-CANDIDATES = [os.environ.get("HWM_VLA_MODEL", ""), "runs/vla/hwm/model", "runs/vla/logic/model",
-              "checkpoints/tiny/vla-hwm"]
+CANDIDATES = [os.environ.get("HWM_VLA_MODEL", ""), "checkpoints/tiny/vla-hwm", "runs/vla/hwm/model",
+              "runs/vla/logic/model"]
 
 
 def _policy():
