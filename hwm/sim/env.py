@@ -282,7 +282,6 @@ class TabletopEnv(gym.Env):
         }
 
 
-
 def camera_projector(task: str, camera: str) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
     """``f(points [T, 3], q [T, 5]) -> [T, 2]``: world points in ``camera``'s image at each frame (see
     :func:`hwm.sim.render.project_points`), for ``task``'s scene. A static camera ignores q; the wrist

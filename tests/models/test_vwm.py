@@ -76,18 +76,25 @@ def test_shapes_query_and_conditioning():
         model.query({}, b["q"][0], "(pick butter_1 table)", "(handempty)")
 
 
-def test_denoiser_loss_falls_on_a_micro_dataset():
-    torch.manual_seed(0)
-    model = VisualWorldModel(preset("micro", predict_residual=True))
-    batch = _batch(model, 8)
+def _fit(model: VisualWorldModel, batch: dict, steps: int) -> list[tuple[torch.Tensor, dict]]:
+    """AdamW steps on one batch; (loss, metrics) of each step."""
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
-    losses = []
-    for _ in range(60):
+    history = []
+    for _ in range(steps):
         loss, m = model.loss(batch)
         opt.zero_grad()
         loss.backward()
         opt.step()
-        losses.append(float(loss.detach()))
+        history.append((loss.detach(), m))
+    return history
+
+
+def test_denoiser_loss_falls_on_a_micro_dataset():
+    torch.manual_seed(0)
+    model = VisualWorldModel(preset("micro", predict_residual=True))
+    batch = _batch(model, 8)
+    history = _fit(model, batch, 60)
+    losses, m = [float(loss) for loss, _ in history], history[-1][1]
     assert np.mean(losses[-10:]) < 0.6 * np.mean(losses[:5])
     assert {"flow", "swd", "ground_cm"} <= set(m)
 
@@ -98,14 +105,8 @@ def test_grounding_head_learns_where_the_named_target_is():
     batch = _batch(model, 8)
     batch["target"] = torch.tensor([[0.1, 0.05, 0.0] if i % 2 else [-0.1, 0.0, 0.05] for i in range(8)])
     batch["target_px"] = torch.tensor([[0.6, -0.6] if i % 2 else [-0.3, 0.4] for i in range(8)])
-    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
-    errors = []
-    for _ in range(40):
-        loss, m = model.loss(batch)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        errors.append(float(m["ground_cm"]))
+    history = _fit(model, batch, 40)
+    errors, m = [float(mm["ground_cm"]) for _, mm in history], history[-1][1]
     assert errors[-1] < 0.3 * errors[0], errors
     assert float(m["locate_acc"]) == 1.0  # the named target's token is found
     from hwm.models.vwm.modeling_vwm import target_cell

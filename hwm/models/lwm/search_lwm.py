@@ -100,12 +100,8 @@ def parse_because(text: str, problem: Problem) -> tuple[frozenset[Atom], frozens
 
 def consistent(because: str, problem: Problem, state: frozenset[Atom], delete: frozenset[Atom]) -> bool:
     """Whether a proposal's own claims (its ``because`` text and ``del`` atoms) hold in ``state``
-    (see ``SearchConfig.self_consistent``)."""
-    try:
-        must, must_not = parse_because(because, problem)
-    except HwmError:
-        return False
-    return must <= state and not (must_not & state) and delete <= state
+    (see ``SearchConfig.self_consistent``): nothing it claims is missing from or contradicts the state."""
+    return believed_state(because, problem, state, delete) == state
 
 
 def believed_state(because: str, problem: Problem, state: frozenset[Atom], delete: frozenset[Atom]

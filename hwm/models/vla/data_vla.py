@@ -181,7 +181,6 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                    target_px=np.concatenate(target_px).astype(np.float32) if target_px else None)
 
 
-
 @torch.no_grad()
 def encode_goals(goal_images: np.ndarray, encoder, batch: int = 128) -> torch.Tensor:
     """φ tokens [G, N, D] of the keyframe images (the true f_goal)."""
