@@ -47,6 +47,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--workers", type=int, default=2)
     g.set_defaults(func=cmd_generate)
 
+    r = dsub.add_parser(
+        "recover", help="DAgger-style recovery demonstrations for the grasp steps",
+        description="Run a trained logic-guided policy on pick/take-out steps from TRAIN-seed layouts; where it "
+        "closes on nothing, runs out of steps, or (rewound) mid-approach, the scripted expert takes over and only "
+        "the expert's part is recorded, in the same format as `hwm data generate`. Train on it together with the "
+        "demonstrations: `hwm train vla --data DEMOS RECOVERY`. Resumable.",
+    )
+    r.add_argument("--policy", type=Path, required=True, help="logic-guided policy folder (RUN/model)")
+    r.add_argument("--out", type=Path, default=Path("runs/data/recovery"))
+    r.add_argument("--episodes", type=int, default=400)
+    r.add_argument("--seed-offset", type=int, default=500_000,
+                   help="first TRAIN seed (offset into the range), away from `hwm data generate`'s layouts")
+    r.add_argument("--policy-steps", type=int, default=160, help="control steps before the expert takes over")
+    r.add_argument("--workers", type=int, default=2)
+    r.set_defaults(func=cmd_recover)
+
     a = dsub.add_parser(
         "annotate", help="replay episodes and re-derive logical labels",
         description="Replay each episode's actions from its layout seed and re-derive the logical state with "
@@ -114,6 +130,20 @@ def cmd_generate(args: argparse.Namespace) -> int:
     print(f"{info['total_episodes']} episodes, {info['total_frames']} frames in {args.out}; this run: "
           f"{gen['episodes_this_run']} episodes in {gen['seconds_this_run']:.0f} s "
           f"({gen['successes_this_run']} successful)")
+    return 0
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    from hwm.models.vla.recovery_vla import RecoveryJob, generate_recovery, takeover_counts
+
+    job = RecoveryJob(out=str(args.out), policy=str(args.policy), episodes=args.episodes,
+                      seed_start=seeds.check_range(seeds.TRAIN.start + args.seed_offset, "train"),
+                      policy_steps=args.policy_steps)
+    info = generate_recovery(job, workers=args.workers)
+    gen = info["generation"]
+    kinds = ", ".join(f"{k} {n}" for k, n in sorted(takeover_counts(str(args.out)).items()))
+    print(f"{info['total_episodes']} recovery episodes, {info['total_frames']} frames in {args.out} "
+          f"(takeovers: {kinds}); this run: {gen['episodes_this_run']} episodes in {gen['seconds_this_run']:.0f} s")
     return 0
 
 

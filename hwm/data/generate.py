@@ -49,6 +49,9 @@ class GenerateJob:
     def task_and_seed(self, i: int) -> tuple[str, int]:
         return self.tasks[i % len(self.tasks)], self.seed_start + i
 
+    def record(self, index: int) -> Episode:
+        return record_episode(self, index)
+
 
 _ENVS: dict = {}
 
@@ -63,22 +66,15 @@ def _env(task: str, job: GenerateJob):
     return _ENVS[key]
 
 
-def record_episode(job: GenerateJob, index: int) -> Episode:
+def frame_recorder(ep: Episode, cameras: list[str], problem):
+    """An ``on_step`` callback that appends each expert :class:`StepRecord` to ``ep`` as one frame."""
     from hwm.logic.codec import parse_action
-    from hwm.sim.expert import Imperfections, run_expert
 
-    task, seed = job.task_and_seed(index)
-    env = _env(task, job)
-    problem = env.task.problem()
-    rng = random.Random(seed)
-    imperfect = rng.random() < job.imperfect
-    imp = Imperfections(missed_grasp=1.0, seed=seed) if imperfect else None
-    ep = Episode(task, env.task.instruction)
     grounded: dict[str, object] = {}
 
     def on_step(rec) -> None:
         act = grounded.setdefault(rec.logic_action, parse_action(rec.logic_action, problem))
-        images = {f"observation.images.{c}": rec.observation[f"observation.images.{c}"] for c in job.cameras}
+        images = {f"observation.images.{c}": rec.observation[f"observation.images.{c}"] for c in cameras}
         ep.add({
             "observation.state": np.asarray(rec.observation["observation.state"], dtype=np.float32),
             "action": np.asarray(rec.action, dtype=np.float32),
@@ -89,9 +85,21 @@ def record_episode(job: GenerateJob, index: int) -> Episode:
             "logic.target_position": np.asarray(rec.target_position, dtype=np.float32),
         }, images)
 
-    result = run_expert(env, seed=seed, on_step=on_step, imperfections=imp)
-    from hwm.logic.codec import format_plan
+    return on_step
 
+
+def record_episode(job: GenerateJob, index: int) -> Episode:
+    from hwm.logic.codec import format_plan
+    from hwm.sim.expert import Imperfections, run_expert
+
+    task, seed = job.task_and_seed(index)
+    env = _env(task, job)
+    rng = random.Random(seed)
+    imperfect = rng.random() < job.imperfect
+    imp = Imperfections(missed_grasp=1.0, seed=seed) if imperfect else None
+    ep = Episode(task, env.task.instruction)
+    result = run_expert(env, seed=seed, on_step=frame_recorder(ep, job.cameras, env.task.problem()),
+                        imperfections=imp)
     ep.meta = {"seed": seed, "task": task, "success": bool(result.success), "q_score": float(result.q_score),
                "imperfect": imperfect, "plan": format_plan(env.reference_plan),
                "failed_step": result.failed_step, "reason": result.reason,
@@ -102,7 +110,7 @@ def record_episode(job: GenerateJob, index: int) -> Episode:
 def _work(args: tuple[GenerateJob, int]) -> tuple[int, bool, float]:
     job, index = args
     t0 = time.time()
-    ep = record_episode(job, index)
+    ep = job.record(index)
     stage_episode(Path(job.out) / "staging", index, ep, FPS)
     return index, bool(ep.meta["success"]), time.time() - t0
 
@@ -117,11 +125,12 @@ def _init_worker() -> None:
         pass
 
 
-def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False) -> dict:
+def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False, initializer=None) -> dict:
+    """Record ``job.episodes`` episodes (``job.record(i)``; any job dataclass with ``out``/``episodes``)."""
     out = Path(job.out)
     out.mkdir(parents=True, exist_ok=True)
     job_file = out / "job.json"
-    if job_file.exists() and json.loads(job_file.read_text()) != asdict(job):
+    if job_file.exists() and json.loads(job_file.read_text()) != json.loads(json.dumps(asdict(job))):
         raise HwmError(f"{out} was generated with other settings ({job_file}); use another --out")
     job_file.write_text(json.dumps(asdict(job), indent=1))
     info_file = out / "meta/info.json"
@@ -136,7 +145,8 @@ def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False) -> 
     todo = [(job, i) for i in range(job.episodes) if i not in done]
     t0 = time.time()
     ok = 0
-    for _, success, _ in parallel_map(_work, todo, workers, f"episodes ({len(done)} already done)", _init_worker):
+    for _, success, _ in parallel_map(_work, todo, workers, f"episodes ({len(done)} already done)",
+                                        initializer or _init_worker):
         ok += success
     elapsed = time.time() - t0
     info = finalize(out, staging, fps=FPS)
@@ -162,8 +172,12 @@ def annotate(root: str | Path, episodes: list[int] | None = None, write: bool = 
     total = agree = 0
     disagreements: list[dict] = []
     envs: dict[str, TabletopEnv] = {}
+    skipped: list[int] = []
     for ep in tqdm(episodes, desc="replay"):
         meta = reader.episodes[ep]["hwm"]
+        if meta.get("recovery"):  # starts from a state a policy produced: not replayable from its seed
+            skipped.append(ep)
+            continue
         task, seed = meta.get("task"), meta.get("seed")
         if task is None or seed is None:
             raise DatasetError(f"episode {ep} has no task/seed in its metadata: cannot replay it")
@@ -185,7 +199,8 @@ def annotate(root: str | Path, episodes: list[int] | None = None, write: bool = 
                     agree += 1
                 elif len(disagreements) < 200:
                     disagreements.append({"episode": ep, "frame": t, "recorded": a, "derived": b})
-    report = {"episodes": len(episodes), "frames": total, "agreement": agree / total if total else None,
+    report = {"episodes": len(episodes) - len(skipped), "skipped_recovery_episodes": skipped, "frames": total,
+              "agreement": agree / total if total else None,
               "disagreements": disagreements}
     Path(root, "meta").mkdir(exist_ok=True)
     Path(root, "meta/annotation_report.json").write_text(json.dumps(report, indent=1))

@@ -474,8 +474,9 @@ class ExpertRollout:
     def __init__(self, env: gym.Env, plan: Sequence[GroundAction] | None = None, *,
                  seed: int | None = None, imperfections: Imperfections | None = None,
                  max_attempts: int = 3, reset: bool = True,
-                 on_subtask: Callable[[StepOutcome], None] | None = None):
+                 on_subtask: Callable[[StepOutcome], None] | None = None, check_preconditions: bool = True):
         self.env = env
+        self.check_preconditions = check_preconditions
         self.on_subtask = on_subtask
         self.unwrapped: TabletopEnv = env.unwrapped  # type: ignore[assignment]
         if not isinstance(self.unwrapped, TabletopEnv):
@@ -504,7 +505,7 @@ class ExpertRollout:
             text = format_action(action)
             out = StepOutcome(m, text, action.name, ok=False, start_t=u.t)
             outcomes.append(out)
-            if not action.applicable(state):
+            if self.check_preconditions and not action.applicable(state):
                 miss = ", ".join(f"{a}" if hold else f"(not {a})"
                                  for a, hold in action.missing_preconditions(state))
                 out.reason = reason = f"precondition {miss} does not hold"
@@ -539,7 +540,8 @@ class ExpertRollout:
                     out.ok, out.first_try = True, attempt == 0
                     break
                 out.reason = note or _effect_problem(action, state)
-                if ended or action.name not in RETRYABLE or not action.applicable(state):
+                if ended or action.name not in RETRYABLE or (self.check_preconditions
+                                                             and not action.applicable(state)):
                     break
             out.end_t = u.t
             if out.ok:
@@ -572,14 +574,17 @@ def run_expert(env: gym.Env, plan: Sequence[GroundAction] | None = None, *,
                seed: int | None = None, on_step: Callable[[StepRecord], None] | None = None,
                imperfections: Imperfections | None = None, max_attempts: int = 3,
                reset: bool = True,
-               on_subtask: Callable[[StepOutcome], None] | None = None) -> RolloutResult:
+               on_subtask: Callable[[StepOutcome], None] | None = None,
+               check_preconditions: bool = True) -> RolloutResult:
     """Run the expert through ``plan`` (default: the task's reference plan) and return the result.
 
     ``on_step`` is called with every :class:`StepRecord` (e.g. to record a demonstration),
     ``on_subtask`` with each symbolic step's :class:`StepOutcome` as soon as it ends.
+    ``check_preconditions=False`` runs a primitive even where its symbolic preconditions fail (a
+    recovery from a state a policy left, e.g. holding the wrong object: the pick opens the fingers first).
     """
-    rollout = ExpertRollout(env, plan, seed=seed, imperfections=imperfections,
-                            max_attempts=max_attempts, reset=reset, on_subtask=on_subtask)
+    rollout = ExpertRollout(env, plan, seed=seed, imperfections=imperfections, max_attempts=max_attempts,
+                            reset=reset, on_subtask=on_subtask, check_preconditions=check_preconditions)
     for rec in rollout:
         if on_step is not None:
             on_step(rec)

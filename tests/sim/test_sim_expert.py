@@ -94,3 +94,19 @@ def test_replaying_recorded_actions_reproduces_the_episode():
         assert replay.logical_state == rec.logic_state
         replay.step(rec.action)
     np.testing.assert_array_equal(replay.data.qpos, final)
+
+
+def test_pick_without_precondition_check_drops_the_wrong_object_first():
+    """Recovery from a policy's state: holding the wrong object, the pick releases it and grasps the right one."""
+    env = TabletopEnv("loho/t3", cameras=())
+    problem = env.task.problem()
+    first = problem.action("pick", ("alphabet_soup_1", "table"))
+    assert run_expert(env, [first], seed=SEED).failed_step is None
+    other = problem.action("pick", ("cream_cheese_1", "table"))
+    strict = run_expert(env, [other], seed=SEED, reset=False)
+    assert strict.failed_step == 0 and "precondition" in strict.reason
+    lenient = run_expert(env, [other], seed=SEED, reset=False, check_preconditions=False)
+    assert lenient.failed_step is None, lenient.summary()
+    state = env.logical_state
+    held = {a.args[0] for a in state if a.predicate == "grasped"}
+    assert held == {"cream_cheese_1"}, format_action(other)

@@ -18,7 +18,9 @@ def register_train(sub: argparse._SubParsersAction) -> None:
         "written to OUT/model at every checkpoint.",
     )
     p.add_argument("--variant", choices=("unguided", "language", "logic", "hwm"), required=True)
-    p.add_argument("--data", type=Path, default=Path("runs/data/short800"))
+    p.add_argument("--data", type=Path, nargs="+", default=[Path("runs/data/short800")],
+                   help="one or more datasets (e.g. demonstrations + `hwm data recover` output); the first one's "
+                   "statistics normalize all of them")
     p.add_argument("--val-data", type=Path, default=None, help="held-out dataset for validation metrics")
     p.add_argument("--out", type=Path, default=None, help="run folder (default runs/vla/VARIANT)")
     p.add_argument("--encoder", default=None, help="frozen phi folder (hwm variant), e.g. runs/encoder/tiny")

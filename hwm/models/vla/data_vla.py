@@ -181,6 +181,44 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                    target_px=np.concatenate(target_px).astype(np.float32) if target_px else None)
 
 
+def build_datasets(roots: str | Path | list, cfg: VlaConfig, normalizer: Normalizer | None = None,
+                   cache_dir: str | Path | None = "runs/vla_cache", max_episodes: int | None = None) -> VlaData:
+    """One dataset or several (e.g. demonstrations + `hwm data recover` episodes) as one :class:`VlaData`.
+
+    Every part is normalized with the first one's statistics (or ``normalizer``), the one stored with
+    the policy; ``max_episodes`` applies to each part.
+    """
+    roots = [roots] if isinstance(roots, str | Path) else list(roots)
+    if not roots:
+        raise HwmError("no dataset given")
+    if len(roots) > 1 and cfg.image_tokenizer == "phi":
+        raise HwmError("image_tokenizer='phi' reads one dataset's feature cache: train on a single dataset")
+    first = build_data(roots[0], cfg, normalizer, cache_dir, max_episodes)
+    parts = [first] + [build_data(r, cfg, first.normalizer, cache_dir, max_episodes) for r in roots[1:]]
+    return concat_data(parts) if len(parts) > 1 else first
+
+
+def concat_data(parts: list[VlaData]) -> VlaData:
+    """Stack datasets; segment ends, episode ids and goal rows are shifted to stay unique."""
+    frames = np.cumsum([0] + [len(p) for p in parts])[:-1]
+    goals = np.cumsum([0] + [len(p.goal_images) for p in parts])[:-1]
+    episodes = np.cumsum([0] + [int(p.episode.max()) + 1 for p in parts])[:-1]
+    with_target = all(p.target is not None for p in parts)
+    with_px = with_target and all(p.target_px is not None for p in parts)
+    return VlaData(
+        images=np.concatenate([p.images for p in parts]), state=np.concatenate([p.state for p in parts]),
+        action=np.concatenate([p.action for p in parts]), done=np.concatenate([p.done for p in parts]),
+        subtask_done=np.concatenate([p.subtask_done for p in parts]),
+        episode=np.concatenate([p.episode + e for p, e in zip(parts, episodes, strict=True)]),
+        frame=np.concatenate([p.frame for p in parts]),
+        seg_end=np.concatenate([p.seg_end + f for p, f in zip(parts, frames, strict=True)]),
+        text=[t for p in parts for t in p.text], logic_action=[a for p in parts for a in p.logic_action],
+        goal_index=np.concatenate([p.goal_index + g for p, g in zip(parts, goals, strict=True)]),
+        goal_images=np.concatenate([p.goal_images for p in parts]), normalizer=parts[0].normalizer,
+        target=np.concatenate([p.target for p in parts]) if with_target else None,
+        target_px=np.concatenate([p.target_px for p in parts]) if with_px else None)
+
+
 @torch.no_grad()
 def encode_goals(goal_images: np.ndarray, encoder, batch: int = 128) -> torch.Tensor:
     """φ tokens [G, N, D] of the keyframe images (the true f_goal)."""

@@ -121,7 +121,10 @@ class VlaPolicy:
         model, normalizer, _ = load_policy_parts(folder, expected_stats)
         return cls(model, normalizer, seed)
 
-    def reset(self) -> None:
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the queued actions (a new subtask); ``seed`` also restarts the sampling noise."""
+        if seed is not None:
+            self.generator.manual_seed(seed)
         self._queue: deque[np.ndarray] = deque()
         self._key: tuple | None = None
 

@@ -18,7 +18,7 @@ import torch
 from hwm.errors import HwmError
 from hwm.models.io import CheckpointError
 from hwm.models.vla.configuration_vla import VlaConfig
-from hwm.models.vla.data_vla import BatchSampler, VlaData, build_data, encode_goals
+from hwm.models.vla.data_vla import BatchSampler, VlaData, build_data, build_datasets, encode_goals
 from hwm.models.vla.modeling_vla import GuidedVLA
 from hwm.models.vla.policy_vla import save_policy
 from hwm.models.vla.text_vla import build_vocab, parse_action_text, suite_texts
@@ -98,6 +98,15 @@ def grounding_errors(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor 
     return out
 
 
+def _init_vocab(folder: str | Path) -> list[str]:
+    """The vocabulary of a policy folder (config.json) or of a checkpoint's run (RUN/run_config.json)."""
+    folder = Path(folder)
+    for cfg_file in (folder / "config.json", folder.parent.parent / "run_config.json"):
+        if cfg_file.is_file():
+            return list(json.loads(cfg_file.read_text()).get("vocab") or [])
+    return []
+
+
 def warm_start(model: GuidedVLA, folder: str | Path) -> int:
     """Copy every tensor of a saved policy whose name and shape match; returns how many were copied."""
     from safetensors.torch import load_file
@@ -111,6 +120,9 @@ def warm_start(model: GuidedVLA, folder: str | Path) -> int:
     same = {k: v for k, v in src.items() if k in own and own[k].shape == v.shape}
     if not same:
         raise CheckpointError(f"init_from: no tensor of {path} fits this model")
+    misfits = sorted(k for k in src if k in own and own[k].shape != src[k].shape)
+    if misfits:
+        print(f"warm start: {len(misfits)} tensors change shape and start fresh: {', '.join(misfits[:6])}")
     model.load_state_dict(same, strict=False)
     return len(same)
 
@@ -130,15 +142,18 @@ def _check_run_config(out: Path, cfg: VlaConfig) -> None:
     saved.write_text(json.dumps(mine, indent=1, sort_keys=True))
 
 
-def train_vla(cfg: VlaConfig, dataset: str | Path, out: str | Path, val_dataset: str | Path | None = None,
+def train_vla(cfg: VlaConfig, dataset: str | Path | list, out: str | Path, val_dataset: str | Path | None = None,
               resume: bool = True, max_minutes: float | None = None, checkpoint_every: int = 500,
               cache_dir: str | Path | None = "runs/vla_cache", max_episodes: int | None = None) -> Path:
     out = Path(out)
+    datasets = [dataset] if isinstance(dataset, str | Path) else list(dataset)
+    if not cfg.vocab and cfg.init_from:  # a warm start keeps its word embeddings' rows: keep its vocabulary
+        cfg.vocab = _init_vocab(cfg.init_from)
     if not cfg.vocab:
         from hwm.data.lerobot_format import DatasetReader
 
-        r = DatasetReader(dataset)
-        cfg.vocab = build_vocab(suite_texts() + [e["tasks"][0] for e in r.episodes])
+        cfg.vocab = build_vocab(suite_texts() + [e["tasks"][0] for d in datasets
+                                                 for e in DatasetReader(d).episodes])
     encoder, enc_fp = None, ""
     if cfg.uses_goal or cfg.image_tokenizer == "phi":
         if not cfg.encoder_path:
@@ -151,7 +166,7 @@ def train_vla(cfg: VlaConfig, dataset: str | Path, out: str | Path, val_dataset:
         enc_fp = encoder_fingerprint(cfg.encoder_path)
         cfg.goal_dim, cfg.goal_tokens = encoder.dim, encoder.num_tokens
     _check_run_config(out, cfg)
-    data = build_data(dataset, cfg, cache_dir=cache_dir, max_episodes=max_episodes)
+    data = build_datasets(datasets, cfg, cache_dir=cache_dir, max_episodes=max_episodes)
     val = build_data(val_dataset, cfg, normalizer=data.normalizer, cache_dir=cache_dir) if val_dataset else None
     goals = encode_goals(data.goal_images, encoder) if cfg.uses_goal else None
     val_goals = encode_goals(val.goal_images, encoder) if (cfg.uses_goal and val is not None) else None
@@ -159,7 +174,7 @@ def train_vla(cfg: VlaConfig, dataset: str | Path, out: str | Path, val_dataset:
     if cfg.image_tokenizer == "phi":
         from hwm.models.encoder.features import FeatureCache, default_cache_dir
 
-        features = FeatureCache(default_cache_dir(dataset), cfg.encoder_path)
+        features = FeatureCache(default_cache_dir(datasets[0]), cfg.encoder_path)
         val_features = FeatureCache(default_cache_dir(val_dataset), cfg.encoder_path) if val_dataset else None
     model = GuidedVLA(cfg)
     if cfg.init_from:

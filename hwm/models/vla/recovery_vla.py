@@ -1,0 +1,195 @@
+"""``hwm data recover``: DAgger-style recovery demonstrations for the grasp primitives.
+
+Demonstrations alone never show the policy its own mistakes: in the simulator the trained policy
+reaches the right object, closes its fingers a centimetre or two beside it and then waits with an
+empty, closed gripper, and its completion head sometimes fires there. Here a trained policy runs a
+pick / take-out step from a TRAIN-seed layout, and the scripted expert takes over (an intervention,
+as in HG-DAgger) from a state the *policy* produced:
+
+- ``miss``: the fingers closed on nothing (opening below ``EMPTY_OPENING`` for a few steps while the
+  step's effect does not hold): the expert reopens, rises, re-aims and grasps;
+- ``stuck``: the policy's step budget ran out without the effect;
+- ``mid``: the policy succeeded; the simulator is rewound to a random earlier moment of its approach
+  and the expert finishes from there (corrections on the policy's own state distribution).
+
+Only the expert's part is recorded (the policy's actions are not labels), as a one-step episode in the
+same LeRobot format as ``hwm data generate``: its frames before the grasp are negatives for the
+completion head, which is what the head lacks in rollouts. Episodes start mid-task, so ``hwm data
+annotate`` cannot replay them (their metadata says ``recovery``).
+"""
+
+from __future__ import annotations
+
+import os
+import random
+from dataclasses import dataclass, field
+
+from hwm.data.lerobot_format import Episode
+from hwm.errors import HwmError
+
+EMPTY_OPENING = 0.004  # m: fingers this close hold nothing (the thinnest grasp is wider)
+EMPTY_STEPS = 3  # consecutive control steps with empty closed fingers = a missed grasp
+STABLE_STEPS = 3  # consecutive steps with the effect holding = the policy succeeded
+# (task, step) of grasp steps; short-suite scenes and the cluttered LoHo scenes (steps after a first
+# put-in/place included), so the data covers the states the hierarchical runtime meets.
+DEFAULT_CASES: tuple[tuple[str, int], ...] = (
+    ("short/pick_tomato_sauce", 0), ("short/butter_in_basket", 0), ("short/pick_bowl", 0),
+    ("short/cream_cheese_on_tray", 0), ("short/pudding_in_drawer", 0), ("short/butter_out_of_basket", 0),
+    ("short/butter_out_of_basket", 0), ("loho/t1", 0), ("loho/t2", 2), ("loho/t3", 0), ("loho/t3", 2),
+    ("loho/t4", 4), ("loho/t5", 0),
+)
+
+
+@dataclass
+class RecoveryJob:
+    out: str
+    policy: str  # a guided policy folder without a goal expert (RUN/model of the logic variant)
+    episodes: int
+    seed_start: int
+    cases: list[tuple[str, int]] = field(default_factory=lambda: [list(c) for c in DEFAULT_CASES])
+    policy_steps: int = 160  # control steps the policy gets before the expert takes over anyway
+    # control steps into the policy's run to rewind to for a "mid" takeover
+    rewind_range: list[int] = field(default_factory=lambda: [5, 60])
+    image_size: int = 128
+    cameras: list[str] = field(default_factory=lambda: ["agentview", "wrist"])
+
+    def record(self, index: int) -> Episode:
+        return record_recovery(self, index)
+
+
+_POLICIES: dict = {}
+_ENVS: dict = {}
+
+
+def _policy(path: str):
+    if path not in _POLICIES:
+        import torch
+
+        from hwm.models.vla.policy_vla import VlaPolicy
+
+        torch.set_num_threads(1)
+        _POLICIES[path] = VlaPolicy.load(path)
+    return _POLICIES[path]
+
+
+def _env(task: str, job: RecoveryJob):
+    key = (task, job.image_size, tuple(job.cameras))
+    if key not in _ENVS:
+        from hwm.sim.env import TabletopEnv
+
+        _ENVS[key] = TabletopEnv(task, image_size=job.image_size, cameras=tuple(job.cameras),
+                                 terminate_on_success=False, max_steps=10**9)
+    return _ENVS[key]
+
+
+def check_policy(path: str) -> None:
+    """Fail before starting workers if the policy cannot drive this generator."""
+    from hwm.models.vla.policy_vla import load_policy_parts
+
+    cfg = load_policy_parts(path)[0].cfg
+    if cfg.uses_goal:
+        raise HwmError(f"{path} is a {cfg.variant} policy with a goal expert; recovery data needs one without "
+                       "(use the logic-guided policy: the data then serves every variant)")
+    if not cfg.trains_on_segments:
+        raise HwmError(f"{path} is an unguided policy; recovery data is per subtask (use the logic variant)")
+
+
+def run_policy_until_takeover(env, policy, action, text: str, job: RecoveryJob, rng: random.Random
+                              ) -> tuple[str, int]:
+    """Run ``policy`` on ``action``; leave the simulator in the takeover state; return (kind, step)."""
+    from hwm.models.vla.eval_vla import restore, snapshot
+
+    u = env.unwrapped
+    rewind_at = rng.randint(job.rewind_range[0], job.rewind_range[1])
+    saved = None
+    obs = u.observation()
+    policy.reset(seed=rng.randrange(2**31))
+    empty = stable = 0
+    for t in range(job.policy_steps):
+        if t == rewind_at:
+            saved = snapshot(u)
+        out = policy.step(obs, text, None, instruction=u.task.instruction)
+        obs, _, _, _, info = env.step(out.action)
+        holds = bool(action.effect_holds(info["logic.state"]))
+        stable = stable + 1 if holds else 0
+        empty = empty + 1 if (not holds and u.measured_pose()[4] < EMPTY_OPENING) else 0
+        if empty >= EMPTY_STEPS:
+            return "miss", t + 1
+        if stable >= STABLE_STEPS:
+            if saved is None:  # succeeded before the rewind point: the expert starts where the policy began
+                return "start", 0
+            restore(u, saved)
+            return "mid", rewind_at
+    return "stuck", job.policy_steps
+
+
+def record_recovery(job: RecoveryJob, index: int) -> Episode:
+    from hwm.data.generate import frame_recorder
+    from hwm.logic.codec import format_action, format_plan
+    from hwm.sim.expert import run_expert
+
+    task, step = job.cases[index % len(job.cases)]
+    seed = job.seed_start + index
+    env = _env(task, job)
+    plan = env.reference_plan
+    if step >= len(plan):
+        raise HwmError(f"recovery case ({task}, {step}): the task's plan has only {len(plan)} steps")
+    action = plan[step]
+    env.reset(seed=seed)
+    prefix_ok = True
+    if step > 0:
+        prefix_ok = run_expert(env, plan[:step], seed=seed, reset=False).failed_step is None
+    kind, takeover_t = "prefix-failed", 0
+    if prefix_ok:  # (a failed prefix leaves a state the expert's step may not apply to: the fallback below)
+        kind, takeover_t = run_policy_until_takeover(env, _policy(job.policy), action, format_action(action),
+                                                     job, random.Random(seed))
+    ep = Episode(task, env.task.instruction)
+    # No precondition check: a policy holding the wrong object is exactly a state to recover from.
+    result = run_expert(env, [action], seed=seed, reset=False, check_preconditions=False,
+                        on_step=frame_recorder(ep, job.cameras, env.task.problem()))
+    if len(ep) == 0:  # the policy spoilt the step (e.g. knocked the object off its support): plain demo
+        kind = "fallback"
+        env.reset(seed=seed)
+        if step > 0:
+            run_expert(env, plan[:step], seed=seed, reset=False)
+        ep = Episode(task, env.task.instruction)
+        result = run_expert(env, [action], seed=seed, reset=False,
+                            on_step=frame_recorder(ep, job.cameras, env.task.problem()))
+        if len(ep) == 0:
+            raise HwmError(f"recovery case ({task}, {step}) seed {seed}: the expert cannot start the step "
+                           f"({result.reason})")
+    ep.meta = {"seed": seed, "task": task, "success": result.failed_step is None,
+               "q_score": float(result.q_score), "imperfect": kind in ("miss", "stuck"),
+               "plan": format_plan([action]), "failed_step": result.failed_step, "reason": result.reason,
+               "attempts": [s.attempts for s in result.steps],
+               "recovery": {"kind": kind, "takeover_step": takeover_t, "plan_step": step,
+                            "policy": job.policy}}
+    return ep
+
+
+def _init_worker() -> None:
+    os.environ.setdefault("LP_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def generate_recovery(job: RecoveryJob, workers: int = 2) -> dict:
+    from hwm.data.generate import generate
+
+    check_policy(job.policy)
+    info = generate(job, workers=workers, initializer=_init_worker)
+    return info
+
+
+def takeover_counts(root: str) -> dict[str, int]:
+    from hwm.data.lerobot_format import DatasetReader
+
+    kinds: dict[str, int] = {}
+    for e in DatasetReader(root).episodes:
+        k = e["hwm"].get("recovery", {}).get("kind", "none")
+        kinds[k] = kinds.get(k, 0) + 1
+    return kinds
+
+
+__all__ = ["DEFAULT_CASES", "RecoveryJob", "generate_recovery", "record_recovery", "takeover_counts"]

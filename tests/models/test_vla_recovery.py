@@ -1,0 +1,76 @@
+"""DAgger-style recovery data: the expert takes over from states a policy produced."""
+
+import numpy as np
+import pytest
+import torch
+
+from hwm.data.lerobot_format import DatasetReader
+from hwm.data.normalize import Normalizer
+from hwm.errors import HwmError
+from hwm.models.vla.configuration_vla import preset
+from hwm.models.vla.modeling_vla import GuidedVLA
+from hwm.models.vla.policy_vla import save_policy
+from hwm.models.vla.text_vla import build_vocab, suite_texts
+from hwm.seeds import TEST
+
+NORM = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
+                   "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
+                  {"observation.state": "mean_std", "action": "quantile"})
+
+
+def _policy(folder, variant="logic"):
+    torch.manual_seed(0)
+    kw = {"goal_dim": 24, "goal_tokens": 16} if variant == "hwm" else {}
+    save_policy(folder, GuidedVLA(preset("micro", variant=variant, vocab=build_vocab(suite_texts()), **kw)).eval(),
+                NORM)
+    return str(folder)
+
+
+def test_recovery_dataset_from_an_untrained_policy(tmp_path):
+    """An untrained policy never grasps: the expert takes over and its grasp is what gets recorded."""
+    from hwm.data.generate import annotate
+    from hwm.models.vla.recovery_vla import RecoveryJob, generate_recovery, takeover_counts
+
+    job = RecoveryJob(out=str(tmp_path / "rec"), policy=_policy(tmp_path / "p"), episodes=2,
+                      seed_start=TEST.start, cases=[["short/pick_tomato_sauce", 0], ["short/butter_in_basket", 0]],
+                      policy_steps=6, rewind_range=[2, 3], image_size=32)
+    info = generate_recovery(job, workers=1)
+    assert info["total_episodes"] == 2
+    kinds = takeover_counts(job.out)
+    assert sum(kinds.values()) == 2 and set(kinds) <= {"miss", "stuck", "fallback"}
+    reader = DatasetReader(job.out)
+    for ep in range(2):
+        meta = reader.episodes[ep]["hwm"]
+        assert meta["success"] and meta["recovery"]["takeover_step"] in (6, *range(1, 7))
+        done = np.asarray(reader.column(ep, "logic.subtask_done"))
+        assert not done[0] and done[-1]  # negatives before the grasp, positives after it
+        assert len(set(reader.column(ep, "logic.action"))) == 1  # one step: the grasp
+    assert annotate(job.out)["skipped_recovery_episodes"] == [0, 1]  # not replayable from a reset
+
+
+def test_recovery_refuses_a_goal_conditioned_policy(tmp_path):
+    from hwm.models.vla.recovery_vla import check_policy
+
+    with pytest.raises(HwmError, match="goal expert"):
+        check_policy(_policy(tmp_path / "h", "hwm"))
+
+
+def test_training_data_from_two_datasets_keeps_segments_apart(tmp_path):
+    from test_vla import _episode  # the micro episodes of the VLA tests (same folder)
+
+    from hwm.data.lerobot_format import finalize, stage_episode
+    from hwm.models.vla.data_vla import build_data, build_datasets
+
+    for name, n in (("a", 2), ("b", 3)):
+        for i in range(n):
+            stage_episode(tmp_path / name / "staging", i, _episode(i), fps=20)
+        finalize(tmp_path / name / "ds", tmp_path / name / "staging", fps=20)
+    cfg = preset("micro", variant="logic", vocab=build_vocab(suite_texts()))
+    a = build_data(tmp_path / "a" / "ds", cfg, cache_dir=tmp_path / "cache")
+    both = build_datasets([tmp_path / "a" / "ds", tmp_path / "b" / "ds"], cfg, cache_dir=tmp_path / "cache")
+    assert len(both) == len(a) + len(build_data(tmp_path / "b" / "ds", cfg, cache_dir=tmp_path / "cache"))
+    n = len(a)
+    assert (both.seg_end[:n] <= n).all() and (both.seg_end[n:] > n).all()  # chunks never cross datasets
+    assert len(set(both.episode[:n].tolist()) & set(both.episode[n:].tolist())) == 0
+    assert both.normalizer.fingerprint() == a.normalizer.fingerprint()  # the first dataset's statistics
+    np.testing.assert_array_equal(both.state[:n], a.state)
