@@ -34,6 +34,7 @@ class Method:
     subgoal: SubgoalModel | None
     policy: SubtaskPolicy
     completion_threshold: float = 0.5
+    completion_steps: int = 2  # consecutive steps above the threshold before the runtime advances
     replan: bool = False
     max_replans: int = 3
     subtask_steps: int = 250  # control steps a subtask may take before the runtime moves on
@@ -132,11 +133,13 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
         limit = method.subtask_steps if method.planner is not None else u.max_steps
         probs: list[float] = []
         done = False
+        above = 0  # one confident frame is often a blink of the head; a run of them is not
         for _ in range(limit):
             a, p = timed("policy", method.policy.step, obs)
             if method.planner is not None:  # the unguided policy has no subtasks to complete
                 probs.append(round(float(p), 3))
-                if p > method.completion_threshold:
+                above = above + 1 if p > method.completion_threshold else 0
+                if above >= method.completion_steps:
                     done = True
                     break
             t0 = time.perf_counter()

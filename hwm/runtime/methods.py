@@ -45,7 +45,7 @@ def _search_options(opts: dict[str, Any]) -> dict[str, Any]:
 
 
 def _method_options(opts: dict[str, Any]) -> dict[str, Any]:
-    keys = ("replan", "completion_threshold", "subtask_steps", "max_replans")
+    keys = ("replan", "completion_threshold", "completion_steps", "subtask_steps", "max_replans")
     return {k: opts[k] for k in keys if k in opts}
 
 

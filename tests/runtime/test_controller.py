@@ -78,3 +78,23 @@ def test_split_subtasks_reads_numbered_sentences():
     text = " 1. pick up the butter 1 from the table. 2. put the butter 1 in the basket 1."
     assert split_subtasks(text) == ["pick up the butter 1 from the table", "put the butter 1 in the basket 1"]
     assert split_subtasks("  ") == []
+
+
+class _BlinkingPolicy(ExpertPolicy):
+    """A completion head that is confident on isolated frames only (every 7th step)."""
+
+    def __init__(self):
+        super().__init__()
+        self.n = 0
+
+    def step(self, obs):
+        self.n += 1
+        return super().step(obs)[0], float(self.n % 7 == 0)
+
+
+def test_one_confident_frame_does_not_end_a_subtask_unless_asked(env, tmp_path):
+    strict = Method("blink", GroundTruthState(), ClassicalPlanner(), None, _BlinkingPolicy(), subtask_steps=30)
+    assert run_episode(env, strict, seed=9_000_003).subtasks_fired == 0
+    eager = Method("blink", GroundTruthState(), ClassicalPlanner(), None, _BlinkingPolicy(), subtask_steps=30,
+                   completion_steps=1)
+    assert run_episode(env, eager, seed=9_000_003).subtasks_fired == 2
