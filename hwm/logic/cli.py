@@ -170,7 +170,8 @@ def _plan_with_model(args, spec, problem, init, console: Console) -> int:
     check = check_plan(problem, result.actions)
     console.print(
         f"{len(result.actions)} steps in {result.seconds:.2f} s ({result.proposals} proposals, "
-        f"{result.rejected} rejected); the model {'reached' if result.reached_goal else 'did not reach'} the goal"
+        f"{result.rejected} rejected{f', {result.restarts} restarts' if result.restarts else ''}); "
+        f"the model {'reached' if result.reached_goal else 'did not reach'} the goal"
         f"{'' if result.reached_goal else ' (' + result.reason + ')'}"
     )
     console.print("symbolic layer: " + ("[green]valid, reaches the goal[/green]" if check.ok

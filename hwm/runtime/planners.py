@@ -27,7 +27,7 @@ class LwmPlanner:
         out = plan_with_lwm(self.model, problem, init, self.cfg)
         return PlanOutput(list(out.actions), [format_action(a) for a in out.actions], list(out.states),
                           {"seconds": round(out.seconds, 3), "judgements": out.judgements,
-                           "proposals": out.proposals, "rejected": out.rejected},
+                           "proposals": out.proposals, "rejected": out.rejected, "restarts": out.restarts},
                           ok=out.reached_goal and bool(out.actions), reason=out.reason)
 
 

@@ -301,3 +301,22 @@ def test_incomplete_state_believes_the_proposals_reasons_instead_of_rejecting_th
     wrong = text.replace("because: ", f"because: (not {sorted(problem.init - {hidden})[0]}) ", 1)
     _, rejected = _collect([[wrong]], [root], problem, SearchConfig(incomplete_state=True), {partial}, [], [])
     assert rejected == 1
+
+
+class _UnluckyModel(_OracleModel):
+    """Writes junk under the first search's sampling seeds and planner steps under any other."""
+
+    def generate(self, prompts, num_samples=1, **kw):
+        if kw["seed"] < 100_000:
+            return [["garbage"] * num_samples for _ in prompts]
+        return super().generate(prompts, num_samples, **kw)
+
+
+def test_a_failed_search_restarts_with_other_seeds():
+    problem = load_task("loho/t1").problem()
+    once = plan_with_lwm(_UnluckyModel(problem), problem, cfg=SearchConfig(proposals=3, restarts=0))
+    assert not once.reached_goal and once.restarts == 0
+    again = plan_with_lwm(_UnluckyModel(problem), problem, cfg=SearchConfig(proposals=3, restarts=2))
+    assert again.reached_goal and again.restarts == 1 and check_plan(problem, again.actions).ok
+    assert again.proposals > once.proposals  # the failed search's proposals are counted too
+    assert SearchConfig.greedy().restarts == 0  # greedy decoding is deterministic: nothing to restart

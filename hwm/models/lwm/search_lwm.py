@@ -56,10 +56,14 @@ class SearchConfig:
     backtrack: bool = True
     # Rank also by the goal atoms still missing from the *predicted* state (0 = judge only).
     goal_weight: float = 1.0
+    # When a search ends without reaching the goal (in its own predicted states), search again with
+    # other sampling seeds, this many times: sampled search from one fixed seed fails the same way
+    # on every episode that starts from the same state.
+    restarts: int = 2
 
     @classmethod
     def greedy(cls) -> SearchConfig:
-        return cls(beam_width=1, proposals=1, temperature=0.0, use_judge=False)
+        return cls(beam_width=1, proposals=1, temperature=0.0, use_judge=False, restarts=0)
 
 
 @dataclass
@@ -86,6 +90,7 @@ class LwmPlan:
     proposals: int
     rejected: int
     reason: str = ""
+    restarts: int = 0  # searches that failed before this one (SearchConfig.restarts)
 
 
 _NEGATED = re.compile(r"\(not (\([^()]*\))\)")
@@ -143,7 +148,25 @@ def _parse_fields(fields: dict[str, str], problem: Problem) -> tuple[GroundActio
 
 def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[Atom] | None = None,
                   cfg: SearchConfig | None = None) -> LwmPlan:
+    """Search for a plan; on failure restart with fresh seeds (``cfg.restarts``). Time and counts add up."""
     cfg = cfg or SearchConfig()
+    t0 = time.perf_counter()
+    props = rejected = 0
+    out = None
+    for r in range(1 + max(0, cfg.restarts)):
+        run = cfg if r == 0 else SearchConfig(**{**cfg.__dict__, "seed": cfg.seed + 104_729 * r})
+        out = _search(model, problem, init, run)
+        props, rejected = props + out.proposals, rejected + out.rejected
+        if out.reached_goal:
+            break
+    assert out is not None
+    out.seconds, out.proposals, out.rejected = time.perf_counter() - t0, props, rejected
+    out.restarts = r
+    return out
+
+
+def _search(model: LogicalWorldModel, problem: Problem, init: frozenset[Atom] | None,
+            cfg: SearchConfig) -> LwmPlan:
     t0 = time.perf_counter()
     start = problem.init if init is None else init
     root = Node(start, states=[start])
