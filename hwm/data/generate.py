@@ -56,13 +56,14 @@ class GenerateJob:
 _ENVS: dict = {}
 
 
-def _env(task: str, job: GenerateJob):
-    key = (task, job.image_size, tuple(job.cameras))
+def _env(task: str, job, max_steps: int | None = None):
+    """One cached env per (task, resolution, cameras, step limit) in this worker process."""
+    key = (task, job.image_size, tuple(job.cameras), max_steps)
     if key not in _ENVS:
         from hwm.sim.env import TabletopEnv
 
         _ENVS[key] = TabletopEnv(task, image_size=job.image_size, cameras=tuple(job.cameras),
-                                 terminate_on_success=False)
+                                 terminate_on_success=False, max_steps=max_steps)
     return _ENVS[key]
 
 
@@ -125,7 +126,7 @@ def _init_worker() -> None:
         pass
 
 
-def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False, initializer=None) -> dict:
+def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False) -> dict:
     """Record ``job.episodes`` episodes (``job.record(i)``; any job dataclass with ``out``/``episodes``)."""
     out = Path(job.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -145,8 +146,7 @@ def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False, ini
     todo = [(job, i) for i in range(job.episodes) if i not in done]
     t0 = time.time()
     ok = 0
-    for _, success, _ in parallel_map(_work, todo, workers, f"episodes ({len(done)} already done)",
-                                        initializer or _init_worker):
+    for _, success, _ in parallel_map(_work, todo, workers, f"episodes ({len(done)} already done)", _init_worker):
         ok += success
     elapsed = time.time() - t0
     info = finalize(out, staging, fps=FPS)

@@ -20,7 +20,6 @@ annotate`` cannot replay them (their metadata says ``recovery``).
 
 from __future__ import annotations
 
-import os
 import random
 from dataclasses import dataclass, field
 
@@ -34,8 +33,9 @@ STABLE_STEPS = 3  # consecutive steps with the effect holding = the policy succe
 # put-in/place included), so the data covers the states the hierarchical runtime meets.
 DEFAULT_CASES: tuple[tuple[str, int], ...] = (
     ("short/pick_tomato_sauce", 0), ("short/butter_in_basket", 0), ("short/pick_bowl", 0),
-    ("short/cream_cheese_on_tray", 0), ("short/pudding_in_drawer", 0), ("short/butter_out_of_basket", 0),
-    ("short/butter_out_of_basket", 0), ("loho/t1", 0), ("loho/t2", 2), ("loho/t3", 0), ("loho/t3", 2),
+    ("short/cream_cheese_on_tray", 0), ("short/pudding_in_drawer", 0),
+    ("short/butter_out_of_basket", 0), ("short/butter_out_of_basket", 0),  # twice: the only take-out task
+    ("loho/t1", 0), ("loho/t2", 2), ("loho/t3", 0), ("loho/t3", 2),
     ("loho/t4", 4), ("loho/t5", 0),
 )
 
@@ -57,29 +57,15 @@ class RecoveryJob:
         return record_recovery(self, index)
 
 
-_POLICIES: dict = {}
-_ENVS: dict = {}
+_POLICIES: dict = {}  # one loaded policy per worker process (the generator's workers use one thread)
 
 
 def _policy(path: str):
     if path not in _POLICIES:
-        import torch
-
         from hwm.models.vla.policy_vla import VlaPolicy
 
-        torch.set_num_threads(1)
         _POLICIES[path] = VlaPolicy.load(path)
     return _POLICIES[path]
-
-
-def _env(task: str, job: RecoveryJob):
-    key = (task, job.image_size, tuple(job.cameras))
-    if key not in _ENVS:
-        from hwm.sim.env import TabletopEnv
-
-        _ENVS[key] = TabletopEnv(task, image_size=job.image_size, cameras=tuple(job.cameras),
-                                 terminate_on_success=False, max_steps=10**9)
-    return _ENVS[key]
 
 
 def check_policy(path: str) -> None:
@@ -124,13 +110,13 @@ def run_policy_until_takeover(env, policy, action, text: str, job: RecoveryJob, 
 
 
 def record_recovery(job: RecoveryJob, index: int) -> Episode:
-    from hwm.data.generate import frame_recorder
+    from hwm.data.generate import _env, frame_recorder
     from hwm.logic.codec import format_action, format_plan
     from hwm.sim.expert import run_expert
 
     task, step = job.cases[index % len(job.cases)]
     seed = job.seed_start + index
-    env = _env(task, job)
+    env = _env(task, job, max_steps=10**9)  # policy steps + expert retries: no episode limit
     plan = env.reference_plan
     if step >= len(plan):
         raise HwmError(f"recovery case ({task}, {step}): the task's plan has only {len(plan)} steps")
@@ -143,18 +129,21 @@ def record_recovery(job: RecoveryJob, index: int) -> Episode:
     if prefix_ok:  # (a failed prefix leaves a state the expert's step may not apply to: the fallback below)
         kind, takeover_t = run_policy_until_takeover(env, _policy(job.policy), action, format_action(action),
                                                      job, random.Random(seed))
-    ep = Episode(task, env.task.instruction)
+
+    def expert_step(check_preconditions: bool):
+        ep = Episode(task, env.task.instruction)
+        result = run_expert(env, [action], seed=seed, reset=False, check_preconditions=check_preconditions,
+                            on_step=frame_recorder(ep, job.cameras, env.task.problem()))
+        return ep, result
+
     # No precondition check: a policy holding the wrong object is exactly a state to recover from.
-    result = run_expert(env, [action], seed=seed, reset=False, check_preconditions=False,
-                        on_step=frame_recorder(ep, job.cameras, env.task.problem()))
+    ep, result = expert_step(check_preconditions=False)
     if len(ep) == 0:  # the policy spoilt the step (e.g. knocked the object off its support): plain demo
         kind = "fallback"
         env.reset(seed=seed)
         if step > 0:
             run_expert(env, plan[:step], seed=seed, reset=False)
-        ep = Episode(task, env.task.instruction)
-        result = run_expert(env, [action], seed=seed, reset=False,
-                            on_step=frame_recorder(ep, job.cameras, env.task.problem()))
+        ep, result = expert_step(check_preconditions=True)
         if len(ep) == 0:
             raise HwmError(f"recovery case ({task}, {step}) seed {seed}: the expert cannot start the step "
                            f"({result.reason})")
@@ -167,19 +156,12 @@ def record_recovery(job: RecoveryJob, index: int) -> Episode:
     return ep
 
 
-def _init_worker() -> None:
-    os.environ.setdefault("LP_NUM_THREADS", "1")
-    import torch
-
-    torch.set_num_threads(1)
-
-
 def generate_recovery(job: RecoveryJob, workers: int = 2) -> dict:
+    """Record ``job.episodes`` recovery episodes with the demonstrations' generator (staged, resumable)."""
     from hwm.data.generate import generate
 
     check_policy(job.policy)
-    info = generate(job, workers=workers, initializer=_init_worker)
-    return info
+    return generate(job, workers=workers)
 
 
 def takeover_counts(root: str) -> dict[str, int]:
