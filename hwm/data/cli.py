@@ -44,6 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--image-size", type=int, default=128)
     g.add_argument("--imperfect", type=float, default=0.1,
                    help="fraction of episodes with a deliberate missed grasp and a retry")
+    g.add_argument("--seed-offset", type=int, default=0,
+                   help="first layout seed = the split's first seed + this (more data without repeating a "
+                   "dataset's layouts: e.g. 200 after a 200-episode set)")
     g.add_argument("--workers", type=int, default=2)
     g.set_defaults(func=cmd_generate)
 
@@ -123,8 +126,9 @@ def cmd_generate(args: argparse.Namespace) -> int:
     from hwm.data.generate import GenerateJob, generate
 
     job = GenerateJob(out=str(args.out), tasks=_task_list(args.tasks), episodes=args.episodes,
-                      seed_start=seeds.RANGES[args.split].start, image_size=args.image_size,
-                      imperfect=args.imperfect)
+                      seed_start=seeds.check_range(seeds.RANGES[args.split].start + args.seed_offset,
+                                                   args.split),
+                      image_size=args.image_size, imperfect=args.imperfect)
     info = generate(job, workers=args.workers)
     gen = info["generation"]
     print(f"{info['total_episodes']} episodes, {info['total_frames']} frames in {args.out}; this run: "

@@ -113,11 +113,36 @@ def test_grounding_head_learns_where_the_named_target_is():
 
     cell, seen = target_cell(torch.tensor([[-0.99, -0.99], [0.99, 0.99], [0.1, -0.6], [1.5, 0.0]]), 4)
     assert cell.tolist()[:3] == [0, 15, 0 * 4 + 2] and seen.tolist() == [1, 1, 1, 0]
-    without = VisualWorldModel(preset("micro", grounding_weight=0.0))
+    without = VisualWorldModel(preset("micro", grounding_weight=0.0, target_hint=False))
     assert without.grounding_head is None and "ground_cm" not in without.loss(batch)[1]
+    with pytest.raises(HwmError, match="target_hint needs the locate head"):
+        preset("micro", grounding_weight=0.0)
 
 
-def test_train_eval_pipeline_and_checkpoint_errors(micro_data, tmp_path):
+def test_target_hint_reaches_the_prediction_expert():
+    """The locate map is copied to the patches of each pooled cell, sums to 1, and changes the velocity."""
+    torch.manual_seed(0)
+    model = VisualWorldModel(preset("micro")).eval()  # 16 tokens (4x4), obs_pool 2 -> 2x2 cells
+    logits = torch.tensor([[8.0, -8.0, -8.0, -8.0]])
+    hint = model.target_hint(logits)
+    assert hint.shape == (1, 16) and torch.allclose(hint.sum(-1), torch.tensor([4.0]), atol=1e-3)
+    assert hint[0].reshape(4, 4)[:2, :2].min() > 0.99 and hint[0].reshape(4, 4)[2:].max() < 1e-3
+    with torch.no_grad():
+        model.hint_embed.fill_(1.0)
+    batch = _batch(model, 2)
+    kvs, valid = model.prefix(batch["obs"], batch["q"], batch["text_ids"])
+    z = model.standardize(model._goal_obs(batch["obs"]))
+    x, t = torch.randn_like(z), torch.full((2,), 0.5)
+    other = model.target_hint(torch.tensor([[-8.0, -8.0, -8.0, 8.0]])).expand(2, -1)
+    with torch.no_grad():
+        v1 = model.velocity(x, t, z, kvs, valid, hint.expand(2, -1))
+        v2 = model.velocity(x, t, z, kvs, valid, other)
+    assert (v1 - v2).abs().max() > 1e-3
+    with pytest.raises(ValueError, match="needs the target map"):
+        model.velocity(x, t, z, kvs, valid)
+
+
+def test_train_eval_pipeline_and_checkpoint_errors(micro_data, tmp_path, capsys):
     from hwm.models.state.configuration_state import preset as state_preset
     from hwm.models.state.train_state import train_state
     from hwm.models.vwm.eval_vwm import evaluate_vwm
@@ -128,7 +153,8 @@ def test_train_eval_pipeline_and_checkpoint_errors(micro_data, tmp_path):
     data = SubtaskData(ds)
     assert len(data.items) == 6 and data.items[0].goal == 4 and data.items[1].first == 5
     assert data.items[0].state == HELD  # X_{m+1}: the state at the goal keyframe
-    path = train_vwm(preset("micro", steps=4), ds, tmp_path / "vwm", checkpoint_every=4)
+    path = train_vwm(preset("micro", steps=4), ds, tmp_path / "vwm", checkpoint_every=4, val_dataset=ds)
+    assert "retrieval top-1" in capsys.readouterr().out  # validation retrieval among each episode's subgoals
     pix = train_pixel(pixel_preset("micro", steps=2), ds, tmp_path / "pix", checkpoint_every=2)
     st = train_state(state_preset("micro", steps=4), [ds], tmp_path / "state", checkpoint_every=4)
     r = evaluate_vwm(path, ds, ds, tmp_path / "eval", pixel_model=pix, encoder_path=micro_data / "enc",

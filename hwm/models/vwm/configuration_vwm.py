@@ -52,6 +52,11 @@ class VwmConfig:
     # (models saved before it existed load with 0).
     grounding_weight: float = 0.0
     grounding_scale: float = 0.1
+    # Target hint: the locate head's map (softmax over the goal camera's pooled obs tokens: which cell holds
+    # a_{m+1}'s object) is upsampled to the goal grid and added to each prediction-expert token as
+    # p(cell) x a learned vector, so the tokens where the subgoal must change know it. Needs the grounding
+    # head; used when querying too. False for models saved before it existed.
+    target_hint: bool = False
     # Training
     steps: int = 4000
     batch_size: int = 64
@@ -65,6 +70,8 @@ class VwmConfig:
             raise HwmError(f"vwm backbone must be 'tiny' or 'pretrained', got {self.backbone!r}")
         if self.backbone == "pretrained" and not self.pretrained_path:
             raise HwmError("the pretrained vwm backbone needs pretrained_path (a local PaliGemma folder)")
+        if self.target_hint and self.grounding_weight <= 0:
+            raise HwmError("target_hint needs the locate head: set grounding_weight > 0")
         if self.num_heads % self.num_kv_heads:
             raise HwmError("num_heads must be a multiple of num_kv_heads")
         grid = round(self.feature_tokens ** 0.5)
@@ -76,15 +83,15 @@ PRESETS: dict[str, VwmConfig] = {
     "micro": VwmConfig(hidden_size=32, pred_hidden_size=32, num_layers=2, num_heads=2, num_kv_heads=1,
                        head_dim=16, intermediate_size=64, pred_intermediate_size=64, feature_dim=32,
                        feature_tokens=16, steps=60, batch_size=8, warmup_steps=5, flow_steps=4,
-                       swd_projections=16, grounding_weight=1.0),
-    "tiny": VwmConfig(grounding_weight=1.0),
+                       swd_projections=16, grounding_weight=1.0, target_hint=True),
+    "tiny": VwmConfig(grounding_weight=1.0, target_hint=True),
     # The paper: PaliGemma (Gemma-2B: 18 layers, 8 heads, 1 KV head, head_dim 256) + SigLIP-so400m
     # features (256 x 1152); prediction head 2048 -> 4096 -> features; 100k steps.
     "paper": VwmConfig(backbone="pretrained", pretrained_path="/path/to/paligemma-3b-pt-224",
                        hidden_size=2048, pred_hidden_size=2048, num_layers=18, num_heads=8, num_kv_heads=1,
                        head_dim=256, intermediate_size=16384, pred_intermediate_size=4096, feature_dim=1152,
                        feature_tokens=256, obs_pool=1, steps=100_000, batch_size=32, lr=5e-5, warmup_steps=1000,
-                       grounding_weight=1.0),
+                       grounding_weight=1.0, target_hint=True),
 }
 
 

@@ -30,20 +30,28 @@ def action_type(action: str) -> str:
     return action.strip("()").split(" ")[0]
 
 
+def retrieval_hits(zp: torch.Tensor, zg: torch.Tensor, episodes: list[int]) -> list[bool]:
+    """Retrieval top-1 per subtask: is prediction i (standardized, (N, T, D)) nearest by cosine to its own
+    goal zg[i] among the goals of all subtasks of the same episode?"""
+    by_ep: dict[int, list[int]] = {}
+    for i, e in enumerate(episodes):
+        by_ep.setdefault(e, []).append(i)
+    hits = []
+    for i, e in enumerate(episodes):
+        cand = by_ep[e]
+        sims = F.cosine_similarity(zp[i].flatten()[None], zg[cand].flatten(1))
+        hits.append(cand[int(sims.argmax())] == i)
+    return hits
+
+
 def _metrics(model: VisualWorldModel, data: SubtaskData, preds: torch.Tensor, goals: torch.Tensor) -> dict:
     zp, zg = model.standardize(preds), model.standardize(goals)
     cos = F.cosine_similarity(zp.flatten(1), zg.flatten(1)).numpy()
     theta = random_projections(zp.shape[-1], 256, torch.Generator().manual_seed(0))
     swd = sliced_wasserstein(zp, zg, theta).numpy()
-    hits, per_task = [], {}
-    by_ep: dict[int, list[int]] = {}
-    for i, s in enumerate(data.items):
-        by_ep.setdefault(s.episode, []).append(i)
-    for i, s in enumerate(data.items):
-        cand = by_ep[s.episode]
-        sims = F.cosine_similarity(zp[i].flatten()[None], zg[cand].flatten(1))
-        hit = cand[int(sims.argmax())] == i
-        hits.append(hit)
+    hits = retrieval_hits(zp, zg, [s.episode for s in data.items])
+    per_task: dict[str, list[bool]] = {}
+    for s, hit in zip(data.items, hits, strict=True):
         per_task.setdefault(s.task, []).append(hit)
     return {"cos": float(cos.mean()), "swd": float(swd.mean()), "retrieval_top1": float(np.mean(hits)),
             "retrieval_per_task": {k: float(np.mean(v)) for k, v in sorted(per_task.items())},

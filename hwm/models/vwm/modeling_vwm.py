@@ -90,6 +90,7 @@ class VisualWorldModel(nn.Module):
                                if cfg.grounding_weight > 0 else None)
         # Dense grounding: which of the goal camera's (pooled) obs tokens holds the named target.
         self.locate_head = nn.Linear(h, 1) if cfg.grounding_weight > 0 else None
+        self.hint_embed = nn.Parameter(torch.randn(hp) * 0.02) if cfg.target_hint else None
         for name, size in (("feat_mean", d), ("feat_std", d), ("delta_std", d), ("q_mean", cfg.state_dim),
                            ("q_std", cfg.state_dim)):
             self.register_buffer(name, torch.zeros(size) if "mean" in name else torch.ones(size))
@@ -151,6 +152,20 @@ class VisualWorldModel(nn.Module):
         kvs, valid, _ = self._prefix(obs, q, text_ids)
         return kvs, valid
 
+    def locate_logits(self, und_out: torch.Tensor) -> torch.Tensor:
+        """The locate head over the goal camera's (pooled) obs tokens of the understanding expert's output:
+        (B, n_obs) logits of "this cell holds a_{m+1}'s object"."""
+        n_obs = self.cfg.feature_tokens // self.cfg.obs_pool ** 2
+        gi = self.cfg.obs_cameras.index(self.cfg.goal_camera)
+        return self.locate_head(und_out[:, gi * n_obs:(gi + 1) * n_obs]).squeeze(-1)
+
+    def target_hint(self, logits: torch.Tensor) -> torch.Tensor:
+        """Locate logits (B, n_obs) -> per goal token probability (B, feature_tokens): each pooled cell's
+        softmax probability copied to the pool x pool patches it covers."""
+        p, g = self.cfg.obs_pool, round(self.cfg.feature_tokens ** 0.5)
+        prob = logits.softmax(-1).reshape(-1, 1, g // p, g // p)
+        return F.interpolate(prob, scale_factor=p, mode="nearest").flatten(1)
+
     def _prefix(self, obs: torch.Tensor, q: torch.Tensor, text_ids: torch.Tensor
                 ) -> tuple[list, torch.Tensor, torch.Tensor]:
         """As ``prefix``, plus the understanding expert's outputs (B, L_prefix, H): image tokens, q, text."""
@@ -168,9 +183,14 @@ class VisualWorldModel(nn.Module):
         return kvs, valid, out
 
     def velocity(self, x_t: torch.Tensor, t: torch.Tensor, z_obs_goal: torch.Tensor, kvs: list,
-                 valid: torch.Tensor) -> torch.Tensor:
+                 valid: torch.Tensor, hint: torch.Tensor | None = None) -> torch.Tensor:
+        """Flow velocity for x_t (B, N, D) at times t (B,); ``hint`` (B, N): the target map (``target_hint``)."""
         b, n, _ = x_t.shape
         h = self.in_proj(torch.cat([x_t, z_obs_goal], dim=-1)) + self.goal_pos[None]
+        if self.hint_embed is not None:
+            if hint is None:
+                raise ValueError("this vwm was trained with target_hint: velocity() needs the target map")
+            h = h + hint[..., None] * self.hint_embed
         h = h + self.time_mlp(time_embedding(t, h.shape[-1]))[:, None]
         lp = valid.shape[1]
         pos = (lp + torch.arange(n, device=h.device))[None].expand(b, -1)
@@ -205,7 +225,9 @@ class VisualWorldModel(nn.Module):
         t = sample_time(x.shape[0], device=x.device)
         x_t, u = noisy_input(x, noise, t)
         kvs, valid, und_out = self._prefix(obs, batch["q"], batch["text_ids"])
-        v = self.velocity(x_t, t, z_obs_goal, kvs, valid)
+        logits = self.locate_logits(und_out) if self.locate_head is not None else None
+        hint = self.target_hint(logits) if self.hint_embed is not None else None
+        v = self.velocity(x_t, t, z_obs_goal, kvs, valid, hint)
         l_flow = flow_loss(v, u)
         x0 = x_t - t[:, None, None] * v
         l_swd = sliced_wasserstein(self._from_target(x0, z_obs_goal), z_goal, cfg.swd_projections).mean()
@@ -221,8 +243,6 @@ class VisualWorldModel(nn.Module):
             loss = loss + cfg.grounding_weight * F.smooth_l1_loss(pos, target)
             metrics["ground_cm"] = ((pos - target).norm(dim=-1).mean() * cfg.grounding_scale * 100).detach()
             if "target_px" in batch:
-                gi = cfg.obs_cameras.index(cfg.goal_camera)
-                logits = self.locate_head(und_out[:, gi * n_obs:(gi + 1) * n_obs]).squeeze(-1)  # (B, n_obs)
                 cell, seen = target_cell(batch["target_px"], round(n_obs ** 0.5))
                 ce = F.cross_entropy(logits, cell, reduction="none")
                 loss = loss + cfg.grounding_weight * (ce * seen).sum() / seen.sum().clamp(min=1)
@@ -234,11 +254,12 @@ class VisualWorldModel(nn.Module):
     def predict(self, obs: torch.Tensor, q: torch.Tensor, text_ids: torch.Tensor, steps: int | None = None,
                 generator: torch.Generator | None = None) -> torch.Tensor:
         """f_pred (B, N, D) in raw φ space (the space of the encoder's tokens and the feature cache)."""
-        kvs, valid = self.prefix(obs, q, text_ids)
+        kvs, valid, und_out = self._prefix(obs, q, text_ids)
+        hint = self.target_hint(self.locate_logits(und_out)) if self.hint_embed is not None else None
         z_obs_goal = self.standardize(self._goal_obs(obs))
         shape = tuple(z_obs_goal.shape)
         noise = torch.randn(shape, generator=generator).to(obs.device)
-        x = euler_sample(lambda x_t, t: self.velocity(x_t, t, z_obs_goal, kvs, valid), shape,
+        x = euler_sample(lambda x_t, t: self.velocity(x_t, t, z_obs_goal, kvs, valid, hint), shape,
                          steps=steps or self.cfg.flow_steps, noise=noise)
         return self.unstandardize(self._from_target(x, z_obs_goal))
 

@@ -7,11 +7,13 @@ from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from hwm.errors import HwmError
 from hwm.models.vwm.configuration_vwm import VwmConfig
 from hwm.models.vwm.data_vwm import SubtaskData, SubtaskMix
+from hwm.models.vwm.eval_vwm import retrieval_hits
 from hwm.models.vwm.modeling_vwm import VisualWorldModel
 from hwm.training.loop import TrainConfig, Trainer
 
@@ -41,7 +43,11 @@ def train_vwm(cfg: VwmConfig, dataset: str | Path | Sequence[str | Path], out: s
     val = None
     if val_dataset is not None:
         vdata = SubtaskData(val_dataset, val_cache, cfg.obs_cameras, cfg.goal_camera)
-        val = vdata.batch([(s, s.first) for s in vdata.items[:128]], model)
+        # whole episodes (retrieval is among an episode's subtasks), about 128 subtasks
+        eps = sorted({s.episode for s in vdata.items})
+        keep = set(eps[:max(1, round(128 * len(eps) / len(vdata.items)))])
+        val_items = [s for s in vdata.items if s.episode in keep]
+        val = vdata.batch([(s, s.first) for s in val_items], model)
     tcfg = TrainConfig(steps=cfg.steps, lr=cfg.lr, warmup_steps=cfg.warmup_steps, seed=cfg.seed,
                        checkpoint_every=checkpoint_every, max_minutes=max_minutes, log_every=10, ema_decay=0.0)
     trainer = Trainer(model, tcfg, out)
@@ -56,14 +62,15 @@ def train_vwm(cfg: VwmConfig, dataset: str | Path | Sequence[str | Path], out: s
                 torch.manual_seed(0)
                 _, m = raw.loss(val)
                 pred = raw.predict(val["obs"], val["q"], val["text_ids"], generator=torch.Generator().manual_seed(0))
-                cos = torch.nn.functional.cosine_similarity(raw.standardize(pred).flatten(1),
-                                                            raw.standardize(val["goal"]).flatten(1)).mean()
+                zp, zg = raw.standardize(pred), raw.standardize(val["goal"])
+                cos = torch.nn.functional.cosine_similarity(zp.flatten(1), zg.flatten(1)).mean()
+                top1 = float(np.mean(retrieval_hits(zp, zg, [s.episode for s in val_items])))
             raw.train()
-            tr.history[-1] |= {"val_flow": float(m["flow"]), "val_swd": float(m["swd"])}
+            tr.history[-1] |= {"val_flow": float(m["flow"]), "val_swd": float(m["swd"]), "val_retrieval": top1}
             ground = f" target error {float(m['ground_cm']):.1f} cm" if "ground_cm" in m else ""
             ground += f" target cell found {float(m['locate_acc']):.0%}" if "locate_acc" in m else ""
             print(f"step {tr.step}: val flow {float(m['flow']):.4f} swd {float(m['swd']):.4f} "
-                  f"cos(f_pred, f_goal) {float(cos):.3f}{ground}")
+                  f"cos(f_pred, f_goal) {float(cos):.3f} retrieval top-1 {top1:.1%}{ground}")
         raw.save(out / "model")
 
     trainer.fit(data.sample_batches(cfg.batch_size, cfg.first_frame_fraction, model, cfg.seed),
