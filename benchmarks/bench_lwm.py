@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import statistics
+import time
 from pathlib import Path
 
 MODEL = Path(os.environ.get("HWM_LWM_MODEL", "checkpoints/tiny/lwm"))
@@ -23,7 +24,30 @@ def rows(quick: bool = False) -> list[dict]:
     torch.set_num_threads(1)
     model = LogicalWorldModel.load(MODEL)
     out = []
-    for label, cfg in (("beam search + judge", SearchConfig()), ("greedy", SearchConfig.greedy())):
+    # One proposal step: greedy continuations of 8 different prompts (the same tokens on both paths), our
+    # KV-cached decoder vs transformers' generate().
+    from hwm.data.traces import search_prompt
+
+    problems = [load_task(n).problem() for n in [*list_tasks("loho"), *list_tasks("short")][:8]]
+    prompts = [search_prompt(p, p.init) for p in problems]
+    step_ms = {}
+    for fast in (True, False):
+        model.cfg.fast_decode = fast
+        times = []
+        for _ in range(3 if quick else 8):
+            t0 = time.perf_counter()
+            model.generate(prompts, max_new_tokens=80, stop_word="missing")
+            times.append(time.perf_counter() - t0)
+        step_ms[fast] = 1000 * statistics.median(times)
+    out.append({"name": "lwm proposal step, KV-cached decoder (decode_lwm)", "value": step_ms[True], "unit": "ms",
+                "note": f"8 prompts, greedy; {step_ms[False] / step_ms[True]:.1f}x faster than generate()"})
+    out.append({"name": "lwm proposal step, transformers generate()", "value": step_ms[False], "unit": "ms",
+                "note": "same prompts, same tokens"})
+    runs = (("beam search + judge", SearchConfig(), True),
+            ("beam search + judge, generate()", SearchConfig(), False),
+            ("greedy", SearchConfig.greedy(), True))
+    for label, cfg, fast in runs:
+        model.cfg.fast_decode = fast
         times, ok = [], 0
         seeds = 1 if quick else 3
         for name in list_tasks("loho"):
@@ -36,4 +60,5 @@ def rows(quick: bool = False) -> list[dict]:
         out.append({"name": f"lwm plan a LoHo task ({label})", "value": statistics.median(times), "unit": "s",
                     "note": f"median of {len(times)}, {ok}/{len(times)} valid; {model.num_parameters / 1e6:.2f}M "
                     "params, 1 thread"})
+    model.cfg.fast_decode = True
     return out

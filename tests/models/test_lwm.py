@@ -320,3 +320,28 @@ def test_a_failed_search_restarts_with_other_seeds():
     assert again.reached_goal and again.restarts == 1 and check_plan(problem, again.actions).ok
     assert again.proposals > once.proposals  # the failed search's proposals are counted too
     assert SearchConfig.greedy().restarts == 0  # greedy decoding is deterministic: nothing to restart
+
+
+def test_fast_decoder_matches_generate(trained):
+    """Our KV-cached loop gives generate()'s greedy continuations and judge scores, on a left-padded batch."""
+    _, path = trained
+    fast, slow = LogicalWorldModel.load(path), LogicalWorldModel.load(path)
+    slow.cfg.fast_decode = False
+    assert fast._fast_decoder() is not None and slow._fast_decoder() is None
+    from hwm.data.traces import search_prompt
+
+    problems = [load_task(t).problem() for t in ("short/alphabet_soup_in_basket", "loho/t1")]
+    prompts = [search_prompt(p, p.init) for p in problems] + ["<state> (handempty)"]  # different lengths
+    a = fast.generate(prompts, max_new_tokens=30, stop_word="missing")
+    b = slow.generate(prompts, max_new_tokens=30, stop_word="missing")
+    assert a == b and all(len(g) == 1 for g in a)
+    ja, jb = fast.judge(prompts), slow.judge(prompts)
+    assert [j.text for j in ja] == [j.text for j in jb]
+    assert max(abs(x.p_ok - y.p_ok) for x, y in zip(ja, jb, strict=True)) < 1e-4
+    # sampling: one seed, one answer; the banned tokens never appear
+    banned = fast.absent_object_tokens(sorted(problems[0].objects))
+    s1 = fast.generate(prompts[:1], num_samples=4, temperature=1.0, max_new_tokens=30, seed=3, bad_words_ids=banned)
+    s2 = fast.generate(prompts[:1], num_samples=4, temperature=1.0, max_new_tokens=30, seed=3, bad_words_ids=banned)
+    assert s1 == s2 and len(s1[0]) == 4
+    ids = {i for text in s1[0] for i in fast.tokenizer(text, add_special_tokens=False)["input_ids"]}
+    assert not ids & {b[0] for b in banned}

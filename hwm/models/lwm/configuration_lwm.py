@@ -27,6 +27,9 @@ class LwmConfig:
     max_length: int = 448  # records longer than this are dropped from training (and counted)
     vocab_size: int = 0  # set from the tokenizer
     chat_format: bool = False  # wrap prompt/completion in the backbone's chat template
+    # Decode the tiny backbone with our KV-cached loop (hwm/models/lwm/decode_lwm.py) instead of
+    # transformers' generate(): same greedy output, several times less Python overhead per token.
+    fast_decode: bool = True
     # LoRA (pretrained backbones only; rank 0 = full fine-tuning)
     lora_rank: int = 0
     lora_alpha: int = 32

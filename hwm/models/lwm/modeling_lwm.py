@@ -147,10 +147,23 @@ class LogicalWorldModel(nn.Module):
         """``num_samples`` continuations per prompt (greedy when temperature is 0); ``bad_words_ids``
         are token sequences never generated."""
         self.lm.eval()
+        sample = temperature > 0
+        fast = self._fast_decoder()
+        if fast is not None:
+            per = num_samples if sample else 1
+            prompt_ids = [self.prompt_ids(p) for p in prompts for _ in range(per)]
+            gen = torch.Generator().manual_seed(seed) if seed is not None else None
+            suppress = sorted({w[0] for w in bad_words_ids or [] if len(w) == 1})
+            if any(len(w) != 1 for w in bad_words_ids or []):
+                raise ValueError("the fast decoder bans single tokens only (bad_words_ids of length 1)")
+            dec = fast.decode(prompt_ids, max_new_tokens, self._stop_ids(stop_word), self.tokenizer.pad_token_id,
+                              temperature, suppress, gen)
+            texts = self.tokenizer.batch_decode(dec.tokens, skip_special_tokens=True)
+            groups = [texts[i * per:(i + 1) * per] for i in range(len(prompts))]
+            return [g * (num_samples if not sample else 1) for g in groups]
         ids, mask = self._left_pad([self.prompt_ids(p) for p in prompts])
         if seed is not None:
             torch.manual_seed(seed)
-        sample = temperature > 0
         out = self.lm.generate(
             input_ids=ids, attention_mask=mask, max_new_tokens=max_new_tokens, do_sample=sample,
             temperature=temperature if sample else None, top_p=None, top_k=None,
@@ -170,17 +183,23 @@ class LogicalWorldModel(nn.Module):
         ``progress`` (a few tokens) instead of writing out the goal progress.
         """
         self.lm.eval()
-        heads = [p for p in prompts]
-        ids, mask = self._left_pad([self.prompt_ids(p) + self._verdict_prefix() for p in heads])
-        out = self.lm.generate(
-            input_ids=ids, attention_mask=mask, max_new_tokens=max_new_tokens, do_sample=False,
-            temperature=None, top_p=None, top_k=None, output_scores=True, return_dict_in_generate=True,
-            eos_token_id=self._stop_ids("progress"), pad_token_id=self.tokenizer.pad_token_id,
-        )
-        first = torch.log_softmax(out.scores[0].float(), dim=-1)
+        prompt_ids = [self.prompt_ids(p) + self._verdict_prefix() for p in prompts]
+        fast = self._fast_decoder()
+        if fast is not None:
+            dec = fast.decode(prompt_ids, max_new_tokens, self._stop_ids("progress"), self.tokenizer.pad_token_id)
+            first = torch.log_softmax(dec.first_logits.float(), dim=-1)
+            texts = self.tokenizer.batch_decode(dec.tokens, skip_special_tokens=True)
+        else:
+            ids, mask = self._left_pad(prompt_ids)
+            out = self.lm.generate(
+                input_ids=ids, attention_mask=mask, max_new_tokens=max_new_tokens, do_sample=False,
+                temperature=None, top_p=None, top_k=None, output_scores=True, return_dict_in_generate=True,
+                eos_token_id=self._stop_ids("progress"), pad_token_id=self.tokenizer.pad_token_id,
+            )
+            first = torch.log_softmax(out.scores[0].float(), dim=-1)
+            texts = self.tokenizer.batch_decode(out.sequences[:, ids.shape[1]:], skip_special_tokens=True)
         vocab = self.tokenizer.get_vocab()
         word_ids = [vocab.get(w) for w in VERDICT_WORDS]
-        texts = self.tokenizer.batch_decode(out.sequences[:, ids.shape[1]:], skip_special_tokens=True)
         result = []
         for i, text in enumerate(texts):
             logp = [first[i, w].item() if w is not None else -math.inf for w in word_ids]
@@ -189,6 +208,17 @@ class LogicalWorldModel(nn.Module):
             verdict = VERDICT_WORDS[max(range(4), key=lambda k: logp[k])]
             result.append(Judgement(p_ok, verdict, _parse_left(text), text.strip()))
         return result
+
+    def _fast_decoder(self):
+        """Our KV-cached loop (``decode_lwm``) for the tiny float32 backbone when ``fast_decode``; None for
+        a pretrained / LoRA backbone, which goes through ``generate``."""
+        if not self.cfg.fast_decode or self.cfg.backbone != "tiny" or not isinstance(self.lm, Qwen3ForCausalLM):
+            return None
+        if getattr(self, "_fast", None) is None:
+            from hwm.models.lwm.decode_lwm import FastDecoder
+
+            self._fast = FastDecoder(self.lm)
+        return self._fast
 
     def _verdict_prefix(self) -> list[int]:
         return self.tokenizer(" verdict:", add_special_tokens=False)["input_ids"]
