@@ -46,6 +46,10 @@ class VwmConfig:
     swd_weight: float = 1.0
     flow_weight: float = 1.0
     swd_projections: int = 64
+    # Flow MSE weight of a goal token: 1 + change_weight x (its residual's norm / the mean over the tokens).
+    # Session 5's model under-drew the change where the gripper goes (a pick's goal retrieved as obs_m, also
+    # on training episodes); 0 = plain MSE (models saved before it existed).
+    change_weight: float = 0.0
     # Grounding head: an MLP on the understanding expert's q token regresses where a_{m+1}'s first
     # argument is relative to the gripper (dataset column logic.target_position, in grounding_scale
     # metres), so the prefix locates the named object the goal image must show moved. 0 = no head
@@ -83,8 +87,8 @@ PRESETS: dict[str, VwmConfig] = {
     "micro": VwmConfig(hidden_size=32, pred_hidden_size=32, num_layers=2, num_heads=2, num_kv_heads=1,
                        head_dim=16, intermediate_size=64, pred_intermediate_size=64, feature_dim=32,
                        feature_tokens=16, steps=60, batch_size=8, warmup_steps=5, flow_steps=4,
-                       swd_projections=16, grounding_weight=1.0, target_hint=True),
-    "tiny": VwmConfig(grounding_weight=1.0, target_hint=True),
+                       swd_projections=16, grounding_weight=1.0, target_hint=True, change_weight=2.0),
+    "tiny": VwmConfig(grounding_weight=1.0, target_hint=True, change_weight=2.0),
     # The paper: PaliGemma (Gemma-2B: 18 layers, 8 heads, 1 KV head, head_dim 256) + SigLIP-so400m
     # features (256 x 1152); prediction head 2048 -> 4096 -> features; 100k steps.
     "paper": VwmConfig(backbone="pretrained", pretrained_path="/path/to/paligemma-3b-pt-224",

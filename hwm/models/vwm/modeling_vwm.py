@@ -228,7 +228,14 @@ class VisualWorldModel(nn.Module):
         logits = self.locate_logits(und_out) if self.locate_head is not None else None
         hint = self.target_hint(logits) if self.hint_embed is not None else None
         v = self.velocity(x_t, t, z_obs_goal, kvs, valid, hint)
-        l_flow = flow_loss(v, u)
+        if cfg.change_weight > 0:
+            # Weight each goal token by how much it changes (its share of the target residual's norm), so the
+            # few patches where the gripper and the object go are not drowned by the static background.
+            size = x.norm(dim=-1)
+            w = 1 + cfg.change_weight * size / size.mean(dim=1, keepdim=True).clamp(min=1e-6)
+            l_flow = ((v - u).pow(2).mean(-1) * w).sum() / w.sum()
+        else:
+            l_flow = flow_loss(v, u)
         x0 = x_t - t[:, None, None] * v
         l_swd = sliced_wasserstein(self._from_target(x0, z_obs_goal), z_goal, cfg.swd_projections).mean()
         loss = cfg.flow_weight * l_flow + cfg.swd_weight * l_swd
