@@ -28,6 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--no-short-tasks", action="store_true", help="leave out the short task suite")
     t.add_argument("--state-dropout", type=float, default=0.0,
                    help="fraction of search records whose prompt state misses 10-40%% of its atoms")
+    t.add_argument("--detours", type=float, default=0.0,
+                   help="probability per plan step of also writing records from an off-plan state (one random "
+                   "other action away), labelled with an optimal step from there: teaches recovery in search")
     t.add_argument("--workers", type=int, default=2)
     t.set_defaults(func=cmd_traces)
 
@@ -95,6 +98,7 @@ def cmd_traces(args: argparse.Namespace) -> int:
         out=str(args.out), seed_start=seeds.RANGES[args.split].start, n_problems=args.problems,
         min_steps=args.min_steps, max_steps=args.max_steps, negatives_per_step=args.negatives,
         include_short_tasks=not args.no_short_tasks and args.split == "train", state_dropout=args.state_dropout,
+        detours=args.detours,
     )
     info = generate_traces(job, workers=args.workers)
     print(f"wrote {info['records']} records in {len(info['files'])} files to {args.out}")

@@ -28,6 +28,7 @@ class TraceJob:
     negatives_per_step: int = 3
     include_short_tasks: bool = True
     state_dropout: float = 0.0
+    detours: float = 0.0
 
 
 def held_out_short_tasks() -> list[str]:
@@ -54,7 +55,8 @@ def _shard(args: tuple[TraceJob, int]) -> tuple[int, int]:
             continue
         records.extend(traces_for_plan(g.spec.problem(), g.solution.actions, random.Random(seed),
                                        job.negatives_per_step, source=f"random/{seed}",
-                                       optimal=g.solution.optimal, state_dropout=job.state_dropout))
+                                       optimal=g.solution.optimal, state_dropout=job.state_dropout,
+                                       detours=job.detours))
     return index, write_jsonl(records, path)
 
 
@@ -80,7 +82,7 @@ def generate_traces(job: TraceJob, workers: int = 2) -> dict:
                 spec = load_task(name)
                 recs.extend(traces_for_plan(spec.problem(), spec.reference_actions(),
                                             random.Random(zlib.crc32(name.encode())), job.negatives_per_step,
-                                            state_dropout=job.state_dropout))
+                                            state_dropout=job.state_dropout, detours=job.detours))
             write_jsonl(recs, short)
     for _ in parallel_map(_shard, [(job, i) for i in range(n_shards)], workers, "trace shards"):
         pass

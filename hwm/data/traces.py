@@ -146,14 +146,20 @@ class _Distances:
 
     def __init__(self, problem: Problem, budget: int = 5000):
         self.problem, self.budget, self.cache = problem, budget, {}
+        self.plans: dict[frozenset[Atom], list[GroundAction] | None] = {}
 
     def __call__(self, state: frozenset[Atom]) -> int | None:
-        if state not in self.cache:
+        found = self.plan(state)
+        return None if found is None else len(found)
+
+    def plan(self, state: frozenset[Atom]) -> list[GroundAction] | None:
+        """An optimal plan from ``state`` (None if not found within the budget)."""
+        if state not in self.plans:
             try:
-                self.cache[state] = len(plan(self.problem, init=state, max_expansions=self.budget))
+                self.plans[state] = list(plan(self.problem, init=state, max_expansions=self.budget).actions)
             except PlanningFailed:
-                self.cache[state] = None
-        return self.cache[state]
+                self.plans[state] = None
+        return self.plans[state]
 
 
 def _corrupt(
@@ -181,6 +187,7 @@ def traces_for_plan(
     language: bool = True,
     optimal: bool = True,
     state_dropout: float = 0.0,
+    detours: float = 0.0,
 ) -> Iterator[TraceRecord]:
     """Records for one solved problem: a search and a judge record per step, negatives, plan.
 
@@ -188,11 +195,20 @@ def traces_for_plan(
     episode's executed plan) it is recomputed by the planner. With probability ``state_dropout`` a
     search record's prompt shows the state with 10-40% of its atoms removed while the completion
     stays the true step: this teaches the model to plan from incomplete state labels.
+
+    With probability ``detours`` per step, the records also leave the plan: a random applicable
+    action other than the plan's is taken, and a search record and an "ok" judge record are written
+    from the state it reaches, labelled with the first step of an optimal plan from there. A search
+    visits such off-plan states all the time (a sampled detour, a beam's second choice); a model
+    trained only on states of optimal plans has never seen them and wanders (session 6 diagnosis).
     """
     dist = _Distances(problem)
     state = problem.init
     ground = problem.ground_actions()
     meta = {"source": source or problem.name, "plan_length": len(actions)}
+    on_plan = [state]
+    for action in actions:
+        on_plan.append(action.apply(on_plan[-1]))
     for k, action in enumerate(actions):
         nxt = action.apply(state)
         left = len(actions) - k - 1
@@ -210,6 +226,8 @@ def traces_for_plan(
             f" verdict: ok | left: {left} | progress: {progress(problem, nxt)}",
             {**meta, "step": k, "verdict": "ok"},
         )
+        if detours and rng.random() < detours:
+            yield from _detour_records(problem, state, on_plan, ground, dist, rng, meta, k)
         for n in range(negatives_per_step):
             # The first negative of a step is always a near miss that is not applicable: the mistakes a
             # model makes are of that kind (the right verb on the wrong object, an action of the
@@ -263,6 +281,28 @@ def traces_for_plan(
     if language:
         sentences = " ".join(f"{i}. {action_to_sentence(a)}." for i, a in enumerate(actions, 1))
         yield TraceRecord("plan", head + "<subtasks>", " " + sentences, {**meta, "style": "language"})
+
+
+def _detour_records(problem: Problem, state: frozenset[Atom], on_plan: Sequence[frozenset[Atom]],
+                    ground: Sequence[GroundAction], dist: _Distances, rng: random.Random, meta: dict,
+                    step: int) -> Iterator[TraceRecord]:
+    """Search + judge records from the state one off-plan action leads to (see ``detours``)."""
+    off_states = [a.apply(state) for a in ground if a.applicable(state)]
+    off_states = [s for s in off_states if s not in on_plan]  # an undo would land back on the plan
+    if not off_states:
+        return
+    off = rng.choice(off_states)
+    recovery = dist.plan(off)
+    if not recovery:  # unsolvable within the budget, or already at the goal
+        return
+    b, nxt = recovery[0], recovery[0].apply(off)
+    left = len(recovery) - 1
+    info = {**meta, "step": step, "left": left, "detour": True}
+    yield TraceRecord("search", search_prompt(problem, off), search_completion(problem, b, nxt),
+                      {**info, "dropped": 0})
+    yield TraceRecord("judge", judge_prompt(problem, off, format_action(b), b.add, b.delete),
+                      f" verdict: ok | left: {left} | progress: {progress(problem, nxt)}",
+                      {**info, "verdict": "ok"})
 
 
 def write_jsonl(records: Iterable[TraceRecord], path: str | Path) -> int:

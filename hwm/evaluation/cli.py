@@ -21,7 +21,11 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
                    help="comma-separated methods (see --list); default: the paper's four rows")
     p.add_argument("--suite", default="loho", help="task suite (loho, short) or comma-separated task names")
     p.add_argument("--episodes", type=int, default=20, help="held-out episodes per method and task (default 20)")
-    p.add_argument("--first-seed", type=int, default=None, help="first EVAL-range layout seed (default 2000000)")
+    p.add_argument("--split", choices=("eval", "valid"), default="eval",
+                   help="layout seeds: eval (held out, for reported figures) or valid (for choosing runtime "
+                   "options such as completion_steps without looking at the eval layouts)")
+    p.add_argument("--first-seed", type=int, default=None,
+                   help="first layout seed of the split (default: the split's first, 2000000 for eval)")
     p.add_argument("--workers", type=int, default=2, help="parallel worker processes (default 2)")
     p.add_argument("--videos", type=int, default=1, help="episodes per method and task with a video (default 1)")
     p.add_argument("--checkpoints", default="checkpoints/tiny", help="folder of trained components")
@@ -35,7 +39,7 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
 def run_benchmark_cli(args: argparse.Namespace) -> int:
     from hwm.evaluation.harness import BenchmarkConfig, run_benchmark
     from hwm.runtime.methods import METHODS
-    from hwm.seeds import EVAL
+    from hwm.seeds import RANGES
     from hwm.tasks import list_tasks
 
     if args.list:
@@ -59,8 +63,8 @@ def run_benchmark_cli(args: argparse.Namespace) -> int:
 
     for m in methods:  # fail fast (a missing component, a bad option) before any worker starts
         build_method(m, args.checkpoints, **options)
-    cfg = BenchmarkConfig(methods, tasks, args.episodes, args.first_seed or EVAL.start, args.workers,
-                          args.videos, args.checkpoints, options)
+    cfg = BenchmarkConfig(methods, tasks, args.episodes, args.first_seed or RANGES[args.split].start,
+                          args.workers, args.videos, args.checkpoints, options, split=args.split)
     results = run_benchmark(cfg, args.out)
     print((args.out / "table.md").read_text())
     print(f"results: {args.out / 'results.json'}, chart: {args.out / 'chart.png'}")

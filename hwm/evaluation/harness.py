@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from hwm.errors import HwmError
-from hwm.seeds import EVAL
+from hwm.seeds import EVAL, RANGES
 
 
 @dataclass(frozen=True)
@@ -48,10 +48,16 @@ class BenchmarkConfig:
     videos: int = 1  # episodes per (method, task) with a video
     checkpoints: str = "checkpoints/tiny"
     options: dict[str, Any] = field(default_factory=dict)
+    # "eval" for reported figures; "valid" to choose runtime options without looking at EVAL layouts
+    split: str = "eval"
 
     def jobs(self, out: Path) -> list[EpisodeJob]:
-        if self.first_seed not in EVAL or self.first_seed + self.episodes - 1 not in EVAL:
-            raise HwmError(f"evaluation seeds must lie in the EVAL range [{EVAL.start}, {EVAL.stop})")
+        r = RANGES.get(self.split)
+        if self.split not in ("eval", "valid") or r is None:
+            raise HwmError(f"split must be 'eval' or 'valid', got {self.split!r}")
+        if self.first_seed not in r or self.first_seed + self.episodes - 1 not in r:
+            raise HwmError(f"{self.split} seeds must lie in [{r.start}, {r.stop}), got {self.first_seed}..."
+                           f"{self.first_seed + self.episodes - 1}")
         return [EpisodeJob(m, t, self.first_seed + i, str(out), self.checkpoints, video=i < self.videos,
                            options=tuple(sorted(self.options.items())))
                 for m in self.methods for t in self.tasks for i in range(self.episodes)]
@@ -122,10 +128,11 @@ def run_benchmark(cfg: BenchmarkConfig, out: str | Path) -> dict[str, Any]:
     todo.sort(key=lambda j: (j.seed, j.task, j.method))
     for _ in parallel_map(run_job, todo, workers=cfg.workers, desc="episodes", initializer=_worker_init):
         pass
-    return aggregate(out, cfg.methods, cfg.tasks, cfg.episodes, cfg.first_seed)
+    return aggregate(out, cfg.methods, cfg.tasks, cfg.episodes, cfg.first_seed, cfg.split)
 
 
-def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, first_seed: int) -> dict[str, Any]:
+def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, first_seed: int,
+              split: str = "eval") -> dict[str, Any]:
     from hwm.evaluation.report import write_chart, write_table
 
     rows: dict[str, Any] = {}
@@ -153,7 +160,7 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
             rows[m] = {"tasks": per_task,
                        "success": sum(v["success"] for v in per_task.values()) / n,
                        "q_score": sum(v["q_score"] for v in per_task.values()) / n}
-    results = {"methods": rows, "tasks": tasks, "episodes": episodes, "first_seed": first_seed}
+    results = {"methods": rows, "tasks": tasks, "episodes": episodes, "first_seed": first_seed, "split": split}
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "table.md").write_text(write_table(results))
     if rows:

@@ -39,7 +39,7 @@ def write_table(results: dict[str, Any]) -> str:
     n = {v["episodes"] for r in rows.values() for v in r["tasks"].values()}
     lines.append("")
     lines.append(f"Q-Score / Success rate (%), {', '.join(map(str, sorted(n)))} episodes per cell "
-                 f"(EVAL seeds from {results['first_seed']}).")
+                 f"({results.get('split', 'eval').upper()} seeds from {results['first_seed']}).")
     return "\n".join(lines) + "\n"
 
 

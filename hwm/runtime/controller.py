@@ -23,6 +23,8 @@ import numpy as np
 from hwm.logic.codec import format_state
 from hwm.runtime.components import Planner, PlanOutput, StateEstimator, SubgoalModel, SubtaskPolicy
 
+COMPLETION_STEPS = 10  # see Method.completion_steps
+
 
 @dataclass
 class Method:
@@ -34,7 +36,13 @@ class Method:
     subgoal: SubgoalModel | None
     policy: SubtaskPolicy
     completion_threshold: float = 0.5
-    completion_steps: int = 2  # consecutive steps above the threshold before the runtime advances
+    # Consecutive steps above the threshold before the runtime advances. In the demonstrations a
+    # subtask goes on for a few frames after its effect first holds (a pick lifts, a put-in backs
+    # off), and those frames are the completion head's positives; advancing on the first of them
+    # hands the next policy a state it never saw at the start of a segment (a pick barely lifted:
+    # the place policy opens the gripper). 10 was chosen on VALID layouts (session 7: average
+    # Q-Score 26.8 with 2, 42.1 with 6, 44.0 with 10; `hwm eval --split valid`).
+    completion_steps: int = COMPLETION_STEPS
     replan: bool = False
     max_replans: int = 3
     subtask_steps: int = 250  # control steps a subtask may take before the runtime moves on

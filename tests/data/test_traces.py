@@ -72,6 +72,30 @@ def test_judge_negatives_carry_correct_verdicts(t5_records):
     assert set(verdicts) == {"ok", "detour", "inapplicable", "inconsistent"}
 
 
+def test_detour_records_start_off_plan_and_take_an_optimal_step():
+    spec = load_task("loho/t5")
+    problem = spec.problem()
+    ref = spec.reference_actions()
+    on_plan = [problem.init]
+    for a in ref:
+        on_plan.append(a.apply(on_plan[-1]))
+    records = list(traces_for_plan(problem, ref, random.Random(3), negatives_per_step=0, detours=1.0))
+    detours = [r for r in records if r.meta.get("detour")]
+    assert len([r for r in detours if r.kind == "search"]) >= 4  # most steps yield one
+    for rec in (r for r in detours if r.kind == "search"):
+        lines = dict(line.split(" ", 1) for line in rec.prompt.splitlines() if " " in line)
+        state = parse_state(lines["<state>"], problem)
+        assert state not in on_plan
+        f = _fields(rec.completion)
+        action = parse_action(f["action"], problem)
+        assert action.applicable(state)
+        # the labelled step is optimal from the off-plan state: one step less to go after it
+        assert len(plan(problem, init=action.apply(state))) == len(plan(problem, init=state)) - 1 == rec.meta["left"]
+    # without detours the records never leave the plan
+    plain = list(traces_for_plan(problem, ref, random.Random(3), negatives_per_step=0))
+    assert not any(r.meta.get("detour") for r in plain)
+
+
 def test_plan_records_and_language_baseline(t5_records):
     spec, records = t5_records
     problem = spec.problem()

@@ -42,8 +42,15 @@ def test_an_interrupted_benchmark_resumes_and_writes_table_chart_and_results(tmp
 
 
 def test_seeds_outside_the_eval_range_are_refused(tmp_path):
-    with pytest.raises(HwmError, match="EVAL"):
+    with pytest.raises(HwmError, match=r"eval seeds must lie in \[2000000"):
         BenchmarkConfig(["expert"], [TASK], episodes=2, first_seed=5).jobs(tmp_path)
+    # validation layouts (for choosing runtime options) are their own range
+    valid = BenchmarkConfig(["expert"], [TASK], episodes=2, first_seed=1_000_000, split="valid").jobs(tmp_path)
+    assert [j.seed for j in valid] == [1_000_000, 1_000_001]
+    with pytest.raises(HwmError, match="valid seeds"):
+        BenchmarkConfig(["expert"], [TASK], episodes=2, first_seed=2_000_000, split="valid").jobs(tmp_path)
+    with pytest.raises(HwmError, match="split"):
+        BenchmarkConfig(["expert"], [TASK], episodes=2, split="train").jobs(tmp_path)
 
 
 def test_table_marks_the_best_cell_in_bold():

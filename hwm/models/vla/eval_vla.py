@@ -10,8 +10,8 @@ Per rollout we record:
 
 - ``success``: the step's effect (Add true, Del false) holds stably (5 consecutive control steps)
   within ``max_steps`` (oracle stop);
-- ``head_success``: the effect holds at the moment the completion head first fires (p > 0.5 on two
-  consecutive steps): what the hierarchical runtime would see;
+- ``head_success``: the effect holds at the moment the completion head first fires (p > 0.5 on
+  ``COMPLETION_STEPS`` consecutive steps, as the runtime advances): what the runtime would see;
 - per-step completion-head predictions against the effect labels (precision/recall/F1).
 """
 
@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from hwm import seeds
+from hwm.runtime.controller import COMPLETION_STEPS
 
 # Primitive type -> (task, step index) cases; layouts rotate over the cases.
 CASES: dict[str, list[tuple[str, int]]] = {
@@ -45,7 +46,7 @@ CASES: dict[str, list[tuple[str, int]]] = {
 }
 SEED_OFFSET = 70_000  # EVAL seeds used here: EVAL.start + SEED_OFFSET + layout index
 STABLE_STEPS = 5
-HEAD_CONSECUTIVE = 2
+HEAD_CONSECUTIVE = COMPLETION_STEPS  # as the hierarchical runtime advances
 
 
 @dataclass
