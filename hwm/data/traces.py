@@ -145,7 +145,7 @@ class _Distances:
     """Optimal steps-to-goal per state (A* + LM-cut), memoised; None if not found in budget."""
 
     def __init__(self, problem: Problem, budget: int = 5000):
-        self.problem, self.budget, self.cache = problem, budget, {}
+        self.problem, self.budget = problem, budget
         self.plans: dict[frozenset[Atom], list[GroundAction] | None] = {}
 
     def __call__(self, state: frozenset[Atom]) -> int | None:
@@ -206,11 +206,12 @@ def traces_for_plan(
     state = problem.init
     ground = problem.ground_actions()
     meta = {"source": source or problem.name, "plan_length": len(actions)}
-    on_plan = [state]
+    on_plan = [state]  # X_0 .. X_M along the plan
     for action in actions:
         on_plan.append(action.apply(on_plan[-1]))
+    plan_states = frozenset(on_plan)
     for k, action in enumerate(actions):
-        nxt = action.apply(state)
+        nxt = on_plan[k + 1]
         left = len(actions) - k - 1
         if not optimal and dist(nxt) is not None:
             left = dist(nxt)
@@ -227,7 +228,7 @@ def traces_for_plan(
             {**meta, "step": k, "verdict": "ok"},
         )
         if detours and rng.random() < detours:
-            yield from _detour_records(problem, state, on_plan, ground, dist, rng, meta, k)
+            yield from _detour_records(problem, state, plan_states, ground, dist, rng, meta, k)
         for n in range(negatives_per_step):
             # The first negative of a step is always a near miss that is not applicable: the mistakes a
             # model makes are of that kind (the right verb on the wrong object, an action of the
@@ -283,12 +284,12 @@ def traces_for_plan(
         yield TraceRecord("plan", head + "<subtasks>", " " + sentences, {**meta, "style": "language"})
 
 
-def _detour_records(problem: Problem, state: frozenset[Atom], on_plan: Sequence[frozenset[Atom]],
+def _detour_records(problem: Problem, state: frozenset[Atom], plan_states: frozenset[frozenset[Atom]],
                     ground: Sequence[GroundAction], dist: _Distances, rng: random.Random, meta: dict,
                     step: int) -> Iterator[TraceRecord]:
     """Search + judge records from the state one off-plan action leads to (see ``detours``)."""
     off_states = [a.apply(state) for a in ground if a.applicable(state)]
-    off_states = [s for s in off_states if s not in on_plan]  # an undo would land back on the plan
+    off_states = [s for s in off_states if s not in plan_states]  # an undo would land back on the plan
     if not off_states:
         return
     off = rng.choice(off_states)

@@ -52,9 +52,9 @@ class BenchmarkConfig:
     split: str = "eval"
 
     def jobs(self, out: Path) -> list[EpisodeJob]:
-        r = RANGES.get(self.split)
-        if self.split not in ("eval", "valid") or r is None:
+        if self.split not in ("eval", "valid"):
             raise HwmError(f"split must be 'eval' or 'valid', got {self.split!r}")
+        r = RANGES[self.split]
         if self.first_seed not in r or self.first_seed + self.episodes - 1 not in r:
             raise HwmError(f"{self.split} seeds must lie in [{r.start}, {r.stop}), got {self.first_seed}..."
                            f"{self.first_seed + self.episodes - 1}")

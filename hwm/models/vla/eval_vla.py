@@ -46,7 +46,6 @@ CASES: dict[str, list[tuple[str, int]]] = {
 }
 SEED_OFFSET = 70_000  # EVAL seeds used here: EVAL.start + SEED_OFFSET + layout index
 STABLE_STEPS = 5
-HEAD_CONSECUTIVE = COMPLETION_STEPS  # as the hierarchical runtime advances
 
 
 @dataclass
@@ -164,7 +163,7 @@ def run_job(job: Job) -> dict:
         preds.append(out.done_prob > 0.5)
         labels.append(effect)
         fired_run = fired_run + 1 if out.done_prob > 0.5 else 0
-        if head_success is None and fired_run >= HEAD_CONSECUTIVE:
+        if head_success is None and fired_run >= COMPLETION_STEPS:  # as the runtime advances
             head_success, head_t = effect, t + 1
         stable = stable + 1 if effect else 0
         if success is None and stable >= STABLE_STEPS:
