@@ -339,3 +339,25 @@ def test_heatmap_target_is_a_distribution_whose_mean_is_the_position():
     assert torch.allclose(mean, px, atol=1e-5)
     corner = heatmap_target(torch.tensor([[-0.99, -0.99]]), side)  # beyond the last centre: clamped
     assert corner[0, 0] == 1.0
+
+
+def test_primitive_weights_shift_the_sampling_mass(micro_data):
+    from hwm.models.vla.data_vla import build_data, primitive_type
+
+    data = build_data(micro_data / "ds", _cfg("logic"), cache_dir=None)
+    types = np.array([primitive_type(a) for a in data.logic_action])
+    first, second = sorted(set(types))
+    balanced = data.sample_weights(True)
+    boosted = data.sample_weights(True, {first: 3.0})
+
+    def mass(w, t):
+        return float(w[types == t].sum())
+
+    assert mass(balanced, first) + mass(balanced, second) == pytest.approx(1.0)
+    # 3x the mass of `first` relative to `second`, the same frames within each type.
+    ratio = mass(balanced, first) / mass(balanced, second)
+    assert mass(boosted, first) / mass(boosted, second) == pytest.approx(3 * ratio)
+    with pytest.raises(HwmError, match="not in the data"):
+        data.sample_weights(True, {"pick nowhere": 2.0})
+    with pytest.raises(HwmError, match="positive"):
+        _cfg("logic", primitive_weights={first: 0.0})

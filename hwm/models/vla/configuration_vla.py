@@ -87,6 +87,9 @@ class VlaConfig:
     color_jitter: float = 0.15  # brightness/contrast/saturation factors in [1 - j, 1 + j]
     goal_noise: float = 0.0  # std of Gaussian noise on goal tokens in training (mimics f_pred error)
     balance_primitives: bool = True  # sample subtask types ~ count^-1/2 (rare primitives seen more)
+    # Extra sampling mass per primitive type (primitive_type names, e.g. {"take-out basket_1": 2.0}), on top
+    # of the balancing: the primitives that fail most in `hwm eval vla` can be shown more often.
+    primitive_weights: dict[str, float] | None = None
     # Warm start from another trained policy folder: every tensor whose name and shape match is copied
     # (e.g. H-WM from logic-guided: understanding and action experts; the goal expert starts fresh).
     init_from: str | None = None
@@ -107,6 +110,8 @@ class VlaConfig:
             raise HwmError("num_heads must be a multiple of num_kv_heads")
         if self.grounding_weight < 0 or self.grounding_scale <= 0:
             raise HwmError("grounding_weight must be >= 0 and grounding_scale > 0")
+        if self.primitive_weights and any(not w > 0 for w in self.primitive_weights.values()):
+            raise HwmError(f"primitive_weights must be positive, got {self.primitive_weights}")
         if not 1 <= self.n_action_steps <= self.chunk_size:
             raise HwmError(f"n_action_steps must be in [1, chunk_size={self.chunk_size}], got {self.n_action_steps}")
 

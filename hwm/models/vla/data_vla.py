@@ -67,12 +67,17 @@ class VlaData:
     def __len__(self) -> int:
         return len(self.state)
 
-    def sample_weights(self, balance: bool) -> np.ndarray:
-        if not balance:
-            return np.full(len(self), 1.0 / len(self))
+    def sample_weights(self, balance: bool, primitive_weights: dict[str, float] | None = None) -> np.ndarray:
+        """Per-frame sampling probabilities: a type's mass ~ sqrt(its frames) when balancing, times its
+        ``primitive_weights`` entry (a name that matches no frame is an error, not a silent no-op)."""
         types = np.array([primitive_type(a) for a in self.logic_action])
-        _, inv, counts = np.unique(types, return_inverse=True, return_counts=True)
-        w = counts[inv].astype(np.float64) ** -0.5  # a type's mass ~ sqrt(its frames)
+        names, inv, counts = np.unique(types, return_inverse=True, return_counts=True)
+        w = counts[inv].astype(np.float64) ** -0.5 if balance else np.ones(len(self))
+        if primitive_weights:
+            unknown = sorted(set(primitive_weights) - set(names))
+            if unknown:
+                raise HwmError(f"primitive_weights names {unknown}, not in the data (it has {sorted(names)})")
+            w = w * np.array([primitive_weights.get(n, 1.0) for n in names])[inv]
         return w / w.sum()
 
 
@@ -266,7 +271,7 @@ class BatchSampler:
             raise HwmError("image_tokenizer='phi' trains on cached phi features: run `hwm data cache-features`")
         self.rng = np.random.default_rng(seed)
         self.gen = torch.Generator().manual_seed(seed)
-        self.weights = data.sample_weights(cfg.balance_primitives)
+        self.weights = data.sample_weights(cfg.balance_primitives, cfg.primitive_weights)
         self.tokenizer = WordTokenizer(cfg.vocab, cfg.max_text_tokens)
         if cfg.uses_goal and goal_tokens is None:
             raise HwmError("the hwm variant trains on goal tokens: pass the phi features of the keyframes")
