@@ -66,6 +66,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--seed-offset", type=int, default=500_000,
                    help="first TRAIN seed (offset into the range), away from `hwm data generate`'s layouts")
     r.add_argument("--policy-steps", type=int, default=160, help="control steps before the expert takes over")
+    r.add_argument("--policy-prefix", action="store_true",
+                   help="the policy also runs the step before the grasp, as the runtime does (the head must fire "
+                   "10 steps in a row), on the LoHo grasps that follow a put-in/place/close; the expert's prefix "
+                   "is the fallback when that step fails")
     r.add_argument("--workers", type=int, default=2)
     r.set_defaults(func=cmd_recover)
 
@@ -142,11 +146,13 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
-    from hwm.models.vla.recovery_vla import RecoveryJob, generate_recovery, takeover_counts
+    from hwm.models.vla.recovery_vla import AFTER_STEP_CASES, RecoveryJob, generate_recovery, takeover_counts
 
     job = RecoveryJob(out=str(args.out), policy=str(args.policy), episodes=args.episodes,
                       seed_start=seeds.check_range(seeds.TRAIN.start + args.seed_offset, "train"),
-                      policy_steps=args.policy_steps)
+                      policy_steps=args.policy_steps, policy_prefix=args.policy_prefix)
+    if args.policy_prefix:
+        job.cases = [list(c) for c in AFTER_STEP_CASES]
     info = generate_recovery(job, workers=args.workers)
     gen = info["generation"]
     kinds = ", ".join(f"{k} {n}" for k, n in sorted(takeover_counts(str(args.out)).items()))

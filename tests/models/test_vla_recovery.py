@@ -74,3 +74,19 @@ def test_training_data_from_two_datasets_keeps_segments_apart(tmp_path):
     assert len(set(both.episode[:n].tolist()) & set(both.episode[n:].tolist())) == 0
     assert both.normalizer.fingerprint() == a.normalizer.fingerprint()  # the first dataset's statistics
     np.testing.assert_array_equal(both.state[:n], a.state)
+
+
+def test_policy_prefix_falls_back_to_the_expert_when_the_policy_fails_the_step_before(tmp_path):
+    """An untrained policy cannot put the first object away: the grasp then starts from the expert's prefix,
+    and the episode still records the grasp the runtime would need (the second pick of loho/t1)."""
+    from hwm.models.vla.recovery_vla import RecoveryJob, generate_recovery
+
+    job = RecoveryJob(out=str(tmp_path / "rec"), policy=_policy(tmp_path / "p"), episodes=1,
+                      seed_start=TEST.start, cases=[["loho/t1", 2]], policy_steps=4, rewind_range=[1, 2],
+                      image_size=32, policy_prefix=True, prefix_steps=4)
+    generate_recovery(job, workers=1)
+    reader = DatasetReader(job.out)
+    meta = reader.episodes[0]["hwm"]
+    assert meta["recovery"]["prefix"] == "expert" and meta["recovery"]["plan_step"] == 2
+    assert set(reader.column(0, "logic.action")) == {"(pick chocolate_pudding_1 table)"}
+    assert meta["success"]

@@ -12,6 +12,12 @@ as in HG-DAgger) from a state the *policy* produced:
 - ``mid``: the policy succeeded; the simulator is rewound to a random earlier moment of its approach
   and the expert finishes from there (corrections on the policy's own state distribution).
 
+With ``policy_prefix`` the step *before* the grasp is also run by the policy, the way the runtime runs
+it (until the completion head has fired ``COMPLETION_STEPS`` steps in a row): in the hierarchical
+runtime a second pick starts where the policy's own put-in or place left the gripper, not where the
+expert's would, and those picks succeeded about half as often as first picks (session 7 LoHo traces).
+If the policy's step fails, the expert's prefix is used instead (``meta.recovery.prefix``).
+
 Only the expert's part is recorded (the policy's actions are not labels), as a one-step episode in the
 same LeRobot format as ``hwm data generate``: its frames before the grasp are negatives for the
 completion head, which is what the head lacks in rollouts. Episodes start mid-task, so ``hwm data
@@ -38,6 +44,11 @@ DEFAULT_CASES: tuple[tuple[str, int], ...] = (
     ("loho/t1", 0), ("loho/t2", 2), ("loho/t3", 0), ("loho/t3", 2),
     ("loho/t4", 4), ("loho/t5", 0),
 )
+# Grasps that follow a put-in / place / close in the LoHo plans: the cases for ``policy_prefix``.
+AFTER_STEP_CASES: tuple[tuple[str, int], ...] = (
+    ("loho/t1", 2), ("loho/t2", 2), ("loho/t2", 4), ("loho/t3", 2), ("loho/t3", 4),
+    ("loho/t4", 2), ("loho/t4", 4), ("loho/t5", 2), ("loho/t5", 5),
+)
 
 
 @dataclass
@@ -52,6 +63,8 @@ class RecoveryJob:
     rewind_range: list[int] = field(default_factory=lambda: [5, 60])
     image_size: int = 128
     cameras: list[str] = field(default_factory=lambda: ["agentview", "wrist"])
+    policy_prefix: bool = False  # the step before the grasp is run by the policy, as the runtime runs it
+    prefix_steps: int = 250  # its step limit (the runtime's subtask_steps)
 
     def record(self, index: int) -> Episode:
         return record_recovery(self, index)
@@ -109,6 +122,42 @@ def run_policy_until_takeover(env, policy, action, text: str, job: RecoveryJob, 
     return "stuck", job.policy_steps
 
 
+def run_step_like_runtime(env, policy, action, text: str, job: RecoveryJob, rng: random.Random) -> bool:
+    """Run ``policy`` on ``action`` until its head fires ``COMPLETION_STEPS`` times in a row (or the step
+    limit); return whether the step's effect holds then."""
+    from hwm.runtime.controller import COMPLETION_STEPS
+
+    u = env.unwrapped
+    obs = u.observation()
+    policy.reset(seed=rng.randrange(2**31))
+    above = 0
+    for _ in range(job.prefix_steps):
+        out = policy.step(obs, text, None, instruction=u.task.instruction)
+        obs, _, _, _, _ = env.step(out.action)
+        above = above + 1 if out.done_prob > 0.5 else 0
+        if above >= COMPLETION_STEPS:
+            break
+    return bool(action.effect_holds(u.logical_state))
+
+
+def _prefix(env, job: RecoveryJob, plan: list, step: int, seed: int, rng: random.Random) -> str:
+    """Bring the simulator to the start of ``plan[step]``; return who ran the step before it
+    ("policy", "expert", "none") or "failed"."""
+    from hwm.logic.codec import format_action
+    from hwm.sim.expert import run_expert
+
+    env.reset(seed=seed)
+    if step == 0:
+        return "none"
+    if job.policy_prefix:
+        if step == 1 or run_expert(env, plan[: step - 1], seed=seed, reset=False).failed_step is None:
+            prev = plan[step - 1]
+            if run_step_like_runtime(env, _policy(job.policy), prev, format_action(prev), job, rng):
+                return "policy"
+        env.reset(seed=seed)  # the policy's step failed: fall back to the expert's prefix
+    return "expert" if run_expert(env, plan[:step], seed=seed, reset=False).failed_step is None else "failed"
+
+
 def record_recovery(job: RecoveryJob, index: int) -> Episode:
     from hwm.data.generate import _env, frame_recorder
     from hwm.logic.codec import format_action, format_plan
@@ -121,14 +170,12 @@ def record_recovery(job: RecoveryJob, index: int) -> Episode:
     if step >= len(plan):
         raise HwmError(f"recovery case ({task}, {step}): the task's plan has only {len(plan)} steps")
     action = plan[step]
-    env.reset(seed=seed)
-    prefix_ok = True
-    if step > 0:
-        prefix_ok = run_expert(env, plan[:step], seed=seed, reset=False).failed_step is None
+    rng = random.Random(seed)
+    prefix = _prefix(env, job, plan, step, seed, rng)
     kind, takeover_t = "prefix-failed", 0
-    if prefix_ok:  # (a failed prefix leaves a state the expert's step may not apply to: the fallback below)
+    if prefix != "failed":  # (a failed prefix leaves a state the expert's step may not apply to: the fallback below)
         kind, takeover_t = run_policy_until_takeover(env, _policy(job.policy), action, format_action(action),
-                                                     job, random.Random(seed))
+                                                     job, rng)
 
     def expert_step(check_preconditions: bool):
         ep = Episode(task, env.task.instruction)
@@ -152,7 +199,7 @@ def record_recovery(job: RecoveryJob, index: int) -> Episode:
                "plan": format_plan([action]), "failed_step": result.failed_step, "reason": result.reason,
                "attempts": [s.attempts for s in result.steps],
                "recovery": {"kind": kind, "takeover_step": takeover_t, "plan_step": step,
-                            "policy": job.policy}}
+                            "policy": job.policy, "prefix": prefix}}
     return ep
 
 
@@ -174,4 +221,5 @@ def takeover_counts(root: str) -> dict[str, int]:
     return kinds
 
 
-__all__ = ["DEFAULT_CASES", "RecoveryJob", "generate_recovery", "record_recovery", "takeover_counts"]
+__all__ = ["AFTER_STEP_CASES", "DEFAULT_CASES", "RecoveryJob", "generate_recovery", "record_recovery",
+           "takeover_counts"]
