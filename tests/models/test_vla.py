@@ -361,3 +361,18 @@ def test_primitive_weights_shift_the_sampling_mass(micro_data):
         data.sample_weights(True, {"pick nowhere": 2.0})
     with pytest.raises(HwmError, match="positive"):
         _cfg("logic", primitive_weights={first: 0.0})
+
+
+def test_long_segments_are_never_sampled(micro_data):
+    from hwm.models.vla.data_vla import build_data
+
+    data = build_data(micro_data / "ds", _cfg("logic"), cache_dir=None)  # segments of 8 frames
+    assert np.allclose(data.sample_weights(True, max_segment_frames=8), data.sample_weights(True))
+    with pytest.raises(HwmError, match="longer than max_segment_frames"):
+        data.sample_weights(True, max_segment_frames=7)
+    first = data.goal_index == data.goal_index[0]
+    data.goal_index[data.episode == data.episode[0]] = data.goal_index[0]  # episode 0: one 16-frame segment
+    w = data.sample_weights(True, max_segment_frames=8)
+    assert first.sum() == 8 and w[data.episode == data.episode[0]].sum() == 0 and w.sum() == pytest.approx(1.0)
+    with pytest.raises(HwmError, match="max_segment_frames must be"):
+        _cfg("logic", max_segment_frames=0)

@@ -90,6 +90,10 @@ class VlaConfig:
     # Extra sampling mass per primitive type (primitive_type names, e.g. {"take-out basket_1": 2.0}), on top
     # of the balancing: the primitives that fail most in `hwm eval vla` can be shown more often.
     primitive_weights: dict[str, float] | None = None
+    # Subtask segments longer than this are never sampled: an expert that needs them is flailing in a
+    # jammed state (demonstrations take at most ~100 frames; some recovery takeovers from a policy's odd
+    # state took thousands). None keeps every segment.
+    max_segment_frames: int | None = 150
     # Warm start from another trained policy folder: every tensor whose name and shape match is copied
     # (e.g. H-WM from logic-guided: understanding and action experts; the goal expert starts fresh).
     init_from: str | None = None
@@ -110,6 +114,8 @@ class VlaConfig:
             raise HwmError("num_heads must be a multiple of num_kv_heads")
         if self.grounding_weight < 0 or self.grounding_scale <= 0:
             raise HwmError("grounding_weight must be >= 0 and grounding_scale > 0")
+        if self.max_segment_frames is not None and self.max_segment_frames < 1:
+            raise HwmError(f"max_segment_frames must be >= 1 or None, got {self.max_segment_frames}")
         if self.primitive_weights and any(not w > 0 for w in self.primitive_weights.values()):
             raise HwmError(f"primitive_weights must be positive, got {self.primitive_weights}")
         if not 1 <= self.n_action_steps <= self.chunk_size:

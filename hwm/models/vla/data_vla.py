@@ -67,17 +67,29 @@ class VlaData:
     def __len__(self) -> int:
         return len(self.state)
 
-    def sample_weights(self, balance: bool, primitive_weights: dict[str, float] | None = None) -> np.ndarray:
+    def sample_weights(self, balance: bool, primitive_weights: dict[str, float] | None = None,
+                       max_segment_frames: int | None = None) -> np.ndarray:
         """Per-frame sampling probabilities: a type's mass ~ sqrt(its frames) when balancing, times its
-        ``primitive_weights`` entry (a name that matches no frame is an error, not a silent no-op)."""
+        ``primitive_weights`` entry (a name that matches no frame is an error, not a silent no-op);
+        frames of subtask segments longer than ``max_segment_frames`` get none."""
+        keep = np.ones(len(self), dtype=bool)
+        if max_segment_frames is not None:
+            seg_len = np.bincount(self.goal_index)[self.goal_index]  # one goal row per subtask segment
+            keep = seg_len <= max_segment_frames
+            if not keep.any():
+                raise HwmError(f"every subtask segment is longer than max_segment_frames={max_segment_frames}")
         types = np.array([primitive_type(a) for a in self.logic_action])
-        names, inv, counts = np.unique(types, return_inverse=True, return_counts=True)
-        w = counts[inv].astype(np.float64) ** -0.5 if balance else np.ones(len(self))
+        names, inv = np.unique(types, return_inverse=True)
+        kept = np.bincount(inv, weights=keep, minlength=len(names))  # a type's frames that can be drawn
+        w = np.maximum(kept[inv], 1.0) ** -0.5 if balance else np.ones(len(self))
         if primitive_weights:
             unknown = sorted(set(primitive_weights) - set(names))
             if unknown:
                 raise HwmError(f"primitive_weights names {unknown}, not in the data (it has {sorted(names)})")
             w = w * np.array([primitive_weights.get(n, 1.0) for n in names])[inv]
+        w = w * keep
+        if not w.any():
+            raise HwmError("no frame can be sampled: primitive_weights / max_segment_frames exclude them all")
         return w / w.sum()
 
 
@@ -271,7 +283,7 @@ class BatchSampler:
             raise HwmError("image_tokenizer='phi' trains on cached phi features: run `hwm data cache-features`")
         self.rng = np.random.default_rng(seed)
         self.gen = torch.Generator().manual_seed(seed)
-        self.weights = data.sample_weights(cfg.balance_primitives, cfg.primitive_weights)
+        self.weights = data.sample_weights(cfg.balance_primitives, cfg.primitive_weights, cfg.max_segment_frames)
         self.tokenizer = WordTokenizer(cfg.vocab, cfg.max_text_tokens)
         if cfg.uses_goal and goal_tokens is None:
             raise HwmError("the hwm variant trains on goal tokens: pass the phi features of the keyframes")
