@@ -56,8 +56,10 @@ class LanguagePlanner:
     def plan(self, problem: Problem, init: frozenset[Atom]) -> PlanOutput:
         from hwm.data.traces import header, sentence_to_action
 
+        # The same constraint as the logical world model's decoding: no object of another scene.
         text = self.model.generate([header(problem, init) + "<subtasks>"], temperature=0.0,
-                                   max_new_tokens=self.max_new_tokens)[0][0]
+                                   max_new_tokens=self.max_new_tokens,
+                                   bad_words_ids=self.model.absent_object_tokens(sorted(problem.objects)))[0][0]
         sentences = split_subtasks(text)
         actions = [sentence_to_action(s, problem) for s in sentences]
         unmapped = sum(a is None for a in actions)

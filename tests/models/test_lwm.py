@@ -169,6 +169,12 @@ def test_language_baseline_trains_and_is_scored_by_mapping_sentences(trained, tm
     problem = load_task("short/alphabet_soup_in_basket").problem()
     out = planner.plan(problem, problem.init)
     assert len(out.actions) == len(out.texts)  # every sentence kept; unmapped ones are None
+    # Its decoding never names another scene's object, word by word: "ketchup" and "bbq" are banned,
+    # the words of the alphabet soup and the basket are not.
+    vocab = {i: t for t, i in planner.model.tokenizer.get_vocab().items()}
+    banned = {vocab[b[0]] for b in planner.model.absent_object_tokens(sorted(problem.objects))}
+    assert {"ketchup", "bbq"} <= banned and not banned & {"alphabet", "soup", "basket", "1"}
+    assert not set(planner.model.tokenizer.tokenize(out.info["raw"])) & banned
     res = evaluate_language(path, n_random=1, max_new_tokens=16)
     assert set(res) == {"loho", "short-heldout", "random-10-20"}
     assert all(0.0 <= v["success"] <= 1.0 for v in res.values())

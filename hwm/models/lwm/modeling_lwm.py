@@ -137,8 +137,14 @@ class LogicalWorldModel(nn.Module):
         vocab = self.tokenizer.get_vocab()
         present = {split_word(o)[0] for o in objects}
         heads = {split_word(n)[0] for n in object_vocabulary()}
-        banned = [[vocab[h]] for h in sorted(heads - present) if h in vocab]
-        return banned or None
+        absent = sorted(heads - present)
+        banned = {vocab[h] for h in absent if h in vocab}
+        if self.cfg.style == "language":
+            # Sentences name objects word by word ("the bbq sauce 1"): ban the words that only absent
+            # objects have ("bbq", not "sauce" while the tomato sauce is on the table).
+            keep = {w for h in present for w in h.split("_")}
+            banned |= {vocab[w] for h in absent for w in h.split("_") if w not in keep and w in vocab}
+        return [[i] for i in sorted(banned)] or None
 
     @torch.no_grad()
     def generate(self, prompts: list[str], num_samples: int = 1, temperature: float = 0.0,
