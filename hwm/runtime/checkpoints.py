@@ -55,14 +55,27 @@ def _store_half(src: Path, dst: Path) -> None:
 
 
 def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float = LIMIT_MB,
-            float16: bool = False) -> dict[str, Any]:
+            float16: bool = False, only: list[str] | None = None) -> dict[str, Any]:
     """``recipe``: component name -> {"source": model folder, "command": ..., "data": ..., "seed": ...}.
 
     ``float16`` halves the weight files (see ``HALF_MIN_ELEMENTS``); the source folders are untouched.
+    ``only`` repackages these components and keeps every other one as it is in ``out`` (its files are
+    verified against the existing manifest, not rewritten, so an update changes only what it names).
     """
     out = Path(out)
     entries = {}
+    if only:
+        unknown = sorted(set(only) - set(recipe))
+        if unknown:
+            raise HwmError(f"--only names {unknown}, not in the recipe ({sorted(recipe)})")
+        kept = verify(out)["components"]
+        missing = sorted(set(recipe) - set(only) - set(kept))
+        if missing:
+            raise HwmError(f"{out} has no packaged {missing} to keep: package them too")
+        entries = {name: kept[name] for name in recipe if name not in only}
     for name, spec in recipe.items():
+        if name in entries:
+            continue
         src = Path(spec["source"])
         if not (src / "config.json").is_file():
             raise HwmError(f"{name}: {src} is not a saved model folder (config.json missing)")
@@ -84,6 +97,7 @@ def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float 
     total = sum(f["bytes"] for e in entries.values() for f in e["files"].values()) / 2**20
     if total > limit_mb:
         raise HwmError(f"the checkpoints take {total:.1f} MB, over the {limit_mb:.0f} MB limit")
+    entries = {name: entries[name] for name in recipe}  # the recipe's order
     manifest = {"format_version": 1, "commit": _commit(), "total_mb": round(total, 2), "components": entries}
     (out / MANIFEST).write_text(json.dumps(manifest, indent=1))
     return manifest
@@ -112,8 +126,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("checkpoints/tiny"))
     ap.add_argument("--float16", action="store_true",
                     help=f"store float32 tensors of >= {HALF_MIN_ELEMENTS} elements as float16 (half the size)")
+    ap.add_argument("--only", nargs="+", default=None, metavar="NAME",
+                    help="repackage these components; keep the others in --out byte for byte")
     args = ap.parse_args(argv)
-    m = package(json.loads(args.recipe.read_text()), args.out, float16=args.float16)
+    m = package(json.loads(args.recipe.read_text()), args.out, float16=args.float16, only=args.only)
     print(f"packaged {len(m['components'])} components, {m['total_mb']} MB, into {args.out}")
     return 0
 

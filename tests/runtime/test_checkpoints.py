@@ -40,3 +40,25 @@ def test_float16_packaging_halves_the_weights_and_the_model_still_loads(tmp_path
     with torch.no_grad():
         a, b = enc.eval().encode(images).tokens, loaded.encode(images).tokens
     assert torch.allclose(a, b, atol=5e-2) and not torch.equal(a, b)
+
+
+def test_packaging_only_some_components_keeps_the_others_byte_for_byte(tmp_path):
+    import torch
+
+    for name in ("a", "b"):
+        VisionEncoder(preset("micro")).save(tmp_path / "run" / name)
+    recipe = {n: {"source": str(tmp_path / "run" / n), "command": f"make {n}", "seed": 0} for n in ("a", "b")}
+    first = package(recipe, tmp_path / "ckpt", float16=True)
+    kept = (tmp_path / "ckpt" / "b" / "model.safetensors").stat().st_mtime_ns
+    torch.manual_seed(1)
+    VisionEncoder(preset("micro")).save(tmp_path / "run" / "a2")
+    recipe["a"] = {"source": str(tmp_path / "run" / "a2"), "command": "make a again", "seed": 1}
+    second = package(recipe, tmp_path / "ckpt", float16=True, only=["a"])
+    assert list(second["components"]) == ["a", "b"] and second["components"]["a"]["command"] == "make a again"
+    assert second["components"]["b"] == first["components"]["b"]
+    assert (tmp_path / "ckpt" / "b" / "model.safetensors").stat().st_mtime_ns == kept
+    assert (second["components"]["a"]["files"]["model.safetensors"]["sha256"]
+            != first["components"]["a"]["files"]["model.safetensors"]["sha256"])
+    verify(tmp_path / "ckpt")
+    with pytest.raises(HwmError, match="not in the recipe"):
+        package(recipe, tmp_path / "ckpt", only=["c"])
