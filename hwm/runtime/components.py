@@ -54,8 +54,11 @@ class SubtaskPolicy(Protocol):
 
     ``step(obs)`` returns the next action and the completion head's P(the subtask is done) for
     ``obs``, from one pass over the shared prefix; the runtime advances instead of acting when the
-    probability passes its threshold.
+    probability passes its threshold. ``begin_episode(seed)`` restarts any sampling noise, so that an
+    episode's result depends on its seed only, not on which episodes the same worker ran before.
     """
+
+    def begin_episode(self, seed: int) -> None: ...
 
     def start(self, env: Any, text: str, action: GroundAction | None, goal: Any) -> None: ...
 
@@ -100,6 +103,9 @@ class ExpertPolicy:
         self._action: GroundAction | None = None
         self._env: Any = None
         self._attempt = 0
+
+    def begin_episode(self, seed: int) -> None:
+        """Deterministic: nothing to reseed."""
 
     def start(self, env: Any, text: str, action: GroundAction | None, goal: Any) -> None:
         from hwm.sim.expert import Expert

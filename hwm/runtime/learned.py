@@ -152,6 +152,11 @@ class VlaSubtaskPolicy:
         self.variant = self.policy.cfg.variant
         self._text, self._goal, self._instruction = "", None, ""
 
+    def begin_episode(self, seed: int) -> None:
+        # The flow-matching noise is one stream per policy object; a worker reuses the object across
+        # episodes, so without this an episode's noise (and result) depended on the worker's history.
+        self.policy.reset(seed=seed)
+
     def start(self, env: Any, text: str, action: Any, goal: Any) -> None:
         from hwm.logic.codec import format_action
 

@@ -60,3 +60,28 @@ def test_hwm_and_oracle_rows_run_end_to_end_and_log(micro_checkpoints, tmp_path)
     hwm_trace = tmp_path / "episodes" / "hwm" / TASK.replace("/", "_") / f"{cfg.first_seed}.jsonl"
     events = [json.loads(line)["event"] for line in hwm_trace.open()]
     assert events[:2] == ["estimate", "plan"] and events[-1] == "result"
+
+
+def test_an_episode_depends_on_its_seed_only_not_on_the_episodes_run_before(micro_checkpoints):
+    """Workers reuse one method across episodes: the policy's sampling noise must restart per episode,
+    or a result depends on the worker count and the order of the jobs."""
+    import gymnasium as gym
+
+    import hwm.sim  # noqa: F401
+    from hwm.runtime.controller import run_episode
+    from hwm.runtime.methods import build_method
+
+    def states(method, seed):
+        seen = []
+        run_episode(env, method, seed, on_frame=lambda obs, text: seen.append(obs["observation.state"].copy()))
+        return np.stack(seen)
+
+    env = gym.make("hwm/Tabletop-v0", task=TASK, image_size=32)
+    opts = {"subtask_steps": 6, "completion_threshold": 1.1}
+    reused = build_method("oracle-plan", str(micro_checkpoints), **opts)
+    states(reused, 2_000_001)  # another episode first
+    after_another = states(reused, 2_000_000)
+    alone = states(build_method("oracle-plan", str(micro_checkpoints), **opts), 2_000_000)
+    env.close()
+    assert after_another.shape == alone.shape == (12, 5)
+    np.testing.assert_array_equal(after_another, alone)
