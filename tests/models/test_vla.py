@@ -295,6 +295,26 @@ def test_eval_rollout_one_subtask(tmp_path):
     assert s["per_primitive"]["place wooden_tray_1"]["n"] == 1
 
 
+def test_eval_job_result_does_not_depend_on_the_jobs_run_before(tmp_path):
+    """One worker runs many jobs with one policy: a job's rollout must depend on its own seed only."""
+    from hwm.data.normalize import Normalizer
+    from hwm.models.vla import eval_vla
+
+    torch.manual_seed(0)
+    model = GuidedVLA(preset("micro", variant="logic", vocab=VOCAB)).eval()
+    norm = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
+                       "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
+                      {"observation.state": "mean_std", "action": "quantile"})
+    save_policy(tmp_path / "p", model, norm)
+    eval_vla._init_worker(str(tmp_path / "p"), None, 1)
+    job = eval_vla.Job("place wooden_tray_1", "short/butter_on_tray", 1, 9_000_001, max_steps=8)
+    other = eval_vla.Job("place wooden_tray_1", "short/butter_on_tray", 1, 9_000_002, max_steps=8)
+    alone = eval_vla.run_job(job)["end_state"]
+    eval_vla.run_job(other)
+    after_another = eval_vla.run_job(job)["end_state"]
+    assert after_another == alone
+
+
 def test_warm_start_from_logic(tmp_path):
     from hwm.data.normalize import Normalizer
     from hwm.models.vla.train_vla import warm_start

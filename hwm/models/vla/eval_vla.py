@@ -147,7 +147,9 @@ def run_job(job: Job) -> dict:
         goal = _predict_goal(u, obs, action)
     elif policy.cfg.uses_goal:
         goal = policy.goal_from_image(goal_image)
-    policy.reset()
+    # A worker reuses one policy across jobs: restart its sampling noise from the job's seed so a result
+    # depends on the layout only, not on --workers or the jobs that worker ran before.
+    policy.reset(seed=job.seed)
     preds, labels, frames, texts = [], [], [], []
     success = head_success = None
     stable, fired_run, head_t, success_t = 0, 0, None, None
@@ -178,6 +180,7 @@ def run_job(job: Job) -> dict:
         save_video(job.video, frames, texts)
     return {**base, "success": bool(success), "head_success": bool(head_success), "head_t": head_t,
             "success_t": success_t, "steps": t + 1, "expert_steps": expert_steps,
+            "end_state": [round(float(v), 6) for v in obs["observation.state"]],
             "preds": [bool(p) for p in preds], "labels": labels, "seconds": seconds}
 
 
