@@ -331,6 +331,30 @@ def test_warm_start_from_logic(tmp_path):
     assert torch.equal(hwm.action.layers[0].mlp.up_proj.weight, logic.action.layers[0].mlp.up_proj.weight)
 
 
+def test_warm_start_merges_the_goal_expert_of_one_policy_with_the_rest_of_another(tmp_path):
+    from hwm.data.normalize import Normalizer
+    from hwm.models.vla.train_vla import warm_start
+
+    norm = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
+                       "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
+                      {"observation.state": "mean_std", "action": "quantile"})
+    torch.manual_seed(0)
+    old_hwm = GuidedVLA(_cfg("hwm"))
+    save_policy(tmp_path / "hwm", old_hwm, norm)
+    torch.manual_seed(1)
+    new_logic = GuidedVLA(_cfg("logic"))
+    save_policy(tmp_path / "logic", new_logic, norm)
+    torch.manual_seed(2)
+    merged = GuidedVLA(_cfg("hwm"))
+    n = warm_start(merged, f"{tmp_path / 'hwm'}+{tmp_path / 'logic'}")
+    assert n == len(merged.state_dict())
+    goal = [k for k in merged.state_dict() if k.startswith("goal")]
+    assert goal and all(torch.equal(merged.state_dict()[k], old_hwm.state_dict()[k]) for k in goal)
+    assert torch.equal(merged.action.layers[0].mlp.up_proj.weight, new_logic.action.layers[0].mlp.up_proj.weight)
+    with pytest.raises(CheckpointError, match="empty folder"):
+        warm_start(merged, f"{tmp_path / 'hwm'}+")
+
+
 def test_augment_reports_how_far_the_content_moved():
     from hwm.models.vla.data_vla import augment
 

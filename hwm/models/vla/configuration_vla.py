@@ -96,6 +96,8 @@ class VlaConfig:
     max_segment_frames: int | None = 150
     # Warm start from another trained policy folder: every tensor whose name and shape match is copied
     # (e.g. H-WM from logic-guided: understanding and action experts; the goal expert starts fresh).
+    # "A+B" copies from A, then from B over it: "runs/vla/hwm/model+runs/vla/logic_new/model" keeps the
+    # H-WM policy's goal expert and takes every other tensor from the newer logic-guided policy.
     init_from: str | None = None
     seed: int = 0
 

@@ -107,8 +107,26 @@ def _init_vocab(folder: str | Path) -> list[str]:
     return []
 
 
+def init_sources(init_from: str) -> list[str]:
+    """The folders of an ``init_from`` value: "A" or "A+B+..." (later ones override earlier ones)."""
+    folders = [f.strip() for f in init_from.split("+")]
+    if not all(folders):
+        raise CheckpointError(f"init_from: empty folder name in {init_from!r}")
+    return folders
+
+
 def warm_start(model: GuidedVLA, folder: str | Path) -> int:
-    """Copy every tensor of a saved policy whose name and shape match; returns how many were copied."""
+    """Copy every tensor of saved policies whose name and shape match; returns how many distinct tensors
+    were copied. ``folder`` may be "A+B": A first, then B's matching tensors overwrite A's."""
+    if isinstance(folder, str) and "+" in folder:
+        names: set[str] = set()
+        for f in init_sources(folder):
+            names |= _warm_start_one(model, f)
+        return len(names)
+    return len(_warm_start_one(model, folder))
+
+
+def _warm_start_one(model: GuidedVLA, folder: str | Path) -> set[str]:
     from safetensors.torch import load_file
 
     from hwm.models.io import WEIGHTS_FILE
@@ -124,7 +142,7 @@ def warm_start(model: GuidedVLA, folder: str | Path) -> int:
     if misfits:
         print(f"warm start: {len(misfits)} tensors change shape and start fresh: {', '.join(misfits[:6])}")
     model.load_state_dict(same, strict=False)
-    return len(same)
+    return set(same)
 
 
 def _check_run_config(out: Path, cfg: VlaConfig) -> None:
@@ -148,7 +166,7 @@ def train_vla(cfg: VlaConfig, dataset: str | Path | list, out: str | Path, val_d
     out = Path(out)
     datasets = [dataset] if isinstance(dataset, str | Path) else list(dataset)
     if not cfg.vocab and cfg.init_from:  # a warm start keeps its word embeddings' rows: keep its vocabulary
-        cfg.vocab = _init_vocab(cfg.init_from)
+        cfg.vocab = _init_vocab(init_sources(cfg.init_from)[-1])
     if not cfg.vocab:
         from hwm.data.lerobot_format import DatasetReader
 
