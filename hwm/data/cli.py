@@ -70,6 +70,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the policy also runs the step before the grasp, as the runtime does (the head must fire "
                    "10 steps in a row), on the LoHo grasps that follow a put-in/place/close; the expert's prefix "
                    "is the fallback when that step fails")
+    r.add_argument("--cases", nargs="+", default=None, metavar="TASK:STEP",
+                   help="the steps to run instead of the built-in grasp cases, as task:plan-step-index of the "
+                   "task's reference plan (e.g. loho/t1:4 = its close-drawer); cases rotate over the episodes")
     r.add_argument("--workers", type=int, default=2)
     r.set_defaults(func=cmd_recover)
 
@@ -146,12 +149,20 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
-    from hwm.models.vla.recovery_vla import AFTER_STEP_CASES, RecoveryJob, generate_recovery, takeover_counts
+    from hwm.models.vla.recovery_vla import (
+        AFTER_STEP_CASES,
+        RecoveryJob,
+        generate_recovery,
+        parse_cases,
+        takeover_counts,
+    )
 
     job = RecoveryJob(out=str(args.out), policy=str(args.policy), episodes=args.episodes,
                       seed_start=seeds.check_range(seeds.TRAIN.start + args.seed_offset, "train"),
                       policy_steps=args.policy_steps, policy_prefix=args.policy_prefix)
-    if args.policy_prefix:
+    if args.cases:
+        job.cases = [list(c) for c in parse_cases(args.cases)]
+    elif args.policy_prefix:
         job.cases = [list(c) for c in AFTER_STEP_CASES]
     info = generate_recovery(job, workers=args.workers)
     gen = info["generation"]

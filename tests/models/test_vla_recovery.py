@@ -90,3 +90,27 @@ def test_policy_prefix_falls_back_to_the_expert_when_the_policy_fails_the_step_b
     assert meta["recovery"]["prefix"] == "expert" and meta["recovery"]["plan_step"] == 2
     assert set(reader.column(0, "logic.action")) == {"(pick chocolate_pudding_1 table)"}
     assert meta["success"]
+
+
+def test_cases_name_reference_plan_steps_and_bad_ones_are_refused():
+    from hwm.models.vla.recovery_vla import parse_cases
+
+    assert parse_cases(["loho/t1:4", "short/close_drawer:0"]) == [("loho/t1", 4), ("short/close_drawer", 0)]
+    with pytest.raises(HwmError, match="reference plan has 5 steps"):
+        parse_cases(["loho/t1:5"])
+    with pytest.raises(HwmError, match="expected TASK:STEP"):
+        parse_cases(["loho/t1"])
+
+
+def test_a_close_drawer_case_is_never_a_missed_grasp(tmp_path):
+    """Closed, empty fingers on a close-drawer step are no grasp failure: the takeover is stuck (or mid)."""
+    from hwm.models.vla.recovery_vla import RecoveryJob, generate_recovery, takeover_counts
+
+    job = RecoveryJob(out=str(tmp_path / "rec"), policy=_policy(tmp_path / "p"), episodes=1,
+                      seed_start=TEST.start, cases=[["short/close_drawer", 0]], policy_steps=5,
+                      rewind_range=[1, 2], image_size=32)
+    generate_recovery(job, workers=1)
+    assert set(takeover_counts(job.out)) <= {"stuck", "mid", "start", "fallback"}
+    reader = DatasetReader(job.out)
+    assert set(reader.column(0, "logic.action")) == {"(close-drawer drawer_1)"}
+    assert reader.episodes[0]["hwm"]["success"]

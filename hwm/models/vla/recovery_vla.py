@@ -1,4 +1,4 @@
-"""``hwm data recover``: DAgger-style recovery demonstrations for the grasp primitives.
+"""``hwm data recover``: DAgger-style recovery demonstrations, by default for the grasp primitives.
 
 Demonstrations alone never show the policy its own mistakes: in the simulator the trained policy
 reaches the right object, closes its fingers a centimetre or two beside it and then waits with an
@@ -22,6 +22,9 @@ Only the expert's part is recorded (the policy's actions are not labels), as a o
 same LeRobot format as ``hwm data generate``: its frames before the grasp are negatives for the
 completion head, which is what the head lacks in rollouts. Episodes start mid-task, so ``hwm data
 annotate`` cannot replay them (their metadata says ``recovery``).
+
+Other steps can be given as cases (``--cases loho/t1:4``: its close-drawer after the policy's own put-in);
+there a takeover is ``stuck`` or ``mid`` only.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from hwm.errors import HwmError
 
 EMPTY_OPENING = 0.004  # m: fingers this close hold nothing (the thinnest grasp is wider)
 EMPTY_STEPS = 3  # consecutive control steps with empty closed fingers = a missed grasp
+GRASP_ACTIONS = ("pick", "take-out")
 STABLE_STEPS = 3  # consecutive steps with the effect holding = the policy succeeded
 # (task, step) of grasp steps; short-suite scenes and the cluttered LoHo scenes (steps after a first
 # put-in/place included), so the data covers the states the hierarchical runtime meets.
@@ -49,6 +53,31 @@ AFTER_STEP_CASES: tuple[tuple[str, int], ...] = (
     ("loho/t1", 2), ("loho/t2", 2), ("loho/t2", 4), ("loho/t3", 2), ("loho/t3", 4),
     ("loho/t4", 2), ("loho/t4", 4), ("loho/t5", 2), ("loho/t5", 5),
 )
+
+
+def parse_cases(specs: list[str]) -> list[tuple[str, int]]:
+    """``["loho/t1:4", ...]`` -> [("loho/t1", 4), ...], checked against each task's reference plan."""
+    from hwm.tasks.spec import load_task
+
+    cases = []
+    for spec in specs:
+        task, sep, step = spec.rpartition(":")
+        if not sep or not task or not step.isdigit():
+            raise HwmError(f"recovery case {spec!r}: expected TASK:STEP, e.g. loho/t1:4")
+        n = len(_reference_plan(load_task(task)))
+        if int(step) >= n:
+            raise HwmError(f"recovery case {spec!r}: {task}'s reference plan has {n} steps (0..{n - 1})")
+        cases.append((task, int(step)))
+    return cases
+
+
+def _reference_plan(spec) -> list:
+    problem = spec.problem()
+    if spec.reference_plan:
+        return list(spec.reference_actions(problem))
+    from hwm.logic.planner import plan
+
+    return list(plan(problem).actions)
 
 
 @dataclass
@@ -104,6 +133,7 @@ def run_policy_until_takeover(env, policy, action, text: str, job: RecoveryJob, 
     obs = u.observation()
     policy.reset(seed=rng.randrange(2**31))
     empty = stable = 0
+    grasp = action.name in GRASP_ACTIONS  # closed empty fingers mean a missed grasp only on a grasp step
     for t in range(job.policy_steps):
         if t == rewind_at:
             saved = snapshot(u)
@@ -111,7 +141,7 @@ def run_policy_until_takeover(env, policy, action, text: str, job: RecoveryJob, 
         obs, _, _, _, info = env.step(out.action)
         holds = bool(action.effect_holds(info["logic.state"]))
         stable = stable + 1 if holds else 0
-        empty = empty + 1 if (not holds and u.measured_pose()[4] < EMPTY_OPENING) else 0
+        empty = empty + 1 if (grasp and not holds and u.measured_pose()[4] < EMPTY_OPENING) else 0
         if empty >= EMPTY_STEPS:
             return "miss", t + 1
         if stable >= STABLE_STEPS:
@@ -221,5 +251,5 @@ def takeover_counts(root: str) -> dict[str, int]:
     return kinds
 
 
-__all__ = ["AFTER_STEP_CASES", "DEFAULT_CASES", "RecoveryJob", "generate_recovery", "record_recovery",
-           "takeover_counts"]
+__all__ = ["AFTER_STEP_CASES", "DEFAULT_CASES", "RecoveryJob", "generate_recovery", "parse_cases",
+           "record_recovery", "takeover_counts"]
