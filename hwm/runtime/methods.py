@@ -40,7 +40,7 @@ def component(root: str | Path, name: str) -> Path:
 
 
 def _search_options(opts: dict[str, Any]) -> dict[str, Any]:
-    keys = ("beam_width", "proposals", "temperature", "verifier", "use_judge", "seed")
+    keys = ("beam_width", "proposals", "temperature", "verifier", "use_judge", "seed", "restarts", "best_of")
     return {k: opts[k] for k in keys if k in opts}
 
 

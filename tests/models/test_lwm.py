@@ -351,3 +351,38 @@ def test_fast_decoder_matches_generate(trained):
     assert s1 == s2 and len(s1[0]) == 4
     ids = {i for text in s1[0] for i in fast.tokenizer(text, add_special_tokens=False)["input_ids"]}
     assert not ids & {b[0] for b in banned}
+
+
+class _DetourModel(_OracleModel):
+    """Under the first search's seeds it first stows the butter 2 (two needless steps), else plans optimally."""
+
+    def generate(self, prompts, num_samples=1, **kw):
+        from hwm.data.traces import search_completion
+        from hwm.logic import parse_state
+        from hwm.logic.codec import format_action
+
+        if kw["seed"] >= 100_000:
+            return super().generate(prompts, num_samples, **kw)
+        by_text = {format_action(a): a for a in self.problem.ground_actions()}
+        out = []
+        for prompt in prompts:
+            state = parse_state(prompt.split("<state> ")[1].split("\n")[0])
+            detour = next((by_text[t] for t in ("(pick butter_2 table)", "(put-in butter_2 drawer_1)")
+                           if by_text[t].applicable(state)), None)
+            if detour is None:
+                out.extend(super().generate([prompt], num_samples, **kw))
+                continue
+            out.append([search_completion(self.problem, detour, detour.apply(state)).split(" | missing")[0]
+                        + " | missing"] * num_samples)
+        return out
+
+
+def test_best_of_returns_the_shortest_plan_the_searches_found():
+    problem = load_task("loho/t1").problem()
+    first = plan_with_lwm(_DetourModel(problem), problem, cfg=SearchConfig(proposals=2))
+    assert first.reached_goal and len(first.actions) == 7 and check_plan(problem, first.actions).ok
+    best = plan_with_lwm(_DetourModel(problem), problem, cfg=SearchConfig(proposals=2, best_of=2))
+    assert best.reached_goal and len(best.actions) == 5 and check_plan(problem, best.actions).ok
+    assert best.proposals > first.proposals and best.restarts == 0
+    with pytest.raises(HwmError, match="best_of"):
+        plan_with_lwm(_DetourModel(problem), problem, cfg=SearchConfig(best_of=0))

@@ -58,7 +58,24 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--language-model", type=Path, default=None,
                    help="also evaluate the language-decomposition baseline (a model trained with --style language)")
+    p.add_argument("--search", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="override SearchConfig fields in every configuration, e.g. best_of=3 restarts=2")
     p.set_defaults(func=cmd_eval)
+
+
+def _search_overrides(items: list[str]) -> dict:
+    import dataclasses
+
+    from hwm.errors import HwmError
+    from hwm.models.lwm.search_lwm import SearchConfig
+    from hwm.training.cli_args import parse_overrides
+
+    out = parse_overrides(items)
+    known = {f.name for f in dataclasses.fields(SearchConfig)}
+    unknown = sorted(set(out) - known)
+    if unknown:
+        raise HwmError(f"--search: unknown SearchConfig fields {unknown}; known: {sorted(known)}")
+    return out
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -69,7 +86,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     results = evaluate(args.model, args.out, n_random=args.random, loho_seeds=args.loho_seeds,
                        ablations=not args.no_ablations, workers=args.workers,
                        dropouts=tuple(float(x) for x in args.dropouts.split(",") if x.strip()),
-                       dropout_draws=args.dropout_draws)
+                       dropout_draws=args.dropout_draws, search_overrides=_search_overrides(args.search))
     if args.language_model:
         from hwm.models.lwm.eval_lwm import evaluate_language
 

@@ -60,6 +60,10 @@ class SearchConfig:
     # other sampling seeds, this many times: sampled search from one fixed seed fails the same way
     # on every episode that starts from the same state.
     restarts: int = 2
+    # Keep searching with fresh seeds until this many searches have reached the goal (or restarts +
+    # best_of searches are spent) and return the shortest plan. Judged in the model's own predicted
+    # states: no symbolic check. After a plan of M steps, later searches stop at M - 1 steps.
+    best_of: int = 1
 
     @classmethod
     def greedy(cls) -> SearchConfig:
@@ -90,7 +94,7 @@ class LwmPlan:
     proposals: int
     rejected: int
     reason: str = ""
-    restarts: int = 0  # searches that failed before this one (SearchConfig.restarts)
+    restarts: int = 0  # searches that did not reach the goal (SearchConfig.restarts, best_of)
 
 
 _NEGATED = re.compile(r"\(not (\([^()]*\))\)")
@@ -150,19 +154,35 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
                   cfg: SearchConfig | None = None) -> LwmPlan:
     """Search for a plan; on failure restart with fresh seeds (``cfg.restarts``). Time and counts add up."""
     cfg = cfg or SearchConfig()
+    if cfg.best_of < 1:
+        raise HwmError(f"best_of must be at least 1, got {cfg.best_of}")
     t0 = time.perf_counter()
-    props = rejected = 0
-    out = None
-    for r in range(1 + max(0, cfg.restarts)):
-        run = cfg if r == 0 else SearchConfig(**{**cfg.__dict__, "seed": cfg.seed + 104_729 * r})
-        out = _search(model, problem, init, run)
+    props = rejected = failed = found = 0
+    out = best = None
+    for r in range(max(0, cfg.restarts) + cfg.best_of):
+        changes: dict = {"seed": cfg.seed + 104_729 * r} if r else {}
+        if best is not None:  # only a shorter plan can win now
+            changes["max_steps"] = len(best.actions) - 1
+        run = SearchConfig(**{**cfg.__dict__, **changes}) if changes else cfg
+        out = _search(model, problem, init, run) if run.max_steps > 0 else None
+        if out is None:
+            break
         props, rejected = props + out.proposals, rejected + out.rejected
         if out.reached_goal:
-            break
-    assert out is not None
-    out.seconds, out.proposals, out.rejected = time.perf_counter() - t0, props, rejected
-    out.restarts = r
-    return out
+            found += 1
+            if best is None or len(out.actions) < len(best.actions):
+                best = out
+            if found >= cfg.best_of:
+                break
+        else:
+            failed += 1
+            if best is None and failed > cfg.restarts:
+                break
+    result = best if best is not None else out
+    assert result is not None
+    result.seconds, result.proposals, result.rejected = time.perf_counter() - t0, props, rejected
+    result.restarts = failed if best is not None else failed - 1  # failed searches besides the one returned
+    return result
 
 
 def _search(model: LogicalWorldModel, problem: Problem, init: frozenset[Atom] | None,
