@@ -133,17 +133,21 @@ def run_benchmark(cfg: BenchmarkConfig, out: str | Path) -> dict[str, Any]:
 
 def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, first_seed: int,
               split: str = "eval") -> dict[str, Any]:
-    from hwm.evaluation.report import write_chart, write_table
+    from hwm.evaluation.report import subtask_outcomes, write_chart, write_subtask_table, write_table
 
     rows: dict[str, Any] = {}
+    subtasks: dict[str, Any] = {}
     for m in methods:
         per_task = {}
+        traces = []
         for t in tasks:
             eps = []
             for i in range(episodes):
                 p = episode_path(out, m, t, first_seed + i)
                 if p.is_file():
                     eps.append(json.loads(p.read_text()))
+                    if p.with_suffix(".jsonl").is_file():
+                        traces.append(p.with_suffix(".jsonl"))
             if not eps:
                 continue
             per_task[t] = {
@@ -160,9 +164,12 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
             rows[m] = {"tasks": per_task,
                        "success": sum(v["success"] for v in per_task.values()) / n,
                        "q_score": sum(v["q_score"] for v in per_task.values()) / n}
-    results = {"methods": rows, "tasks": tasks, "episodes": episodes, "first_seed": first_seed, "split": split}
+            subtasks[m] = subtask_outcomes(traces)
+    results = {"methods": rows, "tasks": tasks, "episodes": episodes, "first_seed": first_seed, "split": split,
+               "subtasks": subtasks}
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "table.md").write_text(write_table(results))
+    (out / "subtasks.md").write_text(write_subtask_table(subtasks))
     if rows:
         write_chart(results, out / "chart.png")
     return results

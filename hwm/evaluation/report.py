@@ -1,10 +1,14 @@
-"""Table 1 of the paper as Markdown (Q-Score / Success per task and on average, best in bold) and a
-bar chart of the averages."""
+"""Table 1 of the paper as Markdown (Q-Score / Success per task and on average, best in bold), a
+bar chart of the averages, and where the episodes fail: every subtask's outcome per primitive type."""
 
 from __future__ import annotations
 
+import json
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
+
+OUTCOMES = ("done", "head_fired_wrongly", "step_limit")
 
 
 def write_table(results: dict[str, Any]) -> str:
@@ -64,3 +68,50 @@ def write_chart(results: dict[str, Any], path: str | Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def _primitive(event: dict) -> str:
+    """'(put-in butter_1 drawer_1)' -> 'put-in drawer_1' (the primitive and its target region)."""
+    text = (event.get("action") or event["text"]).strip()  # traces before session 10 log the text only
+    if not (text.startswith("(") and text.endswith(")")):
+        return "(no logical action)"  # an unmapped sentence, or the unguided policy's whole instruction
+    name, *args = text[1:-1].split()
+    return f"{name} {args[-1]}" if args else name
+
+
+def subtask_outcomes(traces: Iterable[Path]) -> dict[str, dict[str, Any]]:
+    """Per primitive type (e.g. 'pick table'), from the runtime's JSON-lines traces: how many subtasks ran
+    and the fraction whose effect held at the end (``done``), that the completion head ended although the
+    effect did not hold, and that ran to their step limit. Split by whether the step before succeeded:
+    after a failure a policy starts from a state no demonstration shows."""
+    counts: dict[str, dict[str, int]] = {}
+    for path in traces:
+        prev_ok = True
+        for line in Path(path).read_text().splitlines():
+            event = json.loads(line)
+            if event.get("event") == "plan":
+                prev_ok = True  # a (re)plan starts from the estimated state
+            if event.get("event") != "subtask":
+                continue
+            key = _primitive(event) + ("" if prev_ok else " (after a failed step)")
+            c = counts.setdefault(key, {"n": 0, **{o: 0 for o in OUTCOMES}})
+            ok = bool(event["effect_holds"])
+            c["n"] += 1
+            c["done"] += ok
+            c["head_fired_wrongly"] += bool(event["fired"]) and not ok
+            c["step_limit"] += not event["fired"]
+            prev_ok = ok
+    return {k: {"n": c["n"], **{o: c[o] / c["n"] for o in OUTCOMES}} for k, c in sorted(counts.items())}
+
+
+def write_subtask_table(per_method: dict[str, dict[str, dict[str, Any]]]) -> str:
+    lines = ["| Method | Subtask | n | effect holds | head fired, effect missing | step limit |",
+             "|---|---|---|---|---|---|"]
+    for method, rows in per_method.items():
+        for prim, r in rows.items():
+            lines.append(f"| {method} | {prim} | {r['n']} | {100 * r['done']:.0f}% | "
+                         f"{100 * r['head_fired_wrongly']:.0f}% | {100 * r['step_limit']:.0f}% |")
+    lines.append("")
+    lines.append("Every subtask the runtime ran, from the episodes' traces. 'step limit': the completion head never "
+                 "fired (the effect may still hold at the end).")
+    return "\n".join(lines) + "\n"

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from hwm.logic.codec import format_state
+from hwm.logic.codec import format_action, format_state
 from hwm.runtime.components import Planner, PlanOutput, StateEstimator, SubgoalModel, SubtaskPolicy
 
 COMPLETION_STEPS = 10  # see Method.completion_steps
@@ -162,7 +162,8 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
                 break
         fired += done
         effect = bool(action is not None and action.effect_holds(u.logical_state))
-        log("subtask", index=m, text=text, fired=done, steps=len(probs) or limit, effect_holds=effect,
+        log("subtask", index=m, text=text, action=format_action(action) if action is not None else None,
+            fired=done, steps=len(probs) or limit, effect_holds=effect,
             true_state=u.logical_state, predicted_state=nxt, done_probs=probs)
         if report:
             how = "done (completion head)" if done else ("episode ended" if ended else "step limit")

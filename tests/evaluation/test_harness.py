@@ -33,6 +33,7 @@ def test_an_interrupted_benchmark_resumes_and_writes_table_chart_and_results(tmp
     assert row["tasks"][TASK]["episodes"] == 3 and row["success"] == 1.0
     assert json.loads((tmp_path / "results.json").read_text())["methods"]["expert"]["q_score"] == 1.0
     assert "| expert |" in (tmp_path / "table.md").read_text()
+    assert "| expert | pick table | 3 | 100% |" in (tmp_path / "subtasks.md").read_text()
     assert (tmp_path / "chart.png").stat().st_size > 1000
     # The same seeds give the same episode again.
     first = json.loads(episode_path(tmp_path, "expert", TASK, cfg.first_seed).read_text())
@@ -60,3 +61,30 @@ def test_table_marks_the_best_cell_in_bold():
     }}
     table = write_table(res)
     assert "| a | 50.0 / **25.0** |" in table and "| b | **75.0** / 0.0 |" in table
+
+
+def test_subtask_outcomes_split_by_the_step_before(tmp_path):
+    from hwm.evaluation.report import subtask_outcomes, write_subtask_table
+
+    def sub(action, fired, ok):
+        return json.dumps({"event": "subtask", "text": action, "action": action, "fired": fired, "steps": 9,
+                           "effect_holds": ok})
+
+    trace = tmp_path / "a.jsonl"
+    trace.write_text("\n".join([
+        json.dumps({"event": "plan", "texts": []}),
+        sub("(pick butter_1 table)", True, True),
+        sub("(put-in butter_1 drawer_1)", True, False),  # the head fired, the object is not in
+        sub("(pick chocolate_pudding_1 table)", False, False),  # after a failed step; step limit
+        json.dumps({"event": "plan", "texts": []}),  # a replan: the next step counts as a fresh start
+        sub("(pick chocolate_pudding_1 table)", True, True),
+        json.dumps({"event": "subtask", "text": "dance", "action": None, "fired": False, "steps": 3,
+                    "effect_holds": False}),
+    ]) + "\n")
+    out = subtask_outcomes([trace])
+    assert out["pick table"] == {"n": 2, "done": 1.0, "head_fired_wrongly": 0.0, "step_limit": 0.0}
+    assert out["put-in drawer_1"]["head_fired_wrongly"] == 1.0
+    assert out["pick table (after a failed step)"] == {"n": 1, "done": 0.0, "head_fired_wrongly": 0.0,
+                                                       "step_limit": 1.0}
+    assert out["(no logical action)"]["n"] == 1
+    assert "| m | put-in drawer_1 | 1 | 0% | 100% | 0% |" in write_subtask_table({"m": out})
