@@ -420,3 +420,31 @@ def test_long_segments_are_never_sampled(micro_data):
     assert first.sum() == 8 and w[data.episode == data.episode[0]].sum() == 0 and w.sum() == pytest.approx(1.0)
     with pytest.raises(HwmError, match="max_segment_frames must be"):
         _cfg("logic", max_segment_frames=0)
+
+
+def test_lead_in_rows_start_a_subtask_from_the_previous_ones_retreat(micro_data):
+    """A segment also starts from the previous subtask's frames after its effect (its retreat), with the
+    next subtask's text, target and segment end: the runtime hands over partway through that retreat."""
+    from hwm.data.lerobot_format import DatasetReader
+    from hwm.models.vla.data_vla import build_data, concat_data
+
+    cfg = preset("micro", variant="logic", vocab=VOCAB, lead_in_frames=5)
+    data = build_data(micro_data / "ds", cfg, cache_dir=micro_data / "cache")
+    plain = build_data(micro_data / "ds", cfg, cache_dir=micro_data / "cache", lead_in=False)
+    assert data.n_frames == plain.n_frames == len(plain) == 48
+    assert len(data) == 48 + 3 * 2  # the two done frames (6, 7) of each episode's first subtask
+    rows = np.arange(48, 54)
+    assert data.frames_of(rows).tolist() == [6, 7, 22, 23, 38, 39]
+    assert {data.text[r] for r in rows} == {ACTIONS[1]} and not data.done[rows].any()
+    assert data.seg_end[rows].tolist() == [16, 16, 32, 32, 48, 48]
+    b = BatchSampler(data, cfg, train=False).batch(rows[:1])
+    k = cfg.chunk_size
+    assert torch.equal(b["actions"][0], torch.from_numpy(data.action[6:6 + k]))  # the recorded retreat
+    assert torch.equal(b["state"][0], torch.from_numpy(data.state[6]))
+    reader = DatasetReader(micro_data / "ds")
+    world = np.asarray(reader.column(0, "logic.target_position"), np.float32)
+    q = np.asarray(reader.column(0, "observation.state"), np.float32)
+    assert np.allclose(data.target[48], (world[8] - q[6, :3]) / cfg.grounding_scale, atol=1e-6)
+    both = concat_data([data, data])
+    assert len(both) == 108 and both.frames_of(np.array([54 + 48])).tolist() == [48 + 6]
+    assert BatchSampler(both, cfg).batch(np.arange(100, 108))["actions"].shape == (8, k, 5)

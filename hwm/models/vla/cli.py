@@ -97,7 +97,7 @@ def completion_report(model: Path, data: Path, encoder_path: str | None) -> str:
     torch.set_num_threads(2)
     net, normalizer, _ = load_policy_parts(model)
     cfg = net.cfg
-    d = build_data(data, cfg, normalizer=normalizer)
+    d = build_data(data, cfg, normalizer=normalizer, lead_in=False)
     goals = None
     if cfg.uses_goal:
         from hwm.models.encoder.modeling_encoder import load_frozen_encoder

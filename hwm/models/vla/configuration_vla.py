@@ -94,6 +94,12 @@ class VlaConfig:
     # jammed state (demonstrations take at most ~100 frames; some recovery takeovers from a policy's odd
     # state took thousands). None keeps every segment.
     max_segment_frames: int | None = 150
+    # Lead-in: a subtask segment also starts from up to this many of the previous subtask's last frames
+    # after its effect holds (its retreat), conditioned on the new subtask, as extra rows with the
+    # recorded actions. The runtime hands over when the completion head fires, partway through that
+    # retreat; without this the next policy only ever starts where the expert's retreat ended (a policy
+    # left low inside the drawer then slid sideways into the cabinet). 0 = off (saved policies before it).
+    lead_in_frames: int = 0
     # Warm start from another trained policy folder: every tensor whose name and shape match is copied
     # (e.g. H-WM from logic-guided: understanding and action experts; the goal expert starts fresh).
     # "A+B" copies from A, then from B over it: "runs/vla/hwm/model+runs/vla/logic_new/model" keeps the

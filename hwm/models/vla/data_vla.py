@@ -63,9 +63,21 @@ class VlaData:
     normalizer: Normalizer
     target: np.ndarray | None = None  # [F, 3] target offset from the gripper / grounding_scale (or None)
     target_px: np.ndarray | None = None  # [F, C, 2] the target in each camera's image, [-1, 1] (built-in scenes)
+    # Sample rows: rows 0..F-1 are the frames themselves; rows after them (``lead_in_frames``) reuse a
+    # frame with another subtask's conditioning. ``row_frame`` maps a row to its frame (None: no extra
+    # rows). Per-row fields: done, subtask_done, seg_end, text, logic_action, goal_index, target, target_px.
+    row_frame: np.ndarray | None = None
 
     def __len__(self) -> int:
+        """Sample rows (= frames unless there are lead-in rows)."""
+        return len(self.done)
+
+    @property
+    def n_frames(self) -> int:
         return len(self.state)
+
+    def frames_of(self, rows: np.ndarray) -> np.ndarray:
+        return rows if self.row_frame is None else self.row_frame[rows]
 
     def sample_weights(self, balance: bool, primitive_weights: dict[str, float] | None = None,
                        max_segment_frames: int | None = None) -> np.ndarray:
@@ -125,7 +137,9 @@ def load_frames(reader: DatasetReader, cfg: VlaConfig, cache_dir: Path | None, n
 
 
 def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None = None,
-               cache_dir: str | Path | None = "runs/vla_cache", max_episodes: int | None = None) -> VlaData:
+               cache_dir: str | Path | None = "runs/vla_cache", max_episodes: int | None = None,
+               lead_in: bool = True) -> VlaData:
+    """``lead_in=False`` leaves out the lead-in rows (validation and evaluation score real segments)."""
     reader = DatasetReader(root)
     norm = normalizer or Normalizer(reader.stats, DEFAULT_MODES)
     episodes = range(len(reader) if max_episodes is None else min(max_episodes, len(reader)))
@@ -146,6 +160,8 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
         if any(p is None for p in projectors):
             projectors = None
     goal_images = []
+    lead_frames = cfg.lead_in_frames if (lead_in and cfg.trains_on_segments) else 0
+    lead: dict[str, list] = {k: [] for k in ("frame", "seg_end", "text", "act", "goal", "target", "px")}
     at = 0
     for ep in episodes:
         n = reader.episodes[ep]["length"]
@@ -164,8 +180,23 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                 target_px.append(np.stack([p(world, q) for p in projectors], 1))
         action.append(norm.normalize("action", reader.column(ep, "action")))
         last = sub.max()
+        prev_frames = None
         for m in np.unique(sub):
             frames = np.flatnonzero(sub == m)
+            if lead_frames and prev_frames is not None:
+                tail = prev_frames[d[prev_frames]][-lead_frames:]  # the previous step's frames after its effect
+                lead["frame"].append(at + tail)
+                lead["seg_end"].append(np.full(len(tail), at + frames[-1] + 1))
+                lead["goal"].append(np.full(len(tail), len(goal_images)))
+                f0 = frames[0]
+                lead["text"] += [conditioning_text(cfg.variant, la[f0], instr)] * len(tail)
+                lead["act"] += [la[f0]] * len(tail)
+                if has_target:  # the new subtask's target (it does not move during the retreat)
+                    w0 = np.repeat(world[f0][None], len(tail), 0)
+                    lead["target"].append((w0 - q[tail, :3]) / cfg.grounding_scale)
+                    if projectors is not None:
+                        lead["px"].append(np.stack([p(w0, q[tail]) for p in projectors], 1))
+            prev_frames = frames
             keys = frames[key[frames]]
             g = int(keys[-1] if len(keys) else frames[-1])
             goal_index.append(np.full(len(frames), len(goal_images)))
@@ -187,6 +218,18 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
         fidx.append(np.arange(n))
         at += n
     total = at
+    row_frame = None
+    if lead["frame"]:
+        n_lead = sum(len(f) for f in lead["frame"])
+        row_frame = np.concatenate([np.arange(total), *lead["frame"]])
+        done.append(np.zeros(n_lead, bool))
+        sdone.append(np.zeros(n_lead, bool))
+        seg_end += lead["seg_end"]
+        goal_index += lead["goal"]
+        text += lead["text"]
+        acts += lead["act"]
+        target += lead["target"]
+        target_px += lead["px"]
     return VlaData(images=images[:total], state=np.concatenate(state).astype(np.float32),
                    action=np.concatenate(action).astype(np.float32), done=np.concatenate(done),
                    subtask_done=np.concatenate(sdone), episode=np.concatenate(epi), frame=np.concatenate(fidx),
@@ -195,7 +238,8 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                    goal_images=(np.stack(goal_images) if cfg.uses_goal
                                 else np.zeros((len(goal_images), 3, 1, 1), np.uint8)),
                    normalizer=norm, target=np.concatenate(target).astype(np.float32) if has_target else None,
-                   target_px=np.concatenate(target_px).astype(np.float32) if target_px else None)
+                   target_px=np.concatenate(target_px).astype(np.float32) if target_px else None,
+                   row_frame=row_frame)
 
 
 def build_datasets(roots: str | Path | list, cfg: VlaConfig, normalizer: Normalizer | None = None,
@@ -217,8 +261,11 @@ def build_datasets(roots: str | Path | list, cfg: VlaConfig, normalizer: Normali
 
 def concat_data(parts: list[VlaData]) -> VlaData:
     """Stack datasets; segment ends, episode ids and goal rows are shifted to stay unique."""
-    frames = np.cumsum([0] + [len(p) for p in parts])[:-1]
+    frames = np.cumsum([0] + [p.n_frames for p in parts])[:-1]
     goals = np.cumsum([0] + [len(p.goal_images) for p in parts])[:-1]
+    row_frame = None
+    if any(p.row_frame is not None for p in parts):
+        row_frame = np.concatenate([p.frames_of(np.arange(len(p))) + f for p, f in zip(parts, frames, strict=True)])
     episodes = np.cumsum([0] + [int(p.episode.max()) + 1 for p in parts])[:-1]
     with_target = all(p.target is not None for p in parts)
     with_px = with_target and all(p.target_px is not None for p in parts)
@@ -233,7 +280,7 @@ def concat_data(parts: list[VlaData]) -> VlaData:
         goal_index=np.concatenate([p.goal_index + g for p, g in zip(parts, goals, strict=True)]),
         goal_images=np.concatenate([p.goal_images for p in parts]), normalizer=parts[0].normalizer,
         target=np.concatenate([p.target for p in parts]) if with_target else None,
-        target_px=np.concatenate([p.target_px for p in parts]) if with_px else None)
+        target_px=np.concatenate([p.target_px for p in parts]) if with_px else None, row_frame=row_frame)
 
 
 @torch.no_grad()
@@ -291,17 +338,18 @@ class BatchSampler:
     def batch(self, idx: np.ndarray) -> dict:
         d, cfg = self.data, self.cfg
         k = cfg.chunk_size
-        steps = idx[:, None] + np.arange(k)[None]
+        f = d.frames_of(idx)  # idx are sample rows; images, state and actions are per frame
+        steps = f[:, None] + np.arange(k)[None]
         pad = steps >= d.seg_end[idx][:, None]
         steps = np.minimum(steps, d.seg_end[idx][:, None] - 1)
         ids, mask = self.tokenizer([d.text[i] for i in idx])
-        out = {"state": torch.from_numpy(d.state[idx]), "text_ids": ids, "text_mask": mask,
+        out = {"state": torch.from_numpy(d.state[f]), "text_ids": ids, "text_mask": mask,
                "actions": torch.from_numpy(d.action[steps]), "action_is_pad": torch.from_numpy(pad),
                "done": torch.from_numpy(d.done[idx]).float()}
         if d.target is not None:
             out["target"] = torch.from_numpy(d.target[idx])
         if cfg.image_tokenizer == "conv":
-            images = torch.from_numpy(d.images[idx]).float().div_(255.0)
+            images = torch.from_numpy(d.images[f]).float().div_(255.0)
             moved = torch.zeros(len(idx), images.shape[1], 2)
             if self.train:
                 images, moved = augment(images, cfg, self.gen)
@@ -310,7 +358,7 @@ class BatchSampler:
                 out["target_px"] = torch.from_numpy(d.target_px[idx]) + moved  # [B, C, 2]
         else:
             out["image_tokens"] = torch.stack([torch.stack([
-                self.features.tokens(int(d.episode[i]), int(d.frame[i]), cam) for cam in cfg.cameras]) for i in idx])
+                self.features.tokens(int(d.episode[i]), int(d.frame[i]), cam) for cam in cfg.cameras]) for i in f])
         if cfg.uses_goal:
             g = self.goal_tokens[torch.from_numpy(d.goal_index[idx])]
             if self.train and cfg.goal_noise:

@@ -68,8 +68,8 @@ def grounding_errors(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor 
     was = model.training
     model.eval()
     sampler = BatchSampler(data, model.cfg, goal_tokens, train=False, features=features)
-    first = np.flatnonzero(np.r_[True, (data.episode[1:] != data.episode[:-1])
-                                 | (np.asarray(data.logic_action[1:]) != np.asarray(data.logic_action[:-1]))])
+    acts = np.asarray(data.logic_action[:data.n_frames])  # the frames' own rows, not lead-in rows
+    first = np.flatnonzero(np.r_[True, (data.episode[1:] != data.episode[:-1]) | (acts[1:] != acts[:-1])])
     preds, kps = [], []
     for i in range(0, len(first), 256):
         preds.append(model.locate_target(sampler.batch(first[i:i + 256])))
@@ -185,7 +185,8 @@ def train_vla(cfg: VlaConfig, dataset: str | Path | list, out: str | Path, val_d
         cfg.goal_dim, cfg.goal_tokens = encoder.dim, encoder.num_tokens
     _check_run_config(out, cfg)
     data = build_datasets(datasets, cfg, cache_dir=cache_dir, max_episodes=max_episodes)
-    val = build_data(val_dataset, cfg, normalizer=data.normalizer, cache_dir=cache_dir) if val_dataset else None
+    val = (build_data(val_dataset, cfg, normalizer=data.normalizer, cache_dir=cache_dir, lead_in=False)
+           if val_dataset else None)
     goals = encode_goals(data.goal_images, encoder) if cfg.uses_goal else None
     val_goals = encode_goals(val.goal_images, encoder) if (cfg.uses_goal and val is not None) else None
     features = val_features = None
