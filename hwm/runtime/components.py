@@ -39,6 +39,12 @@ class StateEstimator(Protocol):
 
 
 class Planner(Protocol):
+    """``begin_episode(seed)`` sets any sampling seed from the episode's: a sampled search drawn with one
+    fixed seed gives every episode that starts from the same state the same plan, so a task's N
+    episodes would measure one plan draw, not the planner."""
+
+    def begin_episode(self, seed: int) -> None: ...
+
     def plan(self, problem: Problem, init: frozenset[Atom]) -> PlanOutput: ...
 
 
@@ -75,6 +81,9 @@ class GroundTruthState:
 
 class ClassicalPlanner:
     """A* with LM-cut on the symbolic layer (the oracle plan when the state is true)."""
+
+    def begin_episode(self, seed: int) -> None:
+        """Deterministic: nothing to reseed."""
 
     def plan(self, problem: Problem, init: frozenset[Atom]) -> PlanOutput:
         from hwm.errors import PlanningFailed

@@ -111,6 +111,8 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
     timing = {"estimate": 0.0, "plan": 0.0, "subgoal": 0.0, "policy": 0.0, "sim": 0.0}
     obs, info = env.reset(seed=seed)
     method.policy.begin_episode(seed)
+    if method.planner is not None:
+        method.planner.begin_episode(seed)
     problem = u.task.problem()
     truth = u.logical_state
 

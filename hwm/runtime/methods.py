@@ -39,9 +39,15 @@ def component(root: str | Path, name: str) -> Path:
     return path
 
 
+# The runtime plans once per episode, so it can afford the shortest of three searches (session 10, `hwm eval
+# lwm --search best_of=3`: LoHo optimality gap 22.9% against 51.1% for one search; median latency 11 s, not
+# 1.8 s). Every extra step is one more subtask the policy can fail. `--set best_of=1` for the plain search.
+RUNTIME_BEST_OF = 3
+
+
 def _search_options(opts: dict[str, Any]) -> dict[str, Any]:
     keys = ("beam_width", "proposals", "temperature", "verifier", "use_judge", "seed", "restarts", "best_of")
-    return {k: opts[k] for k in keys if k in opts}
+    return {"best_of": RUNTIME_BEST_OF, **{k: opts[k] for k in keys if k in opts}}
 
 
 def _method_options(opts: dict[str, Any]) -> dict[str, Any]:

@@ -19,7 +19,13 @@ class LwmPlanner:
 
         self.model = LogicalWorldModel.load(folder)
         self.model.eval()
-        self.cfg = SearchConfig(**search)  # type: ignore[arg-type]
+        self.base = SearchConfig(**search)  # type: ignore[arg-type]
+        self.cfg = self.base
+
+    def begin_episode(self, seed: int) -> None:
+        import dataclasses
+
+        self.cfg = dataclasses.replace(self.base, seed=self.base.seed + seed)
 
     def plan(self, problem: Problem, init: frozenset[Atom]) -> PlanOutput:
         from hwm.models.lwm.search_lwm import plan_with_lwm
@@ -52,6 +58,9 @@ class LanguagePlanner:
         self.model = LogicalWorldModel.load(folder)
         self.model.eval()
         self.max_new_tokens = max_new_tokens
+
+    def begin_episode(self, seed: int) -> None:
+        """Greedy decoding: nothing to reseed."""
 
     def plan(self, problem: Problem, init: frozenset[Atom]) -> PlanOutput:
         from hwm.data.traces import header, sentence_to_action

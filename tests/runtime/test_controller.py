@@ -38,6 +38,9 @@ def test_expert_method_runs_a_two_step_task_and_logs_every_decision(env, tmp_pat
 
 
 class _NoPlan:
+    def begin_episode(self, seed):
+        pass
+
     def plan(self, problem: Problem, init):
         return PlanOutput([], [], ok=False, reason="no proposal parsed")
 

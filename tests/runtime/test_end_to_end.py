@@ -85,3 +85,18 @@ def test_an_episode_depends_on_its_seed_only_not_on_the_episodes_run_before(micr
     env.close()
     assert after_another.shape == alone.shape == (12, 5)
     np.testing.assert_array_equal(after_another, alone)
+
+
+def test_the_lwm_planner_draws_each_episode_from_its_own_seed(micro_checkpoints):
+    """One fixed sampling seed would give every episode from the same state the same plan draw."""
+    from hwm.runtime.methods import RUNTIME_BEST_OF, build_method
+
+    planner = build_method("hwm", str(micro_checkpoints)).planner
+    assert planner.cfg.best_of == RUNTIME_BEST_OF
+    planner.begin_episode(5)
+    first = planner.cfg.seed
+    planner.begin_episode(6)
+    assert planner.cfg.seed == first + 1
+    planner.begin_episode(5)
+    assert planner.cfg.seed == first == planner.base.seed + 5
+    assert build_method("hwm", str(micro_checkpoints), best_of=1).planner.cfg.best_of == 1
