@@ -72,10 +72,13 @@ def write_chart(results: dict[str, Any], path: str | Path) -> None:
 
 def _primitive(event: dict) -> str:
     """'(put-in butter_1 drawer_1)' -> 'put-in drawer_1' (the primitive and its target region)."""
-    text = (event.get("action") or event["text"]).strip()  # traces before session 10 log the text only
-    if not (text.startswith("(") and text.endswith(")")):
-        return "(no logical action)"  # an unmapped sentence, or the unguided policy's whole instruction
-    name, *args = text[1:-1].split()
+    from hwm.errors import CodecError
+    from hwm.logic.codec import parse_action_ref
+
+    try:  # traces before session 10 log the text only
+        name, args = parse_action_ref(event.get("action") or event["text"])
+    except CodecError:  # an unmapped sentence, or the unguided policy's whole instruction
+        return "(no logical action)"
     return f"{name} {args[-1]}" if args else name
 
 

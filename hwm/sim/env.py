@@ -94,12 +94,7 @@ class TabletopEnv(gym.Env):
         self.terminate_on_success = terminate_on_success
         problem = self.task.problem()
         if reference_plan is None:
-            if self.task.reference_plan:
-                reference_plan = self.task.reference_actions(problem)
-            else:
-                from hwm.logic.planner import plan
-
-                reference_plan = list(plan(problem).actions)
+            reference_plan = self.task.plan_actions(problem)
         self.reference_plan = list(reference_plan)
         self.max_steps = max_steps or STEPS_PER_PLAN_STEP * max(1, len(self.reference_plan))
         spaces: dict[str, gym.Space] = {

@@ -77,6 +77,15 @@ class TaskSpec:
         problem = problem or self.problem()
         return [problem.action(n, a) for n, a in self.reference_plan]
 
+    def plan_actions(self, problem: Problem | None = None) -> list[GroundAction]:
+        """The reference plan when the task gives one, else the classical planner's optimal plan."""
+        problem = problem or self.problem()
+        if self.reference_plan:
+            return self.reference_actions(problem)
+        from hwm.logic.planner import plan
+
+        return list(plan(problem).actions)
+
 
 def _where(source: str, value: object) -> str:
     line = getattr(value, "line", 0)

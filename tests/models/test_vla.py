@@ -258,13 +258,10 @@ def test_resume_with_other_config_fails(trained):
 
 
 def test_save_policy_roundtrip_logic(tmp_path):
-    from hwm.data.normalize import Normalizer
 
     torch.manual_seed(0)
     model = GuidedVLA(_cfg("logic")).eval()
-    norm = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
-                       "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
-                      {"observation.state": "mean_std", "action": "quantile"})
+    norm = _unit_normalizer()
     save_policy(tmp_path / "p", model, norm)
     again, norm2, _ = load_policy_parts(tmp_path / "p")
     b = _batch(model.cfg)
@@ -273,18 +270,31 @@ def test_save_policy_roundtrip_logic(tmp_path):
     assert norm2.fingerprint() == norm.fingerprint()
 
 
-def test_eval_rollout_one_subtask(tmp_path):
-    """The eval harness end to end on one layout: expert prefix, snapshot, true goal, restore, policy."""
+def _unit_normalizer():
+    """Identity statistics for 5-d states and actions (the micro policies' saved normalizer)."""
     from hwm.data.normalize import Normalizer
+
+    return Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
+                       "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
+                      {"observation.state": "mean_std", "action": "quantile"})
+
+
+def _eval_worker_with_untrained_policy(tmp_path) -> None:
+    """This process becomes an `hwm eval vla` worker holding a saved, untrained micro logic policy."""
     from hwm.models.vla import eval_vla
 
     torch.manual_seed(0)
     model = GuidedVLA(preset("micro", variant="logic", vocab=VOCAB)).eval()
-    norm = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
-                       "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
-                      {"observation.state": "mean_std", "action": "quantile"})
+    norm = _unit_normalizer()
     save_policy(tmp_path / "p", model, norm)
     eval_vla._init_worker(str(tmp_path / "p"), None, 1)
+
+
+def test_eval_rollout_one_subtask(tmp_path):
+    """The eval harness end to end on one layout: expert prefix, snapshot, true goal, restore, policy."""
+    from hwm.models.vla import eval_vla
+
+    _eval_worker_with_untrained_policy(tmp_path)
     job = eval_vla.Job("place wooden_tray_1", "short/butter_on_tray", 1, 9_000_001, max_steps=6,
                        video=str(tmp_path / "v.mp4"))
     r = eval_vla.run_job(job)
@@ -297,16 +307,9 @@ def test_eval_rollout_one_subtask(tmp_path):
 
 def test_eval_job_result_does_not_depend_on_the_jobs_run_before(tmp_path):
     """One worker runs many jobs with one policy: a job's rollout must depend on its own seed only."""
-    from hwm.data.normalize import Normalizer
     from hwm.models.vla import eval_vla
 
-    torch.manual_seed(0)
-    model = GuidedVLA(preset("micro", variant="logic", vocab=VOCAB)).eval()
-    norm = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
-                       "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
-                      {"observation.state": "mean_std", "action": "quantile"})
-    save_policy(tmp_path / "p", model, norm)
-    eval_vla._init_worker(str(tmp_path / "p"), None, 1)
+    _eval_worker_with_untrained_policy(tmp_path)
     job = eval_vla.Job("place wooden_tray_1", "short/butter_on_tray", 1, 9_000_001, max_steps=8)
     other = eval_vla.Job("place wooden_tray_1", "short/butter_on_tray", 1, 9_000_002, max_steps=8)
     alone = eval_vla.run_job(job)["end_state"]
@@ -316,14 +319,11 @@ def test_eval_job_result_does_not_depend_on_the_jobs_run_before(tmp_path):
 
 
 def test_warm_start_from_logic(tmp_path):
-    from hwm.data.normalize import Normalizer
     from hwm.models.vla.train_vla import warm_start
 
     torch.manual_seed(0)
     logic = GuidedVLA(_cfg("logic"))
-    norm = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
-                       "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
-                      {"observation.state": "mean_std", "action": "quantile"})
+    norm = _unit_normalizer()
     save_policy(tmp_path / "logic", logic, norm)
     hwm = GuidedVLA(_cfg("hwm"))
     n = warm_start(hwm, tmp_path / "logic")
@@ -332,12 +332,9 @@ def test_warm_start_from_logic(tmp_path):
 
 
 def test_warm_start_merges_the_goal_expert_of_one_policy_with_the_rest_of_another(tmp_path):
-    from hwm.data.normalize import Normalizer
     from hwm.models.vla.train_vla import warm_start
 
-    norm = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
-                       "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
-                      {"observation.state": "mean_std", "action": "quantile"})
+    norm = _unit_normalizer()
     torch.manual_seed(0)
     old_hwm = GuidedVLA(_cfg("hwm"))
     save_policy(tmp_path / "hwm", old_hwm, norm)

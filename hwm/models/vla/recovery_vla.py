@@ -64,20 +64,11 @@ def parse_cases(specs: list[str]) -> list[tuple[str, int]]:
         task, sep, step = spec.rpartition(":")
         if not sep or not task or not step.isdigit():
             raise HwmError(f"recovery case {spec!r}: expected TASK:STEP, e.g. loho/t1:4")
-        n = len(_reference_plan(load_task(task)))
+        n = len(load_task(task).plan_actions())
         if int(step) >= n:
             raise HwmError(f"recovery case {spec!r}: {task}'s reference plan has {n} steps (0..{n - 1})")
         cases.append((task, int(step)))
     return cases
-
-
-def _reference_plan(spec) -> list:
-    problem = spec.problem()
-    if spec.reference_plan:
-        return list(spec.reference_actions(problem))
-    from hwm.logic.planner import plan
-
-    return list(plan(problem).actions)
 
 
 @dataclass

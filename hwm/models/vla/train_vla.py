@@ -118,12 +118,10 @@ def init_sources(init_from: str) -> list[str]:
 def warm_start(model: GuidedVLA, folder: str | Path) -> int:
     """Copy every tensor of saved policies whose name and shape match; returns how many distinct tensors
     were copied. ``folder`` may be "A+B": A first, then B's matching tensors overwrite A's."""
-    if isinstance(folder, str) and "+" in folder:
-        names: set[str] = set()
-        for f in init_sources(folder):
-            names |= _warm_start_one(model, f)
-        return len(names)
-    return len(_warm_start_one(model, folder))
+    names: set[str] = set()
+    for f in init_sources(str(folder)):
+        names |= _warm_start_one(model, f)
+    return len(names)
 
 
 def _warm_start_one(model: GuidedVLA, folder: str | Path) -> set[str]:
