@@ -47,6 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--image-size", type=int, default=128)
     g.add_argument("--imperfect", type=float, default=0.1,
                    help="fraction of episodes with a deliberate missed grasp and a retry")
+    g.add_argument("--aim-error", type=float, default=0.0,
+                   help="per pick/take-out, the probability that the expert first comes down 1.5-4.5 cm beside "
+                   "the object and then corrects sideways above it (frames of the mistake: logic.injected)")
     g.add_argument("--seed-offset", type=int, default=0,
                    help="first layout seed = the split's first seed + this (more data without repeating a "
                    "dataset's layouts: e.g. 200 after a 200-episode set)")
@@ -139,7 +142,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
     job = GenerateJob(out=str(args.out), tasks=_task_list(args.tasks), episodes=args.episodes,
                       seed_start=seeds.check_range(seeds.RANGES[args.split].start + args.seed_offset,
                                                    args.split),
-                      image_size=args.image_size, imperfect=args.imperfect)
+                      image_size=args.image_size, imperfect=args.imperfect,
+                      aim_error=args.aim_error)
     info = generate(job, workers=args.workers)
     gen = info["generation"]
     print(f"{info['total_episodes']} episodes, {info['total_frames']} frames in {args.out}; this run: "

@@ -45,6 +45,7 @@ class GenerateJob:
     image_size: int = 128
     cameras: list[str] = field(default_factory=lambda: ["agentview", "wrist"])
     imperfect: float = 0.1  # fraction of episodes with a deliberate missed grasp + retry
+    aim_error: float = 0.0  # per pick/take-out: probability of coming down beside the object, then correcting
 
     def task_and_seed(self, i: int) -> tuple[str, int]:
         return self.tasks[i % len(self.tasks)], self.seed_start + i
@@ -97,7 +98,9 @@ def record_episode(job: GenerateJob, index: int) -> Episode:
     env = _env(task, job)
     rng = random.Random(seed)
     imperfect = rng.random() < job.imperfect
-    imp = Imperfections(missed_grasp=1.0, seed=seed) if imperfect else None
+    imp = None
+    if imperfect or job.aim_error:
+        imp = Imperfections(missed_grasp=1.0 if imperfect else 0.0, aim_error=job.aim_error, seed=seed)
     ep = Episode(task, env.task.instruction)
     result = run_expert(env, seed=seed, on_step=frame_recorder(ep, job.cameras, env.task.problem()),
                         imperfections=imp)

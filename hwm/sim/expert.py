@@ -91,10 +91,25 @@ class Imperfections:
 
     ``missed_grasp``: probability that a pick/take-out's first attempt closes the fingers in the
     air above the object; the runner sees the failed effect and the expert retries.
+    ``aim_error``: probability that a pick/take-out first comes down beside the object, by a random
+    ``aim_offset`` (m, min/max) in a random direction, to just above the object's top; then (no longer
+    injected) it re-aims sideways at that height and grasps. Clean demonstrations descend straight
+    down once above the object, so a policy that ends up low and off-centre has never seen the
+    correction (session 11: failed picks descended 2-5 cm off and closed there).
     """
 
     missed_grasp: float = 0.0
+    aim_error: float = 0.0
+    aim_offset: tuple[float, float] = (0.015, 0.045)
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("missed_grasp", "aim_error"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise SimError(f"{name} must be a probability in [0, 1], got {getattr(self, name)}")
+        lo, hi = self.aim_offset
+        if not 0.0 < lo <= hi:
+            raise SimError(f"aim_offset must be (min, max) with 0 < min <= max, got {self.aim_offset}")
 
 
 class Expert:
@@ -117,9 +132,13 @@ class Expert:
         name = action.name
         self.injected = False
         if name in ("pick", "take-out"):
-            miss = (attempt == 0 and self.imperfections.missed_grasp > 0
-                    and self._rng.random() < self.imperfections.missed_grasp)
-            return self._pick(action.args[0], miss)
+            imp = self.imperfections
+            miss = attempt == 0 and imp.missed_grasp > 0 and self._rng.random() < imp.missed_grasp
+            aim = None
+            if attempt == 0 and imp.aim_error > 0 and self._rng.random() < imp.aim_error:
+                angle, r = self._rng.uniform(0, 2 * math.pi), self._rng.uniform(*imp.aim_offset)
+                aim = np.array([math.cos(angle), math.sin(angle)]) * r
+            return self._pick(action.args[0], miss, aim)
         if name in ("place", "put-in"):
             return self._place(action.args[0], action.args[1])
         if name == "open-drawer":
@@ -248,11 +267,19 @@ class Expert:
         j = int(np.argmax(score))
         return fp.cx, fp.cy, float(yaws[j]), float(openings[j]), float(clear[j])
 
-    def _pick(self, name: str, miss: bool) -> Prim:
+    def _pick(self, name: str, miss: bool, aim: np.ndarray | None = None) -> Prim:
         obj = self.scene.objects[name]
         x, y, yaw, opening, _ = self.plan_grasp(obj)
         self.grip = grip_command(opening)
-        yield from self._transfer(np.array([x, y]), yaw, None)
+        if aim is not None:  # come down beside the object, fingertips just above its top
+            self.injected = True
+            yield from self._transfer(np.array([x, y]) + aim, yaw, None)
+            yield from self._descend(lowest_point(self.scene, self.data, obj) + obj.height + 0.012)
+            self.injected = False
+            x, y, yaw, opening, _ = self.plan_grasp(obj)
+            yield from self._move((x, y, self.env.target[2]), yaw, speed=0.5, settle=6)  # the correction
+        else:
+            yield from self._transfer(np.array([x, y]), yaw, None)
         # Re-aim at the object's current centre (it may have been nudged meanwhile).
         x, y, yaw, opening, _ = self.plan_grasp(obj)
         tcp_z = self.grasp_height(obj)

@@ -108,7 +108,7 @@ def test_texts():
 
 
 # ----------------------------------------------------------------------------- micro dataset + training
-def _episode(seed: int, target: bool = True) -> Episode:
+def _episode(seed: int, target: bool = True, injected: tuple[int, ...] | None = None) -> Episode:
     """Two subtasks; the action and the target's offset from the gripper are set by the subtask
     (text/image), so the flow and grounding losses can fall."""
     rng = np.random.default_rng(seed)
@@ -124,6 +124,8 @@ def _episode(seed: int, target: bool = True) -> Episode:
                "logic.keyframe": t in (n // 2 - 1, n - 1), "logic.subtask_done": t in (n // 2 - 2, n // 2 - 1, n - 1)}
         if target:
             row["logic.target_position"] = q[:3] + np.array([0.2 * (1 - 2 * sub), 0.1, -0.1], np.float32)
+        if injected is not None:
+            row["logic.injected"] = t in injected
         ep.add(row, {cam: img for cam in CAMERAS})
     return ep
 
@@ -367,6 +369,21 @@ def test_augment_reports_how_far_the_content_moved():
     assert moved.abs().max() > 0
 
 
+def test_a_camera_with_shift_zero_is_never_moved():
+    from hwm.models.vla.data_vla import augment
+
+    cfg = _cfg("logic", color_jitter=0.0, shift_pixels=[3, 0])
+    assert cfg.camera_shifts == [3, 0]
+    img = torch.rand(8, 2, 3, cfg.image_size, cfg.image_size)
+    out, moved = augment(img, cfg, torch.Generator().manual_seed(0))
+    assert torch.equal(out[:, 1], img[:, 1]) and not moved[:, 1].any()
+    assert moved[:, 0].abs().max() > 0 and not torch.equal(out[:, 0], img[:, 0])
+    with pytest.raises(HwmError, match="3 values for 2 cameras"):
+        _cfg("logic", shift_pixels=[1, 2, 3])
+    with pytest.raises(HwmError, match="non-negative"):
+        _cfg("logic", shift_pixels=[-1, 0])
+
+
 def test_heatmap_target_is_a_distribution_whose_mean_is_the_position():
     from hwm.models.vla.modeling_vla import heatmap_target
 
@@ -417,6 +434,22 @@ def test_long_segments_are_never_sampled(micro_data):
     assert first.sum() == 8 and w[data.episode == data.episode[0]].sum() == 0 and w.sum() == pytest.approx(1.0)
     with pytest.raises(HwmError, match="max_segment_frames must be"):
         _cfg("logic", max_segment_frames=0)
+
+
+def test_frames_of_a_deliberate_mistake_can_be_left_out(tmp_path):
+    from hwm.models.vla.data_vla import build_data, concat_data
+
+    for i in range(2):
+        stage_episode(tmp_path / "staging", i, _episode(i, injected=(2, 3, 4)), fps=20)
+    finalize(tmp_path / "ds", tmp_path / "staging", fps=20)
+    cfg = preset("micro", variant="logic", vocab=VOCAB, lead_in_frames=5)
+    data = build_data(tmp_path / "ds", cfg, cache_dir=None)
+    assert data.injected is not None and np.flatnonzero(data.injected).tolist() == [2, 3, 4, 18, 19, 20]
+    kept = data.sample_weights(True, skip_injected=True)
+    assert (kept[data.injected[data.frames_of(np.arange(len(data)))]] == 0).all() and kept.sum() == pytest.approx(1)
+    assert (data.sample_weights(True) > 0).all()  # off by default: the old behaviour
+    both = concat_data([data, data])
+    assert both.injected.sum() == 12 and len(both.injected) == 2 * data.n_frames
 
 
 def test_lead_in_rows_start_a_subtask_from_the_previous_ones_retreat(micro_data):

@@ -1,10 +1,12 @@
 """Scripted expert and plan runner on short tasks (cameras off; seconds each)."""
 
 import numpy as np
+import pytest
 
 from hwm.logic.codec import format_action
 from hwm.seeds import TEST
 from hwm.sim.env import TabletopEnv
+from hwm.sim.errors import SimError
 from hwm.sim.expert import Expert, ExpertRollout, Imperfections, run_expert
 
 SEED = TEST.start
@@ -52,6 +54,30 @@ def test_injected_missed_grasp_is_retried():
     assert any(r.injected for r in seen) and {r.attempt for r in seen} == {0, 1}
 
 
+def test_an_off_target_descent_is_corrected_sideways_above_the_object():
+    env = TabletopEnv("short/pick_tomato_sauce", cameras=())
+    seen = []
+    result = run_expert(env, seed=SEED, imperfections=Imperfections(aim_error=1.0), on_step=seen.append)
+    assert result.success and result.steps[0].first_try, result.summary()
+    last = max(i for i, r in enumerate(seen) if r.injected)  # the end of the mistake
+    assert not any(r.injected for r in seen[last + 1:])
+    q, target = seen[last].observation["observation.state"], seen[last].target_position
+    off = np.linalg.norm(q[:2] - target[:2])
+    assert 0.012 < off < 0.05  # came down beside the object (aim_offset 1.5-4.5 cm, the arm lags a little)
+    assert q[2] < seen[0].observation["observation.state"][2] - 0.1  # and low, just above its top
+    # Next, a sideways move at that height brings the fingers over the object before they descend.
+    later = next(r.observation["observation.state"] for r in seen[last:]
+                 if np.linalg.norm(r.observation["observation.state"][:2] - r.target_position[:2]) < 0.006)
+    assert abs(later[2] - q[2]) < 0.02
+
+
+def test_imperfections_reject_bad_values():
+    with pytest.raises(SimError, match="aim_error"):
+        Imperfections(aim_error=1.5)
+    with pytest.raises(SimError, match="aim_offset"):
+        Imperfections(aim_error=0.5, aim_offset=(0.04, 0.01))
+
+
 def test_runner_reports_the_failing_step_and_why():
     env = TabletopEnv("short/butter_in_basket", cameras=())
     problem = env.task.problem()
@@ -63,7 +89,7 @@ def test_runner_reports_the_failing_step_and_why():
 
 
 def test_runner_reports_an_effect_that_does_not_hold(monkeypatch):
-    def lazy_pick(self, name, miss):  # a broken primitive: waits instead of grasping
+    def lazy_pick(self, name, *_):  # a broken primitive: waits instead of grasping
         yield from self._wait(3)
         return ""
 

@@ -83,7 +83,11 @@ class VlaConfig:
     warmup_steps: int = 200
     weight_decay: float = 0.01
     ema_decay: float = 0.999
-    shift_pixels: int = 4  # random-shift crop augmentation (at image_size)
+    # Random-shift crop augmentation (at image_size): one value for every camera, or one per camera in
+    # `cameras` order. A shift moves the content of a gripper-mounted camera relative to the gripper, which
+    # is the very offset a grasp must get right: at 64 px a 4-pixel wrist shift is 1-3 cm, the size of the
+    # miss in failed picks (session 11), so e.g. [4, 0] shifts the agent view only.
+    shift_pixels: int | list[int] = 4
     color_jitter: float = 0.15  # brightness/contrast/saturation factors in [1 - j, 1 + j]
     goal_noise: float = 0.0  # std of Gaussian noise on goal tokens in training (mimics f_pred error)
     balance_primitives: bool = True  # sample subtask types ~ count^-1/2 (rare primitives seen more)
@@ -94,6 +98,9 @@ class VlaConfig:
     # jammed state (demonstrations take at most ~100 frames; some recovery takeovers from a policy's odd
     # state took thousands). None keeps every segment.
     max_segment_frames: int | None = 150
+    # Never sample a frame where the expert acts out a deliberate mistake (column logic.injected: a
+    # missed grasp, an off-target descent); its correction afterwards is still learned.
+    skip_injected: bool = False
     # Lead-in: a subtask segment also starts from up to this many of the previous subtask's last frames
     # after its effect holds (its retreat), conditioned on the new subtask, as extra rows with the
     # recorded actions. The runtime hands over when the completion head fires, partway through that
@@ -126,8 +133,20 @@ class VlaConfig:
             raise HwmError(f"max_segment_frames must be >= 1 or None, got {self.max_segment_frames}")
         if self.primitive_weights and any(not w > 0 for w in self.primitive_weights.values()):
             raise HwmError(f"primitive_weights must be positive, got {self.primitive_weights}")
+        shifts = self.shift_pixels if isinstance(self.shift_pixels, list) else [self.shift_pixels]
+        if isinstance(self.shift_pixels, list) and len(shifts) != len(self.cameras):
+            raise HwmError(f"shift_pixels has {len(shifts)} values for {len(self.cameras)} cameras {self.cameras}")
+        if any(not isinstance(v, int) or v < 0 for v in shifts):
+            raise HwmError(f"shift_pixels must be non-negative integers, got {self.shift_pixels}")
         if not 1 <= self.n_action_steps <= self.chunk_size:
             raise HwmError(f"n_action_steps must be in [1, chunk_size={self.chunk_size}], got {self.n_action_steps}")
+
+    @property
+    def camera_shifts(self) -> list[int]:
+        """The random-shift range in pixels of each camera, in `cameras` order."""
+        if isinstance(self.shift_pixels, list):
+            return list(self.shift_pixels)
+        return [self.shift_pixels] * len(self.cameras)
 
     @property
     def uses_goal(self) -> bool:

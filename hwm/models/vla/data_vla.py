@@ -67,6 +67,7 @@ class VlaData:
     # frame with another subtask's conditioning. ``row_frame`` maps a row to its frame (None: no extra
     # rows). Per-row fields: done, subtask_done, seg_end, text, logic_action, goal_index, target, target_px.
     row_frame: np.ndarray | None = None
+    injected: np.ndarray | None = None  # [F] bool: the expert was acting out a deliberate mistake (None: no column)
 
     def __len__(self) -> int:
         """Sample rows (= frames unless there are lead-in rows)."""
@@ -80,16 +81,19 @@ class VlaData:
         return rows if self.row_frame is None else self.row_frame[rows]
 
     def sample_weights(self, balance: bool, primitive_weights: dict[str, float] | None = None,
-                       max_segment_frames: int | None = None) -> np.ndarray:
+                       max_segment_frames: int | None = None, skip_injected: bool = False) -> np.ndarray:
         """Per-frame sampling probabilities: a type's mass ~ sqrt(its frames) when balancing, times its
         ``primitive_weights`` entry (a name that matches no frame is an error, not a silent no-op);
-        frames of subtask segments longer than ``max_segment_frames`` get none."""
+        frames of subtask segments longer than ``max_segment_frames`` get none, and with
+        ``skip_injected`` neither do frames of the expert's deliberate mistakes."""
         keep = np.ones(len(self), dtype=bool)
         if max_segment_frames is not None:
             seg_len = np.bincount(self.goal_index)[self.goal_index]  # one goal row per subtask segment
             keep = seg_len <= max_segment_frames
             if not keep.any():
                 raise HwmError(f"every subtask segment is longer than max_segment_frames={max_segment_frames}")
+        if skip_injected and self.injected is not None:
+            keep = keep & ~self.injected[self.frames_of(np.arange(len(self)))]
         types = np.array([primitive_type(a) for a in self.logic_action])
         names, inv = np.unique(types, return_inverse=True)
         kept = np.bincount(inv, weights=keep, minlength=len(names))  # a type's frames that can be drawn
@@ -150,7 +154,8 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                        f"{cfg.grounding_weight}) learns from: regenerate it with `hwm data generate`, "
                        "or train with --set grounding_weight=0")
     state, action, done, sdone, epi, fidx, seg_end, text, acts, goal_index = ([] for _ in range(10))
-    target, target_px = [], []
+    target, target_px, injected = [], [], []
+    has_injected = "logic.injected" in reader.info["features"]
     projectors = None
     if has_target:
         from hwm.sim.env import camera_projector
@@ -179,6 +184,8 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
             if projectors is not None:
                 target_px.append(np.stack([p(world, q) for p in projectors], 1))
         action.append(norm.normalize("action", reader.column(ep, "action")))
+        if has_injected:
+            injected.append(np.asarray(reader.column(ep, "logic.injected"), dtype=bool))
         last = sub.max()
         prev_frames = None
         for m in np.unique(sub):
@@ -239,7 +246,7 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                                 else np.zeros((len(goal_images), 3, 1, 1), np.uint8)),
                    normalizer=norm, target=np.concatenate(target).astype(np.float32) if has_target else None,
                    target_px=np.concatenate(target_px).astype(np.float32) if target_px else None,
-                   row_frame=row_frame)
+                   row_frame=row_frame, injected=np.concatenate(injected) if has_injected else None)
 
 
 def build_datasets(roots: str | Path | list, cfg: VlaConfig, normalizer: Normalizer | None = None,
@@ -280,7 +287,9 @@ def concat_data(parts: list[VlaData]) -> VlaData:
         goal_index=np.concatenate([p.goal_index + g for p, g in zip(parts, goals, strict=True)]),
         goal_images=np.concatenate([p.goal_images for p in parts]), normalizer=parts[0].normalizer,
         target=np.concatenate([p.target for p in parts]) if with_target else None,
-        target_px=np.concatenate([p.target_px for p in parts]) if with_px else None, row_frame=row_frame)
+        target_px=np.concatenate([p.target_px for p in parts]) if with_px else None, row_frame=row_frame,
+        injected=(np.concatenate([p.injected if p.injected is not None else np.zeros(p.n_frames, bool)
+                                  for p in parts]) if any(p.injected is not None for p in parts) else None))
 
 
 @torch.no_grad()
@@ -297,15 +306,20 @@ def augment(images: torch.Tensor, cfg: VlaConfig, gen: torch.Generator) -> tuple
 
     Also returns how far the content moved, [B, C, 2] in image coordinates (x, y in [-1, 1] units)."""
     b, c, _, s, _ = images.shape
-    x = images.reshape(b * c, 3, s, s)
-    p = cfg.shift_pixels
+    shifts = cfg.camera_shifts
+    if len(shifts) != c:
+        raise HwmError(f"images have {c} cameras, shift_pixels covers {len(shifts)}")
+    x = images.clone()
     moved = torch.zeros(b, c, 2)
-    if p:
-        padded = F.pad(x, (p, p, p, p), mode="replicate")
-        dx = torch.randint(0, 2 * p + 1, (b * c,), generator=gen)
-        dy = torch.randint(0, 2 * p + 1, (b * c,), generator=gen)
-        x = torch.stack([padded[i, :, dy[i]:dy[i] + s, dx[i]:dx[i] + s] for i in range(b * c)])
-        moved = torch.stack([p - dx, p - dy], -1).reshape(b, c, 2).float() * 2 / s
+    for cam, p in enumerate(shifts):
+        if not p:
+            continue
+        padded = F.pad(images[:, cam], (p, p, p, p), mode="replicate")
+        dx = torch.randint(0, 2 * p + 1, (b,), generator=gen)
+        dy = torch.randint(0, 2 * p + 1, (b,), generator=gen)
+        x[:, cam] = torch.stack([padded[i, :, dy[i]:dy[i] + s, dx[i]:dx[i] + s] for i in range(b)])
+        moved[:, cam] = torch.stack([p - dx, p - dy], -1).float() * 2 / s
+    x = x.reshape(b * c, 3, s, s)
     j = cfg.color_jitter
     if j:
         def factor() -> torch.Tensor:
@@ -330,7 +344,8 @@ class BatchSampler:
             raise HwmError("image_tokenizer='phi' trains on cached phi features: run `hwm data cache-features`")
         self.rng = np.random.default_rng(seed)
         self.gen = torch.Generator().manual_seed(seed)
-        self.weights = data.sample_weights(cfg.balance_primitives, cfg.primitive_weights, cfg.max_segment_frames)
+        self.weights = data.sample_weights(cfg.balance_primitives, cfg.primitive_weights, cfg.max_segment_frames,
+                                           cfg.skip_injected)
         self.tokenizer = WordTokenizer(cfg.vocab, cfg.max_text_tokens)
         if cfg.uses_goal and goal_tokens is None:
             raise HwmError("the hwm variant trains on goal tokens: pass the phi features of the keyframes")
