@@ -43,11 +43,15 @@ def component(root: str | Path, name: str) -> Path:
 # lwm --search best_of=3`: LoHo optimality gap 22.9% against 51.1% for one search; median latency 11 s, not
 # 1.8 s). Every extra step is one more subtask the policy can fail. `--set best_of=1` for the plain search.
 RUNTIME_BEST_OF = 3
+# And twice the proposals per beam (session 11: with 4, the loho/t3 and t5 plans reached the goal in 26 of 40
+# episodes, with 8 in 39 of 40; `hwm eval lwm --search proposals=8`: LoHo 95% against 88%). `--set proposals=4`
+# for the planner the runtime rows before session 11 were measured with.
+RUNTIME_PROPOSALS = 8
 
 
 def _search_options(opts: dict[str, Any]) -> dict[str, Any]:
     keys = ("beam_width", "proposals", "temperature", "verifier", "use_judge", "seed", "restarts", "best_of")
-    return {"best_of": RUNTIME_BEST_OF, **{k: opts[k] for k in keys if k in opts}}
+    return {"best_of": RUNTIME_BEST_OF, "proposals": RUNTIME_PROPOSALS, **{k: opts[k] for k in keys if k in opts}}
 
 
 def _method_options(opts: dict[str, Any]) -> dict[str, Any]:

@@ -89,10 +89,10 @@ def test_an_episode_depends_on_its_seed_only_not_on_the_episodes_run_before(micr
 
 def test_the_lwm_planner_draws_each_episode_from_its_own_seed(micro_checkpoints):
     """One fixed sampling seed would give every episode from the same state the same plan draw."""
-    from hwm.runtime.methods import RUNTIME_BEST_OF, build_method
+    from hwm.runtime.methods import RUNTIME_BEST_OF, RUNTIME_PROPOSALS, build_method
 
     planner = build_method("hwm", str(micro_checkpoints)).planner
-    assert planner.cfg.best_of == RUNTIME_BEST_OF
+    assert planner.cfg.best_of == RUNTIME_BEST_OF and planner.cfg.proposals == RUNTIME_PROPOSALS
     planner.begin_episode(5)
     first = planner.cfg.seed
     planner.begin_episode(6)
@@ -100,3 +100,4 @@ def test_the_lwm_planner_draws_each_episode_from_its_own_seed(micro_checkpoints)
     planner.begin_episode(5)
     assert planner.cfg.seed == first == planner.base.seed + 5
     assert build_method("hwm", str(micro_checkpoints), best_of=1).planner.cfg.best_of == 1
+    assert build_method("hwm", str(micro_checkpoints), proposals=4).planner.cfg.proposals == 4
