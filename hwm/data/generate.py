@@ -98,9 +98,8 @@ def record_episode(job: GenerateJob, index: int) -> Episode:
     env = _env(task, job)
     rng = random.Random(seed)
     imperfect = rng.random() < job.imperfect
-    imp = None
-    if imperfect or job.aim_error:
-        imp = Imperfections(missed_grasp=1.0 if imperfect else 0.0, aim_error=job.aim_error, seed=seed)
+    # The expert draws a mistake only where its probability is above 0: zeros behave as no imperfections.
+    imp = Imperfections(missed_grasp=float(imperfect), aim_error=job.aim_error, seed=seed)
     ep = Episode(task, env.task.instruction)
     result = run_expert(env, seed=seed, on_step=frame_recorder(ep, job.cameras, env.task.problem()),
                         imperfections=imp)

@@ -133,10 +133,10 @@ class VlaConfig:
             raise HwmError(f"max_segment_frames must be >= 1 or None, got {self.max_segment_frames}")
         if self.primitive_weights and any(not w > 0 for w in self.primitive_weights.values()):
             raise HwmError(f"primitive_weights must be positive, got {self.primitive_weights}")
-        shifts = self.shift_pixels if isinstance(self.shift_pixels, list) else [self.shift_pixels]
-        if isinstance(self.shift_pixels, list) and len(shifts) != len(self.cameras):
-            raise HwmError(f"shift_pixels has {len(shifts)} values for {len(self.cameras)} cameras {self.cameras}")
-        if any(not isinstance(v, int) or v < 0 for v in shifts):
+        if isinstance(self.shift_pixels, list) and len(self.shift_pixels) != len(self.cameras):
+            raise HwmError(f"shift_pixels has {len(self.shift_pixels)} values for {len(self.cameras)} cameras "
+                           f"{self.cameras}")
+        if any(not isinstance(v, int) or v < 0 for v in self.camera_shifts):
             raise HwmError(f"shift_pixels must be non-negative integers, got {self.shift_pixels}")
         if not 1 <= self.n_action_steps <= self.chunk_size:
             raise HwmError(f"n_action_steps must be in [1, chunk_size={self.chunk_size}], got {self.n_action_steps}")

@@ -306,12 +306,9 @@ def augment(images: torch.Tensor, cfg: VlaConfig, gen: torch.Generator) -> tuple
 
     Also returns how far the content moved, [B, C, 2] in image coordinates (x, y in [-1, 1] units)."""
     b, c, _, s, _ = images.shape
-    shifts = cfg.camera_shifts
-    if len(shifts) != c:
-        raise HwmError(f"images have {c} cameras, shift_pixels covers {len(shifts)}")
     x = images.clone()
     moved = torch.zeros(b, c, 2)
-    for cam, p in enumerate(shifts):
+    for cam, p in enumerate(cfg.camera_shifts):  # the config checks there is one per camera
         if not p:
             continue
         padded = F.pad(images[:, cam], (p, p, p, p), mode="replicate")
