@@ -48,8 +48,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--imperfect", type=float, default=0.1,
                    help="fraction of episodes with a deliberate missed grasp and a retry")
     g.add_argument("--aim-error", type=float, default=0.0,
-                   help="per pick/take-out, the probability that the expert first comes down 1.5-4.5 cm beside "
-                   "the object and then corrects sideways above it (frames of the mistake: logic.injected)")
+                   help="per pick/take-out, the probability that the expert first comes down beside "
+                   "the object (--aim-offset) and then corrects sideways above it (frames of the mistake: "
+                   "logic.injected)")
+    g.add_argument("--aim-offset", type=float, nargs=2, default=(0.015, 0.045), metavar=("MIN", "MAX"),
+                   help="with --aim-error: how far beside the object (m, uniform in [MIN, MAX], random direction)")
+    g.add_argument("--aim-height", type=float, nargs=2, default=(0.0, 0.0), metavar=("MIN", "MAX"),
+                   help="with --aim-error: where the off-target descent stops, uniform in [MIN, MAX] of the way "
+                   "from just above the object's top (0) up to the transfer height (1); default 0 0 (low)")
     g.add_argument("--seed-offset", type=int, default=0,
                    help="first layout seed = the split's first seed + this (more data without repeating a "
                    "dataset's layouts: e.g. 200 after a 200-episode set)")
@@ -143,7 +149,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
                       seed_start=seeds.check_range(seeds.RANGES[args.split].start + args.seed_offset,
                                                    args.split),
                       image_size=args.image_size, imperfect=args.imperfect,
-                      aim_error=args.aim_error)
+                      aim_error=args.aim_error, aim_offset=tuple(args.aim_offset),
+                      aim_height=tuple(args.aim_height))
     info = generate(job, workers=args.workers)
     gen = info["generation"]
     print(f"{info['total_episodes']} episodes, {info['total_frames']} frames in {args.out}; this run: "

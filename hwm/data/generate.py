@@ -46,6 +46,8 @@ class GenerateJob:
     cameras: list[str] = field(default_factory=lambda: ["agentview", "wrist"])
     imperfect: float = 0.1  # fraction of episodes with a deliberate missed grasp + retry
     aim_error: float = 0.0  # per pick/take-out: probability of coming down beside the object, then correcting
+    aim_offset: tuple[float, float] = (0.015, 0.045)  # how far beside it (m, min/max)
+    aim_height: tuple[float, float] = (0.0, 0.0)  # where that descent stops (0 = low, 1 = transfer height)
 
     def task_and_seed(self, i: int) -> tuple[str, int]:
         return self.tasks[i % len(self.tasks)], self.seed_start + i
@@ -99,7 +101,8 @@ def record_episode(job: GenerateJob, index: int) -> Episode:
     rng = random.Random(seed)
     imperfect = rng.random() < job.imperfect
     # The expert draws a mistake only where its probability is above 0: zeros behave as no imperfections.
-    imp = Imperfections(missed_grasp=float(imperfect), aim_error=job.aim_error, seed=seed)
+    imp = Imperfections(missed_grasp=float(imperfect), aim_error=job.aim_error,
+                        aim_offset=tuple(job.aim_offset), aim_height=tuple(job.aim_height), seed=seed)
     ep = Episode(task, env.task.instruction)
     result = run_expert(env, seed=seed, on_step=frame_recorder(ep, job.cameras, env.task.problem()),
                         imperfections=imp)

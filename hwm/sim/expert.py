@@ -96,11 +96,16 @@ class Imperfections:
     injected) it re-aims sideways at that height and grasps. Clean demonstrations descend straight
     down once above the object, so a policy that ends up low and off-centre has never seen the
     correction (session 11: failed picks descended 2-5 cm off and closed there).
+    ``aim_height``: where that off-target descent stops, drawn uniformly in (min, max) as a fraction of
+    the way from just above the object's top (0) back up to the transfer height (1). (0, 0) always comes
+    down low; higher stops show the sideways correction at the heights where a policy that slowed down
+    2-5 cm short of the object starts its descent (session 12: its grounding head reads such offsets as 0).
     """
 
     missed_grasp: float = 0.0
     aim_error: float = 0.0
     aim_offset: tuple[float, float] = (0.015, 0.045)
+    aim_height: tuple[float, float] = (0.0, 0.0)
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -110,6 +115,9 @@ class Imperfections:
         lo, hi = self.aim_offset
         if not 0.0 < lo <= hi:
             raise SimError(f"aim_offset must be (min, max) with 0 < min <= max, got {self.aim_offset}")
+        lo, hi = self.aim_height
+        if not 0.0 <= lo <= hi <= 1.0:
+            raise SimError(f"aim_height must be (min, max) with 0 <= min <= max <= 1, got {self.aim_height}")
 
 
 class Expert:
@@ -134,11 +142,13 @@ class Expert:
         if name in ("pick", "take-out"):
             imp = self.imperfections
             miss = attempt == 0 and imp.missed_grasp > 0 and self._rng.random() < imp.missed_grasp
-            aim = None
+            aim, stop = None, 0.0
             if attempt == 0 and imp.aim_error > 0 and self._rng.random() < imp.aim_error:
                 angle, r = self._rng.uniform(0, 2 * math.pi), self._rng.uniform(*imp.aim_offset)
                 aim = np.array([math.cos(angle), math.sin(angle)]) * r
-            return self._pick(action.args[0], miss, aim)
+                if imp.aim_height[1] > 0:  # draw only when asked: older data sets keep their random streams
+                    stop = self._rng.uniform(*imp.aim_height)
+            return self._pick(action.args[0], miss, aim, stop)
         if name in ("place", "put-in"):
             return self._place(action.args[0], action.args[1])
         if name == "open-drawer":
@@ -267,14 +277,17 @@ class Expert:
         j = int(np.argmax(score))
         return fp.cx, fp.cy, float(yaws[j]), float(openings[j]), float(clear[j])
 
-    def _pick(self, name: str, miss: bool, aim: np.ndarray | None = None) -> Prim:
+    def _pick(self, name: str, miss: bool, aim: np.ndarray | None = None, stop: float = 0.0) -> Prim:
         obj = self.scene.objects[name]
         x, y, yaw, opening, _ = self.plan_grasp(obj)
         self.grip = grip_command(opening)
-        if aim is not None:  # come down beside the object, fingertips just above its top
+        if aim is not None:  # come down beside the object, to `stop` of the way from its top up to here
             self.injected = True
             yield from self._transfer(np.array([x, y]) + aim, yaw, None)
-            yield from self._descend(lowest_point(self.scene, self.data, obj) + obj.height + 0.012)
+            low = lowest_point(self.scene, self.data, obj) + obj.height + 0.012
+            z = low + stop * max(0.0, self.env.target[2] - low)
+            if self.env.target[2] > z + 1e-6:
+                yield from self._descend(z)
             self.injected = False
             x, y, yaw, opening, _ = self.plan_grasp(obj)
             yield from self._move((x, y, self.env.target[2]), yaw, speed=0.5, settle=6)  # the correction

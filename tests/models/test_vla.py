@@ -478,3 +478,22 @@ def test_lead_in_rows_start_a_subtask_from_the_previous_ones_retreat(micro_data)
     both = concat_data([data, data])
     assert len(both) == 108 and both.frames_of(np.array([54 + 48])).tolist() == [48 + 6]
     assert BatchSampler(both, cfg).batch(np.arange(100, 108))["actions"].shape == (8, k, 5)
+
+
+def test_grounding_probe_reads_the_head_on_and_off_the_demonstrations_path(tmp_path):
+    from hwm.models.vla.policy_vla import VlaPolicy
+    from hwm.models.vla.probe_vla import format_probe, probe_grounding
+
+    torch.manual_seed(0)
+    save_policy(tmp_path / "p", GuidedVLA(preset("micro", variant="logic", vocab=VOCAB)).eval(), _unit_normalizer())
+    probe = probe_grounding(VlaPolicy.load(tmp_path / "p"), layouts=1, samples=3, max_offset=0.1)
+    assert sum(b["n"] for b in probe["off_path"]) == 3  # every teleport lands in a band (all < 10 cm)
+    assert sum(b["n"] for b in probe["on_path"]) > 10  # the expert's frames above 10 cm
+    for b in probe["off_path"] + probe["on_path"]:
+        assert b["band_cm"][0] <= b["chance_cm"] < b["band_cm"][1] and np.isfinite(b["gain"])
+    assert set(probe["keypoint_median_px"]) == {"observation.images.agentview", "observation.images.wrist"}
+    assert "| off path |" in format_probe("p", probe)
+    save_policy(tmp_path / "q", GuidedVLA(preset("micro", variant="logic", vocab=VOCAB, grounding_weight=0.0)).eval(),
+                _unit_normalizer())
+    with pytest.raises(HwmError, match="no grounding head"):
+        probe_grounding(VlaPolicy.load(tmp_path / "q"), layouts=1)

@@ -71,11 +71,28 @@ def test_an_off_target_descent_is_corrected_sideways_above_the_object():
     assert abs(later[2] - q[2]) < 0.02
 
 
+def test_an_off_target_stop_at_transfer_height_is_corrected_up_there():
+    env = TabletopEnv("short/pick_tomato_sauce", cameras=())
+    seen = []
+    imp = Imperfections(aim_error=1.0, aim_height=(1.0, 1.0))
+    result = run_expert(env, seed=SEED, imperfections=imp, on_step=seen.append)
+    assert result.success and result.steps[0].first_try, result.summary()
+    last = max(i for i, r in enumerate(seen) if r.injected)
+    q, target = seen[last].observation["observation.state"], seen[last].target_position
+    assert 0.012 < np.linalg.norm(q[:2] - target[:2]) < 0.05
+    assert q[2] > target[2] + 0.1  # still at the transfer height, well above the object
+    later = next(r.observation["observation.state"] for r in seen[last:]
+                 if np.linalg.norm(r.observation["observation.state"][:2] - r.target_position[:2]) < 0.006)
+    assert abs(later[2] - q[2]) < 0.02  # re-aimed sideways up there, then descended
+
+
 def test_imperfections_reject_bad_values():
     with pytest.raises(SimError, match="aim_error"):
         Imperfections(aim_error=1.5)
     with pytest.raises(SimError, match="aim_offset"):
         Imperfections(aim_error=0.5, aim_offset=(0.04, 0.01))
+    with pytest.raises(SimError, match="aim_height"):
+        Imperfections(aim_error=0.5, aim_height=(0.5, 1.2))
 
 
 def test_runner_reports_the_failing_step_and_why():

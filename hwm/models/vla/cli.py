@@ -63,6 +63,10 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--vwm", default=None, help="use f_pred from this visual world model instead of the true f_goal")
     p.add_argument("--completion-data", type=Path, default=None, help="held-out dataset for completion F1")
     p.add_argument("--video-dir", type=Path, default=None, help="write one video per primitive here")
+    p.add_argument("--probe-grounding", type=int, default=0, metavar="N",
+                   help="also probe the grounding head on N held-out pick layouts, off the demonstrations' path "
+                   "(gripper teleported beside the target) and on it (grounding_probe.json); --layouts 0 "
+                   "for the probe alone")
     p.add_argument("--workers", type=int, default=2)
     p.set_defaults(func=cmd_eval)
 
@@ -74,6 +78,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     report = []
     if args.completion_data:
         report.append(completion_report(args.model, args.completion_data, args.encoder))
+    if args.probe_grounding > 0:
+        report.append(grounding_probe_report(args.model, out, args.probe_grounding))
     if args.layouts > 0:
         summary = evaluate(args.model, out, layouts=args.layouts, max_steps=args.max_steps, workers=args.workers,
                            encoder_path=args.encoder, primitives=args.primitive, video_dir=args.video_dir,
@@ -85,6 +91,19 @@ def cmd_eval(args: argparse.Namespace) -> int:
     (out / ("vla_eval_fpred.md" if args.vwm else "vla_eval.md")).write_text(text + "\n")
     print(text)
     return 0
+
+
+def grounding_probe_report(model: Path, out: Path, layouts: int) -> str:
+    import torch
+
+    from hwm.models.vla.policy_vla import VlaPolicy
+    from hwm.models.vla.probe_vla import format_probe, probe_grounding
+
+    torch.set_num_threads(2)
+    probe = probe_grounding(VlaPolicy.load(model), layouts=layouts)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "grounding_probe.json").write_text(json.dumps(probe, indent=1))
+    return format_probe(str(model), probe)
 
 
 def completion_report(model: Path, data: Path, encoder_path: str | None) -> str:

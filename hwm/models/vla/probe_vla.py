@@ -1,0 +1,127 @@
+"""Grounding probe: does the policy see where its target is from states the demonstrations never visit?
+
+Validation metrics score the grounding head on demonstration frames, where the gripper is on the expert's
+path (session 11: 0.4 cm). A policy that drifts a few centimetres off that path is judged by how it reads
+*other* states. This probe teleports the gripper to random offsets (random direction, two heights) from
+the grasp point of a pick in held-out layouts, renders, and compares the head's offset estimate with the
+truth; and, on the same layouts, along the expert's own pick (on the path). Per band of true offset it
+reports the *gain* (least-squares slope of estimate on truth: 1 = sees the offset, 0 = believes it is
+there) and the mean error; keypoint 0 of each camera against the target's true image position says
+whether the image tokenizer found the object at all.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from hwm import seeds
+from hwm.errors import HwmError
+
+BANDS_CM: tuple[tuple[float, float], ...] = ((0, 2), (2, 5), (5, 8), (8, 14))
+HEIGHTS = (0.15, 0.25)  # TCP heights (m) of the teleported gripper: above every object, below the home pose
+SEED_OFFSET = 80_000  # EVAL seeds used here: EVAL.start + SEED_OFFSET + layout index
+HOLD_STEPS = 3  # control steps after a teleport, so the fingers settle at the commanded opening
+
+
+def _bands(rows: list[tuple[np.ndarray, np.ndarray]]) -> list[dict]:
+    out = []
+    for lo, hi in BANDS_CM:
+        sel = [(t, e) for t, e in rows if lo <= np.linalg.norm(t) * 100 < hi]
+        if not sel:
+            continue
+        t = np.array([s[0] for s in sel])
+        e = np.array([s[1] for s in sel])
+        out.append({"band_cm": [lo, hi], "n": len(sel),
+                    "gain": float((e * t).sum() / max(float((t * t).sum()), 1e-12)),
+                    "error_cm": float(np.linalg.norm(e - t, axis=1).mean() * 100),
+                    "chance_cm": float(np.linalg.norm(t, axis=1).mean() * 100)})  # always answering "here"
+    return out
+
+
+def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: float = 0.14,
+                    seed: int = 0) -> dict:
+    """Off-path and on-path grounding of a loaded :class:`VlaPolicy` on ``layouts`` held-out pick layouts."""
+    import gymnasium as gym
+
+    import hwm.sim  # noqa: F401  (registers the env)
+    from hwm.logic.codec import format_action
+    from hwm.models.vla.eval_vla import CASES
+    from hwm.sim.env import camera_projector
+    from hwm.sim.expert import Expert, grip_command, run_expert
+
+    net = policy.model
+    if net.grounding_head is None:
+        raise HwmError("this policy has no grounding head (trained with grounding_weight=0): nothing to probe")
+    if layouts < 1 or samples < 1 or not 0 < max_offset <= 0.3:
+        raise HwmError(f"need layouts >= 1, samples >= 1 and 0 < max_offset <= 0.3 m; got {layouts}, {samples}, "
+                       f"{max_offset}")
+    cams = list(net.cfg.cameras)
+    conv = net.cfg.image_tokenizer == "conv"
+    rng = np.random.default_rng(seed)
+    off_path: list[tuple[np.ndarray, np.ndarray]] = []
+    on_path: list[tuple[np.ndarray, np.ndarray]] = []
+    kp_err: dict[str, list[float]] = {c: [] for c in cams}
+
+    def read(obs: dict, text: str) -> np.ndarray:
+        with torch.no_grad():
+            return net.locate_target(policy._batch(obs, text, None))[0, :2].numpy()
+
+    cases = CASES["pick table"]
+    for k in range(layouts):
+        task = cases[k % len(cases)][0]
+        env = gym.make("hwm/Tabletop-v0", task=task, image_size=128, terminate_on_success=False)
+        u = env.unwrapped
+        env.reset(seed=seeds.check_range(seeds.EVAL.start + SEED_OFFSET + k, "eval"))
+        action = u.reference_plan[0]
+        obj, text = action.args[0], policy.text_for(format_action(action))
+        policy.reset(seed=k)
+        # On the path: every frame of the expert's own pick, gripper above 10 cm (before the grasp).
+        def on_step(rec, _text=text) -> None:
+            q = rec.observation["observation.state"]
+            if q[2] > 0.10:
+                on_path.append((np.asarray(rec.target_position)[:2] - q[:2], read(rec.observation, _text)))
+
+        run_expert(env, [action], reset=False, on_step=on_step)
+        env.reset(seed=seeds.check_range(seeds.EVAL.start + SEED_OFFSET + k, "eval"))  # the same layout, untouched
+        gx, gy, gyaw, opening, _ = Expert(u).plan_grasp(u.scene.objects[obj])
+        hold = np.array([0, 0, 0, 0, grip_command(opening)], dtype=np.float32)
+        projectors = [camera_projector(task, c) for c in cams] if conv else []
+        for _ in range(samples):
+            r, a = rng.uniform(0, max_offset), rng.uniform(0, 2 * np.pi)
+            u.set_gripper(gx + r * np.cos(a), gy + r * np.sin(a), float(rng.choice(HEIGHTS)), gyaw, opening)
+            for _ in range(HOLD_STEPS):
+                obs, *_ = env.step(hold)
+            q = obs["observation.state"]
+            world = u.entity_position(obj)
+            off_path.append((world[:2] - q[:2], read(obs, text)))
+            for c, tok, proj in zip(cams, net.image_tok if conv else [], projectors, strict=False):
+                if proj is None:
+                    continue
+                px = proj(world[None].astype(np.float32), q[None].astype(np.float32))[0]
+                if np.all(np.abs(px) < 1):  # the object is in this camera's view
+                    kp = tok.last_keypoints[0, 0].numpy()  # from the read() just above
+                    kp_err[c].append(float(np.linalg.norm(kp - px) * net.cfg.image_size / 2))
+        env.close()
+    return {"layouts": layouts, "samples_per_layout": samples, "max_offset_m": max_offset, "heights_m": HEIGHTS,
+            "off_path": _bands(off_path), "on_path": _bands(on_path),
+            "keypoint_median_px": {c: float(np.median(v)) if v else None for c, v in kp_err.items()}}
+
+
+def format_probe(name: str, probe: dict) -> str:
+    lines = [f"grounding probe of {name}: pick targets in {probe['layouts']} held-out layouts; off the path = "
+             f"gripper teleported up to {probe['max_offset_m'] * 100:.0f} cm from the grasp point at heights "
+             f"{', '.join(f'{h:.2f}' for h in probe['heights_m'])} m ({probe['samples_per_layout']} per layout); "
+             "on the path = the expert's own pick. Gain 1 = the head sees the offset, 0 = it believes the "
+             "gripper is there; chance = always answering 0.", "",
+             "| where | true offset (cm) | n | gain | error (cm) | chance (cm) |", "|---|---|---|---|---|---|"]
+    for where in ("on_path", "off_path"):
+        for b in probe[where]:
+            lo, hi = b["band_cm"]
+            lines.append(f"| {where.replace('_', ' ')} | {lo:g}-{hi:g} | {b['n']} | {b['gain']:.2f} | "
+                         f"{b['error_cm']:.1f} | {b['chance_cm']:.1f} |")
+    kp = {c.removeprefix("observation.images."): v for c, v in probe["keypoint_median_px"].items() if v is not None}
+    if kp:
+        lines += ["", "keypoint 0 off the path, median error in pixels of the policy's image: "
+                  + ", ".join(f"{c} {v:.2f}" for c, v in kp.items())]
+    return "\n".join(lines)
