@@ -161,6 +161,7 @@ class VlaSubtaskPolicy:
         from hwm.logic.codec import format_action
 
         self.policy.reset()
+        self.policy.set_command(getattr(env.unwrapped, "target", None))  # the controller's own command
         self._goal = goal
         self._instruction = env.unwrapped.task.instruction
         # The language variant reads a sentence: keep the planner's own words when they map to no action.

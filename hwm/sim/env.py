@@ -49,6 +49,7 @@ MAX_DPOS = 0.02  # m per control step (0.4 m/s)
 MAX_DYAW = 0.15  # rad per control step
 WORKSPACE = np.array([[-0.38, 0.38], [-0.48, 0.48], [0.0, 0.50], [-math.pi, math.pi]])
 WINDUP = np.array([0.05, 0.05, 0.05, 0.5])
+COMMAND_STEP = np.array([MAX_DPOS, MAX_DPOS, MAX_DPOS, MAX_DYAW])  # what action +-1 moves the command by
 CAMERAS = ("agentview", "wrist")
 # Bounds of q (joint ranges plus slack for soft-constraint violations).
 STATE_LOW = np.array([-0.5, -0.6, -0.05, -3.5, -0.01], dtype=np.float32)
@@ -61,6 +62,31 @@ STEPS_PER_PLAN_STEP = 250  # default episode limit = this x reference plan lengt
 
 def image_key(camera: str) -> str:
     return f"observation.images.{camera}"
+
+
+def advance_command(command: np.ndarray, measured: np.ndarray, action: np.ndarray) -> np.ndarray:
+    """The commanded (x, y, z, yaw) after one action, the rule :meth:`TabletopEnv.step` applies: moved by
+    the clipped action, kept within ``WINDUP`` of the measured pose and inside the workspace.
+
+    The command leads the measured pose by up to ``WINDUP`` while the gripper moves (the controller lags),
+    and nothing in an observation shows by how much; a policy can track it from its own actions."""
+    a = np.clip(np.asarray(action, dtype=np.float64)[:4], -1.0, 1.0)
+    m = np.asarray(measured, dtype=np.float64)[:4]
+    tgt = np.clip(np.asarray(command, dtype=np.float64)[:4] + a * COMMAND_STEP, m - WINDUP, m + WINDUP)
+    return np.clip(tgt, WORKSPACE[:, 0], WORKSPACE[:, 1])
+
+
+def command_leads(q: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """[T, 4]: the commanded pose's lead over the measured one, (command - q)[:4], before each of T recorded
+    actions, replayed from the first frame (where the command is taken to be at the measured pose: true
+    after a reset; a recording that starts mid-motion is off until the windup clamp catches up)."""
+    q = np.asarray(q, dtype=np.float64)
+    out = np.zeros((len(q), 4))
+    cmd = q[0, :4].copy()
+    for t in range(len(q)):
+        out[t] = cmd - q[t, :4]
+        cmd = advance_command(cmd, q[t], actions[t])
+    return out
 
 
 class TabletopEnv(gym.Env):
@@ -144,10 +170,7 @@ class TabletopEnv(gym.Env):
             bad = [i for i in range(5) if not np.isfinite(a[i])]
             raise SimError(f"action has NaN/inf at index {bad}: {a.tolist()}")
         a = np.clip(a, -1.0, 1.0)
-        measured = self.measured_pose()
-        tgt = self.target[:4] + a[:4] * np.array([MAX_DPOS, MAX_DPOS, MAX_DPOS, MAX_DYAW])
-        tgt = np.clip(tgt, measured[:4] - WINDUP, measured[:4] + WINDUP)
-        self.target[:4] = np.clip(tgt, WORKSPACE[:, 0], WORKSPACE[:, 1])
+        self.target[:4] = advance_command(self.target[:4], self.measured_pose(), a)
         self.target[4] = (1.0 - a[4]) / 2 * MAX_FINGER_OPENING
         ctrl = self.data.ctrl
         act = self.scene.actuators

@@ -497,3 +497,46 @@ def test_grounding_probe_reads_the_head_on_and_off_the_demonstrations_path(tmp_p
                 _unit_normalizer())
     with pytest.raises(HwmError, match="no grounding head"):
         probe_grounding(VlaPolicy.load(tmp_path / "q"), layouts=1)
+
+
+def test_the_policy_tracks_the_envs_command_from_its_own_actions(tmp_path):
+    import gymnasium as gym
+
+    import hwm.sim  # noqa: F401
+    from hwm.models.vla.policy_vla import VlaPolicy
+
+    torch.manual_seed(0)
+    cfg = preset("micro", variant="logic", vocab=VOCAB, command_input=True)
+    assert cfg.state_input_dim == cfg.state_dim + 4
+    save_policy(tmp_path / "p", GuidedVLA(cfg).eval(), _unit_normalizer())
+    policy = VlaPolicy.load(tmp_path / "p")
+    env = gym.make("hwm/Tabletop-v0", task="short/pick_tomato_sauce", image_size=32)
+    obs, _ = env.reset(seed=9_000_001)
+    policy.reset(seed=0)
+    for _ in range(8):
+        out = policy.step(obs, "(pick tomato_sauce_1 table)")
+        obs, *_ = env.step(out.action)
+        np.testing.assert_allclose(policy._command, env.unwrapped.target[:4], atol=1e-5)
+    lead = policy._batch(obs, "(pick tomato_sauce_1 table)", None)["state"][0, 5:]
+    assert lead.abs().max() > 0  # the untrained policy moved, and the command ran ahead of the gripper
+    env.close()
+
+
+def test_a_widened_state_input_starts_from_the_source_policy(tmp_path):
+    from hwm.models.vla.train_vla import warm_start
+
+    torch.manual_seed(0)
+    src = GuidedVLA(preset("micro", variant="logic", vocab=VOCAB)).eval()
+    save_policy(tmp_path / "p", src, _unit_normalizer())
+    new = GuidedVLA(preset("micro", variant="logic", vocab=VOCAB, command_input=True))
+    warm_start(new, tmp_path / "p")
+    w = new.state_proj.weight.detach()
+    assert torch.equal(w[:, :5], src.state_proj.weight) and not w[:, 5:].any()
+
+
+def test_training_rows_carry_the_replayed_command_lead(micro_data):
+    from hwm.models.vla.data_vla import build_data
+
+    cfg = preset("micro", variant="logic", command_input=True)
+    d = build_data(micro_data / "ds", cfg, cache_dir=micro_data / "cache")
+    assert d.state.shape[1] == cfg.state_input_dim and np.isfinite(d.state).all()

@@ -166,3 +166,26 @@ def test_wrist_camera_projection_follows_the_gripper_pose():
     centre = np.array([cols.mean(), rows.mean()]) / 96 * 2 - 1
     assert np.abs(uv).max() < 1 and np.abs(centre - uv).max() < 0.15, (centre, uv)
     assert camera_projector("not/a_task", "agentview") is None
+
+
+def test_the_command_lead_replayed_from_recorded_actions_is_the_envs():
+    from hwm.sim.env import command_leads
+    from hwm.sim.expert import run_expert
+
+    env = TabletopEnv("short/pick_tomato_sauce", cameras=())
+    qs, actions, leads = [], [], []
+
+    def on_step(rec) -> None:  # called after env.step: env.target is the command the *next* action moves
+        qs.append(rec.observation["observation.state"])
+        actions.append(rec.action)
+
+    env.reset(seed=TEST.start)
+    real = env.step
+    def step(a):
+        leads.append(env.target[:4] - env.measured_pose()[:4])
+        return real(a)
+    env.step = step
+    run_expert(env, [env.reference_plan[0]], reset=False, on_step=on_step)
+    replay = command_leads(np.array(qs), np.array(actions))
+    assert len(replay) > 20 and np.abs(np.array(leads[: len(replay)])).max() > 0.01  # it leads, by cm
+    np.testing.assert_allclose(replay, np.array(leads[: len(replay)]), atol=1e-4)

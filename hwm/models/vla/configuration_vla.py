@@ -54,6 +54,12 @@ class VlaConfig:
     cameras: list[str] = field(default_factory=lambda: ["observation.images.agentview",
                                                         "observation.images.wrist"])
     state_dim: int = 5
+    # Also feed the commanded pose's lead over the measured one, (command - q)[:4] / WINDUP: the actions move
+    # the *command*, which runs up to 5 cm ahead of the gripper while it moves, so the same observed pose
+    # needs different actions (session 12: demonstrations stop commanding 1-2 cm short of the object because
+    # the lag closes the rest; a policy that arrives slowly stops there too and grasps beside it). Replayed
+    # from the recorded actions in training, tracked by the policy from its own actions at run time.
+    command_input: bool = False
     max_text_tokens: int = 24
     vocab: list[str] = field(default_factory=list)  # word-level vocabulary, set from the data
     # Goal expert input: phi tokens of the subgoal image (hwm variant only); set from the encoder.
@@ -147,6 +153,11 @@ class VlaConfig:
         if isinstance(self.shift_pixels, list):
             return list(self.shift_pixels)
         return [self.shift_pixels] * len(self.cameras)
+
+    @property
+    def state_input_dim(self) -> int:
+        """Width of the state vector the understanding expert reads (q, and the command's lead)."""
+        return self.state_dim + (4 if self.command_input else 0)
 
     @property
     def uses_goal(self) -> bool:

@@ -178,6 +178,11 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
         video = None
         q = np.asarray(reader.column(ep, "observation.state"), dtype=np.float32)
         state.append(norm.normalize("observation.state", q))
+        if cfg.command_input:  # replayed from the recorded actions (see VlaConfig.command_input)
+            from hwm.sim.env import WINDUP, command_leads
+
+            lead_cmd = command_leads(q, np.asarray(reader.column(ep, "action"), dtype=np.float64)) / WINDUP
+            state[-1] = np.concatenate([state[-1], lead_cmd.astype(np.float32)], 1)
         if has_target:  # offset from the TCP (q[:3]), so the head's answer is also the reach direction
             world = np.asarray(reader.column(ep, TARGET_KEY), dtype=np.float32)
             target.append((world - q[:, :3]) / cfg.grounding_scale)

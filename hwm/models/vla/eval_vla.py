@@ -150,6 +150,7 @@ def run_job(job: Job) -> dict:
     # A worker reuses one policy across jobs: restart its sampling noise from the job's seed so a result
     # depends on the layout only, not on --workers or the jobs that worker ran before.
     policy.reset(seed=job.seed)
+    policy.set_command(u.target)  # the restored snapshot's command (the expert's, settled)
     preds, labels, frames, texts = [], [], [], []
     success = head_success = None
     stable, fired_run, head_t, success_t = 0, 0, None, None

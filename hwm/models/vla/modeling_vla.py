@@ -199,7 +199,7 @@ class GuidedVLA(nn.Module):
             self.image_proj = nn.ModuleList(nn.Linear(cfg.goal_dim, wu) for _ in cfg.cameras)
             self.n_img = min(cfg.goal_tokens, cfg.goal_pool)
             self.image_pos = nn.Parameter(torch.randn(len(cfg.cameras), self.n_img, wu) * 0.02)
-        self.state_proj = nn.Linear(cfg.state_dim, wu)
+        self.state_proj = nn.Linear(cfg.state_input_dim, wu)
         # Goal inputs
         if cfg.uses_goal:
             self.n_goal = min(cfg.goal_tokens, cfg.goal_pool)

@@ -114,6 +114,7 @@ class VlaPolicy:
         self.tokenizer = WordTokenizer(self.cfg.vocab, self.cfg.max_text_tokens)
         self.generator = torch.Generator().manual_seed(seed)
         self.encoder = None
+        self._command: np.ndarray | None = None  # tracked commanded pose (command_input)
         self.reset()
 
     @classmethod
@@ -122,11 +123,24 @@ class VlaPolicy:
         return cls(model, normalizer, seed)
 
     def reset(self, seed: int | None = None) -> None:
-        """Forget the queued actions (a new subtask); ``seed`` also restarts the sampling noise."""
+        """Forget the queued actions (a new subtask); ``seed`` also restarts the sampling noise and, as at
+        the start of an episode, forgets the tracked command (the next observed pose stands in for it)."""
         if seed is not None:
             self.generator.manual_seed(seed)
+            self._command = None
         self._queue: deque[np.ndarray] = deque()
         self._key: tuple | None = None
+
+    def set_command(self, command: np.ndarray | None) -> None:
+        """The environment's commanded (x, y, z, yaw), when the caller knows it (e.g. after restoring a
+        simulator snapshot); otherwise the policy tracks it from its own actions (``command_input``)."""
+        self._command = None if command is None else np.asarray(command, dtype=np.float64)[:4].copy()
+
+    def _command_lead(self, q: np.ndarray) -> np.ndarray:
+        from hwm.sim.env import WINDUP
+
+        cmd = q[:4] if self._command is None else self._command
+        return ((cmd - q[:4]) / WINDUP).astype(np.float32)
 
     # ------------------------------------------------------------------ inputs
     def attach_encoder(self, encoder) -> None:
@@ -149,7 +163,10 @@ class VlaPolicy:
         if missing or "observation.state" not in obs:
             raise CheckpointError(f"observation lacks {missing or ['observation.state']} (has {sorted(obs)})")
         q = np.asarray(obs["observation.state"], dtype=np.float32)
-        batch = {"state": torch.as_tensor(self.normalizer.normalize("observation.state", q))[None]}
+        state = np.asarray(self.normalizer.normalize("observation.state", q), dtype=np.float32)
+        if cfg.command_input:
+            state = np.concatenate([state, self._command_lead(q)])
+        batch = {"state": torch.as_tensor(state)[None]}
         imgs = torch.stack([torch.from_numpy(np.ascontiguousarray(obs[c])).permute(2, 0, 1) for c in cfg.cameras])
         if cfg.image_tokenizer == "conv":
             x = imgs.float().div_(255.0)
@@ -194,7 +211,13 @@ class VlaPolicy:
             self._queue.extend(np.clip(actions[: self.cfg.n_action_steps], -1.0, 1.0))
         else:
             logit = self.model.completion_logit(batch)
-        return StepOutput(self._queue.popleft().astype(np.float32), float(torch.sigmoid(logit[0])), replanned)
+        action = self._queue.popleft().astype(np.float32)
+        if self.cfg.command_input:  # the caller executes this action: the command moves by env.step's rule
+            from hwm.sim.env import advance_command
+
+            q = np.asarray(obs["observation.state"], dtype=np.float64)
+            self._command = advance_command(q[:4] if self._command is None else self._command, q, action)
+        return StepOutput(action, float(torch.sigmoid(logit[0])), replanned)
 
     def select_action(self, obs: dict, logic_action: str, goal_tokens: torch.Tensor | None = None,
                       instruction: str = "") -> np.ndarray:

@@ -47,7 +47,7 @@ def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: flo
     import hwm.sim  # noqa: F401  (registers the env)
     from hwm.logic.codec import format_action
     from hwm.models.vla.eval_vla import CASES
-    from hwm.sim.env import camera_projector
+    from hwm.sim.env import camera_projector, command_leads
     from hwm.sim.expert import Expert, grip_command, run_expert
 
     net = policy.model
@@ -63,7 +63,8 @@ def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: flo
     on_path: list[tuple[np.ndarray, np.ndarray]] = []
     kp_err: dict[str, list[float]] = {c: [] for c in cams}
 
-    def read(obs: dict, text: str) -> np.ndarray:
+    def read(obs: dict, text: str, command: np.ndarray) -> np.ndarray:
+        policy.set_command(command)  # the env's command for this observation (command_input policies)
         with torch.no_grad():
             return net.locate_target(policy._batch(obs, text, None))[0, :2].numpy()
 
@@ -76,13 +77,15 @@ def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: flo
         action = u.reference_plan[0]
         obj, text = action.args[0], policy.text_for(format_action(action))
         policy.reset(seed=k)
-        # On the path: every frame of the expert's own pick, gripper above 10 cm (before the grasp).
-        def on_step(rec, _text=text) -> None:
-            q = rec.observation["observation.state"]
+        # On the path: every frame of the expert's own pick, gripper above 10 cm (before the grasp), with
+        # the command replayed from its actions (the callback runs a step late, after env.target moved on).
+        recs: list = []
+        run_expert(env, [action], reset=False, on_step=recs.append)
+        qs = np.array([r.observation["observation.state"] for r in recs], dtype=np.float64)
+        commands = qs[:, :4] + command_leads(qs, np.array([r.action for r in recs]))
+        for rec, q, cmd in zip(recs, qs, commands, strict=True):
             if q[2] > 0.10:
-                on_path.append((np.asarray(rec.target_position)[:2] - q[:2], read(rec.observation, _text)))
-
-        run_expert(env, [action], reset=False, on_step=on_step)
+                on_path.append((np.asarray(rec.target_position)[:2] - q[:2], read(rec.observation, text, cmd)))
         env.reset(seed=seeds.check_range(seeds.EVAL.start + SEED_OFFSET + k, "eval"))  # the same layout, untouched
         gx, gy, gyaw, opening, _ = Expert(u).plan_grasp(u.scene.objects[obj])
         hold = np.array([0, 0, 0, 0, grip_command(opening)], dtype=np.float32)
@@ -94,7 +97,7 @@ def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: flo
                 obs, *_ = env.step(hold)
             q = obs["observation.state"]
             world = u.entity_position(obj)
-            off_path.append((world[:2] - q[:2], read(obs, text)))
+            off_path.append((world[:2] - q[:2], read(obs, text, u.target)))
             for c, tok, proj in zip(cams, net.image_tok if conv else [], projectors, strict=False):
                 if proj is None:
                     continue

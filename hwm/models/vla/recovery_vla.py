@@ -123,6 +123,7 @@ def run_policy_until_takeover(env, policy, action, text: str, job: RecoveryJob, 
     saved = None
     obs = u.observation()
     policy.reset(seed=rng.randrange(2**31))
+    policy.set_command(u.target)
     empty = stable = 0
     grasp = action.name in GRASP_ACTIONS  # closed empty fingers mean a missed grasp only on a grasp step
     for t in range(job.policy_steps):
@@ -151,6 +152,7 @@ def run_step_like_runtime(env, policy, action, text: str, job: RecoveryJob, rng:
     u = env.unwrapped
     obs = u.observation()
     policy.reset(seed=rng.randrange(2**31))
+    policy.set_command(u.target)
     above = 0
     for _ in range(job.prefix_steps):
         out = policy.step(obs, text, None, instruction=u.task.instruction)

@@ -107,6 +107,9 @@ def _init_vocab(folder: str | Path) -> list[str]:
     return []
 
 
+WIDENED_INPUT = "state_proj.weight"  # may grow columns between a source policy and this one
+
+
 def init_sources(init_from: str) -> list[str]:
     """The folders of an ``init_from`` value: "A" or "A+B+..." (later ones override earlier ones)."""
     folders = [f.strip() for f in init_from.split("+")]
@@ -136,7 +139,16 @@ def _warm_start_one(model: GuidedVLA, folder: str | Path) -> set[str]:
     same = {k: v for k, v in src.items() if k in own and own[k].shape == v.shape}
     if not same:
         raise CheckpointError(f"init_from: no tensor of {path} fits this model")
-    misfits = sorted(k for k in src if k in own and own[k].shape != src[k].shape)
+    widened = own.get(WIDENED_INPUT)
+    if widened is not None and WIDENED_INPUT in src and WIDENED_INPUT not in same:
+        old = src[WIDENED_INPUT]
+        if old.dim() == 2 and old.shape[0] == widened.shape[0] and old.shape[1] < widened.shape[1]:
+            # More state inputs (command_input): the old columns carry over, the new ones start at zero, so
+            # the warm-started policy begins exactly where the source policy was.
+            w = torch.zeros_like(widened)
+            w[:, : old.shape[1]] = old
+            same[WIDENED_INPUT] = w
+    misfits = sorted(k for k in src if k in own and own[k].shape != src[k].shape and k not in same)
     if misfits:
         print(f"warm start: {len(misfits)} tensors change shape and start fresh: {', '.join(misfits[:6])}")
     model.load_state_dict(same, strict=False)
