@@ -2,6 +2,7 @@ import json
 import random
 
 import pytest
+import torch
 
 from hwm.data.traces import traces_for_plan, write_jsonl
 from hwm.errors import HwmError
@@ -351,6 +352,20 @@ def test_fast_decoder_matches_generate(trained):
     assert s1 == s2 and len(s1[0]) == 4
     ids = {i for text in s1[0] for i in fast.tokenizer(text, add_special_tokens=False)["input_ids"]}
     assert not ids & {b[0] for b in banned}
+
+
+def test_reading_a_prompt_once_for_all_its_samples_changes_no_sample(trained):
+    _, path = trained
+    model = LogicalWorldModel.load(path)
+    from hwm.data.traces import search_prompt
+
+    problems = [load_task(t).problem() for t in ("short/alphabet_soup_in_basket", "loho/t1")]
+    ids = [model.prompt_ids(search_prompt(p, p.init)) for p in problems]  # different lengths
+    dec, stop, pad = model._fast_decoder(), model._stop_ids("missing"), model.tokenizer.pad_token_id
+    once = dec.decode(ids, 30, stop, pad, 1.0, generator=torch.Generator().manual_seed(5), repeats=3)
+    each = dec.decode([i for i in ids for _ in range(3)], 30, stop, pad, 1.0, generator=torch.Generator().manual_seed(5))
+    assert once.tokens == each.tokens and len(once.tokens) == 6
+    assert torch.allclose(once.first_logits, each.first_logits, atol=1e-5)
 
 
 class _DetourModel(_OracleModel):

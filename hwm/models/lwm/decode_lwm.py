@@ -75,7 +75,12 @@ class FastDecoder:
     @torch.no_grad()
     def decode(self, prompts: list[list[int]], max_new_tokens: int, stop_ids: list[int], pad_id: int,
                temperature: float = 0.0, suppress_ids: list[int] | None = None,
-               generator: torch.Generator | None = None) -> Decoded:
+               generator: torch.Generator | None = None, repeats: int = 1) -> Decoded:
+        """``repeats`` continuations of each prompt (rows prompt-major: p0, p0, ..., p1, ...). The prompt is
+        read once and its cache copied to its rows: the search samples 8 proposals per beam, and reading the
+        ~200-token prompt was most of a proposal's cost."""
+        if repeats < 1:
+            raise ValueError(f"repeats must be >= 1, got {repeats}")
         dev = self.lm.lm_head.weight.device
         b, length = len(prompts), max(len(p) for p in prompts)
         ids = torch.full((b, length), pad_id, dtype=torch.long)
@@ -95,6 +100,10 @@ class FastDecoder:
         eye = torch.eye(length, dtype=torch.bool, device=dev)
         mask = (causal[None] & valid[:, None, :length]) | eye[None]
         logits = self._step(ids, cos_tab[pos], sin_tab[pos], mask[:, None], cache, 0)
+        if repeats > 1:  # the prompt's cache, copied to each of its rows
+            logits, valid, pos = (x.repeat_interleave(repeats, 0) for x in (logits, valid, pos))
+            cache = [(k.repeat_interleave(repeats, 0), v.repeat_interleave(repeats, 0)) for k, v in cache]
+            b *= repeats
         first = logits.clone()
         suppress = torch.tensor(suppress_ids or [], dtype=torch.long, device=dev)
         stops = torch.tensor(stop_ids, dtype=torch.long, device=dev)

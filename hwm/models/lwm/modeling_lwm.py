@@ -157,13 +157,13 @@ class LogicalWorldModel(nn.Module):
         fast = self._fast_decoder()
         if fast is not None:
             per = num_samples if sample else 1
-            prompt_ids = [self.prompt_ids(p) for p in prompts for _ in range(per)]
+            prompt_ids = [self.prompt_ids(p) for p in prompts]
             gen = torch.Generator().manual_seed(seed) if seed is not None else None
             suppress = sorted({w[0] for w in bad_words_ids or [] if len(w) == 1})
             if any(len(w) != 1 for w in bad_words_ids or []):
                 raise ValueError("the fast decoder bans single tokens only (bad_words_ids of length 1)")
             dec = fast.decode(prompt_ids, max_new_tokens, self._stop_ids(stop_word), self.tokenizer.pad_token_id,
-                              temperature, suppress, gen)
+                              temperature, suppress, gen, repeats=per)
             texts = self.tokenizer.batch_decode(dec.tokens, skip_special_tokens=True)
             groups = [texts[i * per:(i + 1) * per] for i in range(len(prompts))]
             return [g * (num_samples if not sample else 1) for g in groups]
