@@ -363,7 +363,8 @@ def test_reading_a_prompt_once_for_all_its_samples_changes_no_sample(trained):
     ids = [model.prompt_ids(search_prompt(p, p.init)) for p in problems]  # different lengths
     dec, stop, pad = model._fast_decoder(), model._stop_ids("missing"), model.tokenizer.pad_token_id
     once = dec.decode(ids, 30, stop, pad, 1.0, generator=torch.Generator().manual_seed(5), repeats=3)
-    each = dec.decode([i for i in ids for _ in range(3)], 30, stop, pad, 1.0, generator=torch.Generator().manual_seed(5))
+    rows = [i for i in ids for _ in range(3)]
+    each = dec.decode(rows, 30, stop, pad, 1.0, generator=torch.Generator().manual_seed(5))
     assert once.tokens == each.tokens and len(once.tokens) == 6
     assert torch.allclose(once.first_logits, each.first_logits, atol=1e-5)
 
