@@ -43,7 +43,27 @@ def rows(quick: bool = False) -> list[dict]:
                 "note": f"8 prompts, greedy; {step_ms[False] / step_ms[True]:.1f}x faster than generate()"})
     out.append({"name": "lwm proposal step, transformers generate()", "value": step_ms[False], "unit": "ms",
                 "note": "same prompts, same tokens"})
+    # One sampled search step as the runtime draws it: 2 beams x 8 proposals, each prompt read once and its
+    # cache copied to its 8 rows, against reading it in every row.
+    dec, stop, pad = model._fast_decoder(), model._stop_ids("missing"), model.tokenizer.pad_token_id
+    ids = [model.prompt_ids(p) for p in prompts[:2]]
+    shared_ms = {}
+    for shared in (True, False):
+        times = []
+        for _ in range(3 if quick else 8):
+            gen = torch.Generator().manual_seed(0)
+            t0 = time.perf_counter()
+            if shared:
+                dec.decode(ids, 80, stop, pad, 0.7, generator=gen, repeats=8)
+            else:
+                dec.decode([i for i in ids for _ in range(8)], 80, stop, pad, 0.7, generator=gen)
+            times.append(time.perf_counter() - t0)
+        shared_ms[shared] = 1000 * statistics.median(times)
+    out.append({"name": "lwm sampled step, 2 prompts x 8 proposals, prompt read once", "value": shared_ms[True],
+                "unit": "ms", "note": f"{shared_ms[False] / shared_ms[True]:.2f}x faster than reading it per row "
+                f"({shared_ms[False]:.1f} ms)"})
     runs = (("beam search + judge", SearchConfig(), True),
+            ("beam search + judge, 8 proposals (the runtime's)", SearchConfig(proposals=8), True),
             ("beam search + judge, generate()", SearchConfig(), False),
             ("greedy", SearchConfig.greedy(), True))
     for label, cfg, fast in runs:

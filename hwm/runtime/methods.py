@@ -43,10 +43,10 @@ def component(root: str | Path, name: str) -> Path:
 # lwm --search best_of=3`: LoHo optimality gap 22.9% against 51.1% for one search; median latency 11 s, not
 # 1.8 s). Every extra step is one more subtask the policy can fail. `--set best_of=1` for the plain search.
 RUNTIME_BEST_OF = 3
-# And twice the proposals per beam (session 11: with 4, the loho/t3 and t5 plans reached the goal in 26 of 40
-# episodes, with 8 in 39 of 40; `hwm eval lwm --search proposals=8`: LoHo 95% against 88%). `--set proposals=4`
-# for the planner the runtime rows before session 11 were measured with.
-RUNTIME_PROPOSALS = 8
+# And 8 proposals per beam, the search's default since session 12 (session 11: with 4, the loho/t3 and t5 plans
+# reached the goal in 26 of 40 episodes, with 8 in 39 of 40). `--set proposals=4` for the planner the runtime
+# rows before session 11 were measured with.
+RUNTIME_PROPOSALS = 8  # = SearchConfig().proposals (a test checks; importing it here costs 4 s of imports)
 
 
 def _search_options(opts: dict[str, Any]) -> dict[str, Any]:

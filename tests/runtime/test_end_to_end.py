@@ -89,10 +89,12 @@ def test_an_episode_depends_on_its_seed_only_not_on_the_episodes_run_before(micr
 
 def test_the_lwm_planner_draws_each_episode_from_its_own_seed(micro_checkpoints):
     """One fixed sampling seed would give every episode from the same state the same plan draw."""
+    from hwm.models.lwm.search_lwm import SearchConfig
     from hwm.runtime.methods import RUNTIME_BEST_OF, RUNTIME_PROPOSALS, build_method
 
     planner = build_method("hwm", str(micro_checkpoints)).planner
     assert planner.cfg.best_of == RUNTIME_BEST_OF and planner.cfg.proposals == RUNTIME_PROPOSALS
+    assert SearchConfig().proposals == RUNTIME_PROPOSALS  # the runtime plans with the search's default
     planner.begin_episode(5)
     first = planner.cfg.seed
     planner.begin_episode(6)

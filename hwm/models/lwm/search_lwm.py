@@ -29,7 +29,9 @@ from hwm.models.lwm.modeling_lwm import LogicalWorldModel
 @dataclass
 class SearchConfig:
     beam_width: int = 2
-    proposals: int = 4
+    # Sampled proposals per beam and step. 8 (session 12; 4 before): LoHo plan success 95% against 88%, and
+    # with each prompt read once for all its samples a LoHo plan takes 1.83 s (median), not 2.12 s.
+    proposals: int = 8
     temperature: float = 0.7
     max_steps: int = 30
     use_judge: bool = True
