@@ -45,6 +45,7 @@ def rows(quick: bool = False) -> list[dict]:
                 "note": "same prompts, same tokens"})
     # One sampled search step as the runtime draws it: 2 beams x 8 proposals, each prompt read once and its
     # cache copied to its 8 rows, against reading it in every row.
+    model.cfg.fast_decode = True
     dec, stop, pad = model._fast_decoder(), model._stop_ids("missing"), model.tokenizer.pad_token_id
     ids = [model.prompt_ids(p) for p in prompts[:2]]
     shared_ms = {}
@@ -62,8 +63,7 @@ def rows(quick: bool = False) -> list[dict]:
     out.append({"name": "lwm sampled step, 2 prompts x 8 proposals, prompt read once", "value": shared_ms[True],
                 "unit": "ms", "note": f"{shared_ms[False] / shared_ms[True]:.2f}x faster than reading it per row "
                 f"({shared_ms[False]:.1f} ms)"})
-    runs = (("beam search + judge", SearchConfig(), True),
-            ("beam search + judge, 8 proposals (the runtime's)", SearchConfig(proposals=8), True),
+    runs = (("beam search + judge, 8 proposals", SearchConfig(), True),
             ("beam search + judge, generate()", SearchConfig(), False),
             ("greedy", SearchConfig.greedy(), True))
     for label, cfg, fast in runs:

@@ -369,6 +369,27 @@ def test_reading_a_prompt_once_for_all_its_samples_changes_no_sample(trained):
     assert torch.allclose(once.first_logits, each.first_logits, atol=1e-5)
 
 
+def test_judging_with_the_shared_state_read_once_gives_the_same_scores(trained):
+    """Judge prompts split at <action>: the (objects, goal, state) head is read once per beam state."""
+    _, path = trained
+    fast, slow = LogicalWorldModel.load(path), LogicalWorldModel.load(path)
+    slow.cfg.fast_decode = False
+    from hwm.data.traces import judge_prompt
+    from hwm.logic.codec import format_action
+
+    prompts = []
+    for task in ("short/alphabet_soup_in_basket", "loho/t1"):
+        problem = load_task(task).problem()
+        for action in [a for a in problem.ground_actions() if a.applicable(problem.init)][:3]:
+            prompts.append(judge_prompt(problem, problem.init, format_action(action), action.add, action.delete))
+    heads, owners, suffixes = fast._shared_heads(prompts, [fast.prompt_ids(p) + fast._verdict_prefix()
+                                                           for p in prompts])
+    assert len(heads) == 2 and owners == [0, 0, 0, 1, 1, 1] and all(suffixes)  # two states, six actions
+    ja, jb = fast.judge(prompts), slow.judge(prompts)
+    assert [j.text for j in ja] == [j.text for j in jb]
+    assert max(abs(x.p_ok - y.p_ok) for x, y in zip(ja, jb, strict=True)) < 1e-4
+
+
 class _DetourModel(_OracleModel):
     """Under the first search's seeds it first stows the butter 2 (two needless steps), else plans optimally."""
 

@@ -75,35 +75,66 @@ class FastDecoder:
     @torch.no_grad()
     def decode(self, prompts: list[list[int]], max_new_tokens: int, stop_ids: list[int], pad_id: int,
                temperature: float = 0.0, suppress_ids: list[int] | None = None,
-               generator: torch.Generator | None = None, repeats: int = 1) -> Decoded:
-        """``repeats`` continuations of each prompt (rows prompt-major: p0, p0, ..., p1, ...). The prompt is
-        read once and its cache copied to its rows: the search samples 8 proposals per beam, and reading the
-        ~200-token prompt was most of a proposal's cost."""
+               generator: torch.Generator | None = None, repeats: int = 1,
+               owners: list[int] | None = None, suffixes: list[list[int]] | None = None) -> Decoded:
+        """Continue each row's tokens. By default one row per prompt; ``repeats`` gives each prompt that many
+        rows (prompt-major: p0, p0, ..., p1, ...); ``owners`` names each row's prompt instead and ``suffixes``
+        adds tokens of its own after it. Each prompt is read once and its cache copied to its rows: the
+        search samples 8 proposals from one prompt per beam, and judges every proposal with the beam's state
+        as the shared head of its prompt; reading those ~200 tokens was most of the cost."""
         if repeats < 1:
             raise ValueError(f"repeats must be >= 1, got {repeats}")
+        if owners is None:
+            owners = [i for i in range(len(prompts)) for _ in range(repeats)]
+        elif repeats != 1:
+            raise ValueError("give repeats or owners, not both")
+        if suffixes is not None and len(suffixes) != len(owners):
+            raise ValueError(f"{len(suffixes)} suffixes for {len(owners)} rows")
         dev = self.lm.lm_head.weight.device
-        b, length = len(prompts), max(len(p) for p in prompts)
-        ids = torch.full((b, length), pad_id, dtype=torch.long)
-        valid = torch.zeros((b, length + max_new_tokens), dtype=torch.bool)
-        for i, p in enumerate(prompts):
-            ids[i, length - len(p):] = torch.tensor(p)
-            valid[i, length - len(p):length] = True
-        ids, valid = ids.to(dev), valid.to(dev)
-        pos = (valid[:, :length].long().cumsum(-1) - 1).clamp(min=0)
+        p, lp = len(prompts), max(len(x) for x in prompts)
+        ls = max((len(x) for x in suffixes), default=0) if suffixes is not None else 0
+        length = lp + ls  # the prompt block (left-padded), then the suffix block (left-padded)
         total = length + max_new_tokens
+        ids = torch.full((p, lp), pad_id, dtype=torch.long)
+        valid_p = torch.zeros((p, lp), dtype=torch.bool)
+        for i, x in enumerate(prompts):
+            ids[i, lp - len(x):] = torch.tensor(x)
+            valid_p[i, lp - len(x):] = True
+        ids, valid_p = ids.to(dev), valid_p.to(dev)
+        pos_p = (valid_p.long().cumsum(-1) - 1).clamp(min=0)
         cos_tab, sin_tab = self.lm.model.rotary_emb(self.lm.lm_head.weight[:1], torch.arange(total, device=dev)[None])
         cos_tab, sin_tab = cos_tab[0], sin_tab[0]  # (total, head_dim)
         dtype = self.lm.lm_head.weight.dtype
-        cache = [(torch.zeros(b, self.n_kv, total, self.head_dim, dtype=dtype, device=dev),
-                  torch.zeros(b, self.n_kv, total, self.head_dim, dtype=dtype, device=dev)) for _ in self.layers]
-        causal = torch.ones(length, length, dtype=torch.bool, device=dev).tril()
-        eye = torch.eye(length, dtype=torch.bool, device=dev)
-        mask = (causal[None] & valid[:, None, :length]) | eye[None]
-        logits = self._step(ids, cos_tab[pos], sin_tab[pos], mask[:, None], cache, 0)
-        if repeats > 1:  # the prompt's cache, copied to each of its rows
-            logits, valid, pos = (x.repeat_interleave(repeats, 0) for x in (logits, valid, pos))
-            cache = [(k.repeat_interleave(repeats, 0), v.repeat_interleave(repeats, 0)) for k, v in cache]
-            b *= repeats
+        cache = [(torch.zeros(p, self.n_kv, total, self.head_dim, dtype=dtype, device=dev),
+                  torch.zeros(p, self.n_kv, total, self.head_dim, dtype=dtype, device=dev)) for _ in self.layers]
+        causal = torch.ones(lp, lp, dtype=torch.bool, device=dev).tril()
+        eye = torch.eye(lp, dtype=torch.bool, device=dev)
+        mask = (causal[None] & valid_p[:, None, :]) | eye[None]
+        logits = self._step(ids, cos_tab[pos_p], sin_tab[pos_p], mask[:, None], cache, 0)
+        rows = torch.tensor(owners, dtype=torch.long, device=dev)
+        b = len(owners)
+        if b != p or bool((rows != torch.arange(p, device=dev)).any()):  # copy each prompt's cache to its rows
+            logits = logits[rows]
+            cache = [(k[rows], v[rows]) for k, v in cache]
+        valid = torch.zeros((b, total), dtype=torch.bool, device=dev)
+        valid[:, :lp] = valid_p[rows]
+        if ls:
+            sids = torch.full((b, ls), pad_id, dtype=torch.long)
+            for i, x in enumerate(suffixes):
+                if x:
+                    sids[i, ls - len(x):] = torch.tensor(x)
+                    valid[i, length - len(x):length] = True
+            pos = (valid[:, :length].long().cumsum(-1) - 1).clamp(min=0)
+            # A suffix token at lp + j sees the valid keys up to lp + j, and itself (pads see only themselves).
+            causal_s = torch.ones(ls, length, dtype=torch.bool, device=dev).tril(diagonal=lp)
+            self_s = torch.zeros(ls, length, dtype=torch.bool, device=dev)
+            self_s[:, lp:] = torch.eye(ls, dtype=torch.bool, device=dev)
+            mask_s = (causal_s[None] & valid[:, None, :length]) | self_s[None]
+            suffix_logits = self._step(sids.to(dev), cos_tab[pos[:, lp:]], sin_tab[pos[:, lp:]], mask_s[:, None],
+                                       cache, lp)
+            has = torch.tensor([bool(x) for x in suffixes], device=dev)
+            logits = torch.where(has[:, None], suffix_logits, logits)  # an empty suffix continues its prompt
+        pos = (valid[:, :length].long().cumsum(-1) - 1).clamp(min=0)
         first = logits.clone()
         suppress = torch.tensor(suppress_ids or [], dtype=torch.long, device=dev)
         stops = torch.tensor(stop_ids, dtype=torch.long, device=dev)
@@ -130,8 +161,8 @@ class FastDecoder:
             last_pos = last_pos + 1
             step_mask = valid[:, None, None, :length + t + 1].clone()
             step_mask[:, :, :, length + t] = True  # every row sees its own new token
-            p = last_pos[:, None]
-            logits = self._step(nxt[:, None], cos_tab[p], sin_tab[p], step_mask, cache, length + t)
+            at = last_pos[:, None]
+            logits = self._step(nxt[:, None], cos_tab[at], sin_tab[at], step_mask, cache, length + t)
         tokens = []
         for row in out[:, :steps].tolist():
             kept = []

@@ -192,7 +192,9 @@ class LogicalWorldModel(nn.Module):
         prompt_ids = [self.prompt_ids(p) + self._verdict_prefix() for p in prompts]
         fast = self._fast_decoder()
         if fast is not None:
-            dec = fast.decode(prompt_ids, max_new_tokens, self._stop_ids("progress"), self.tokenizer.pad_token_id)
+            heads, owners, suffixes = self._shared_heads(prompts, prompt_ids)
+            dec = fast.decode(heads, max_new_tokens, self._stop_ids("progress"), self.tokenizer.pad_token_id,
+                              owners=owners, suffixes=suffixes)
             first = torch.log_softmax(dec.first_logits.float(), dim=-1)
             texts = self.tokenizer.batch_decode(dec.tokens, skip_special_tokens=True)
         else:
@@ -214,6 +216,24 @@ class LogicalWorldModel(nn.Module):
             verdict = VERDICT_WORDS[max(range(4), key=lambda k: logp[k])]
             result.append(Judgement(p_ok, verdict, _parse_left(text), text.strip()))
         return result
+
+    def _shared_heads(self, prompts: list[str], prompt_ids: list[list[int]]
+                      ) -> tuple[list[list[int]], list[int], list[list[int]]]:
+        """Judge prompts of one search step share their head (objects, goal, state) per beam: split each at
+        ``<action>`` into a head read once and its own suffix. A prompt whose two token halves do not add up to
+        its tokens (never seen with the word-level tokenizer) is kept whole."""
+        heads: dict[tuple[int, ...], int] = {}
+        owners, suffixes = [], []
+        verdict = self._verdict_prefix()
+        for text, ids in zip(prompts, prompt_ids, strict=True):
+            cut = text.find("<action>")
+            head, tail = (self.prompt_ids(text[:cut]), self.tokenizer(text[cut:], add_special_tokens=False)[
+                "input_ids"] + verdict) if cut > 0 and not self.cfg.chat_format else (ids, [])
+            if head + tail != ids:
+                head, tail = ids, []
+            owners.append(heads.setdefault(tuple(head), len(heads)))
+            suffixes.append(tail)
+        return [list(h) for h in heads], owners, suffixes
 
     def _fast_decoder(self):
         """Our KV-cached loop (``decode_lwm``) for the tiny float32 backbone when ``fast_decode``; None for
