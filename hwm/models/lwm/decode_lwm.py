@@ -118,13 +118,13 @@ class FastDecoder:
             cache = [(k[rows], v[rows]) for k, v in cache]
         valid = torch.zeros((b, total), dtype=torch.bool, device=dev)
         valid[:, :lp] = valid_p[rows]
+        sids = torch.full((b, ls), pad_id, dtype=torch.long)
+        for i, x in enumerate(suffixes or []):
+            if x:
+                sids[i, ls - len(x):] = torch.tensor(x)
+                valid[i, length - len(x):length] = True
+        pos = (valid[:, :length].long().cumsum(-1) - 1).clamp(min=0)
         if ls:
-            sids = torch.full((b, ls), pad_id, dtype=torch.long)
-            for i, x in enumerate(suffixes):
-                if x:
-                    sids[i, ls - len(x):] = torch.tensor(x)
-                    valid[i, length - len(x):length] = True
-            pos = (valid[:, :length].long().cumsum(-1) - 1).clamp(min=0)
             # A suffix token at lp + j sees the valid keys up to lp + j, and itself (pads see only themselves).
             causal_s = torch.ones(ls, length, dtype=torch.bool, device=dev).tril(diagonal=lp)
             self_s = torch.zeros(ls, length, dtype=torch.bool, device=dev)
@@ -134,7 +134,6 @@ class FastDecoder:
                                        cache, lp)
             has = torch.tensor([bool(x) for x in suffixes], device=dev)
             logits = torch.where(has[:, None], suffix_logits, logits)  # an empty suffix continues its prompt
-        pos = (valid[:, :length].long().cumsum(-1) - 1).clamp(min=0)
         first = logits.clone()
         suppress = torch.tensor(suppress_ids or [], dtype=torch.long, device=dev)
         stops = torch.tensor(stop_ids, dtype=torch.long, device=dev)

@@ -164,6 +164,8 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
         projectors = [camera_projector(task, cam) for cam in cfg.cameras]
         if any(p is None for p in projectors):
             projectors = None
+    if cfg.command_input:
+        from hwm.sim.env import WINDUP, command_leads
     goal_images = []
     lead_frames = cfg.lead_in_frames if (lead_in and cfg.trains_on_segments) else 0
     lead: dict[str, list] = {k: [] for k in ("frame", "seg_end", "text", "act", "goal", "target", "px")}
@@ -179,8 +181,6 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
         q = np.asarray(reader.column(ep, "observation.state"), dtype=np.float32)
         state.append(norm.normalize("observation.state", q))
         if cfg.command_input:  # replayed from the recorded actions (see VlaConfig.command_input)
-            from hwm.sim.env import WINDUP, command_leads
-
             lead_cmd = command_leads(q, np.asarray(reader.column(ep, "action"), dtype=np.float64)) / WINDUP
             state[-1] = np.concatenate([state[-1], lead_cmd.astype(np.float32)], 1)
         if has_target:  # offset from the TCP (q[:3]), so the head's answer is also the reach direction

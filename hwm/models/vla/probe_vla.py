@@ -69,6 +69,7 @@ def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: flo
             return net.locate_target(policy._batch(obs, text, None))[0, :2].numpy()
 
     cases = CASES["pick table"]
+    projectors_by_task: dict[str, list] = {}
     for k in range(layouts):
         task = cases[k % len(cases)][0]
         env = gym.make("hwm/Tabletop-v0", task=task, image_size=128, terminate_on_success=False)
@@ -89,7 +90,9 @@ def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: flo
         env.reset(seed=seeds.check_range(seeds.EVAL.start + SEED_OFFSET + k, "eval"))  # the same layout, untouched
         gx, gy, gyaw, opening, _ = Expert(u).plan_grasp(u.scene.objects[obj])
         hold = np.array([0, 0, 0, 0, grip_command(opening)], dtype=np.float32)
-        projectors = [camera_projector(task, c) for c in cams] if conv else []
+        if conv and task not in projectors_by_task:  # camera_projector builds a scene: once per task
+            projectors_by_task[task] = [camera_projector(task, c) for c in cams]
+        projectors = projectors_by_task.get(task, [])
         for _ in range(samples):
             r, a = rng.uniform(0, max_offset), rng.uniform(0, 2 * np.pi)
             u.set_gripper(gx + r * np.cos(a), gy + r * np.sin(a), float(rng.choice(HEIGHTS)), gyaw, opening)
