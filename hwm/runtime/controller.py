@@ -4,7 +4,8 @@ Once per task: estimate the logical state from the image and plan (logical world
 subtask: ask the visual world model for the latent subgoal f_pred^{m+1} and condition the policy.
 Every control step: run the policy and ask its completion head whether a_{m+1} is done; advance when
 it fires or when the subtask's step limit runs out. Optionally (not in the paper) re-estimate the
-state after each subtask and replan when it disagrees with the plan's prediction.
+state after each subtask and replan when it disagrees with the plan's prediction (after the last
+subtask: when the goal does not hold in it).
 
 Every decision goes to a JSON-lines trace: the estimated vs true state, the plan with its predicted
 states and scores, each subtask's completion probabilities, and what the simulator says happened.
@@ -171,14 +172,20 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
             how = "done (completion head)" if done else ("episode ended" if ended else "step limit")
             report(f"  {m + 1}/{len(plan.texts)} {text}: {how}; effect {'holds' if effect else 'missing'}")
         m += 1
-        if method.replan and not ended and m < len(plan.texts) and replans < method.max_replans:
+        if method.replan and not ended and replans < method.max_replans:
             est = timed("estimate", method.estimator.estimate, obs, problem, env)
-            if nxt is not None and est != nxt:
+            # Mid-plan: the estimate disagrees with the predicted state. After the last subtask: the goal
+            # does not hold in the estimate (a failed last step, e.g. a close-drawer, gets a retry too).
+            off_plan = (nxt is not None and est != nxt) if m < len(plan.texts) else not problem.goal <= est
+            if off_plan:
                 replans += 1
                 log("replan", estimated=est, predicted=nxt, true=u.logical_state)
                 plan = _plan(method, problem, est, timed, u.task.instruction)
                 log("plan", texts=plan.texts, states=[format_state(s) for s in plan.states], ok=plan.ok,
                     reason=plan.reason, info=plan.info)
+                if report:
+                    report(f"replan ({len(plan.texts)} subtasks): " + "; ".join(plan.texts) if plan.ok
+                           else f"replan failed: {plan.reason}")
                 m = 0
     success = bool(u.task.goal <= u.logical_state)
     result = EpisodeResult(

@@ -114,6 +114,14 @@ def _hwm(root: str | Path, **opts: Any) -> Method:
                   **_method_options(opts))
 
 
+@register("hwm-replan", "H-WM that re-estimates the state after each subtask and replans when it disagrees "
+          "with the plan (not in the paper; = hwm with replan=true)")
+def _hwm_replan(root: str | Path, **opts: Any) -> Method:
+    method = _hwm(root, **{**opts, "replan": True})
+    method.name = "hwm-replan"
+    return method
+
+
 @register("hwm-pixel", "H-WM with pixel-level subgoals (the paper's Stable-Diffusion ablation)")
 def _hwm_pixel(root: str | Path, **opts: Any) -> Method:
     from hwm.runtime.learned import PixelSubgoal

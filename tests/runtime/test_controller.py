@@ -101,3 +101,42 @@ def test_one_confident_frame_does_not_end_a_subtask_unless_asked(env, tmp_path):
     eager = Method("blink", GroundTruthState(), ClassicalPlanner(), None, _BlinkingPolicy(), subtask_steps=30,
                    completion_steps=1)
     assert run_episode(env, eager, seed=9_000_003).subtasks_fired == 2
+
+
+class _FailsFirstTry(ExpertPolicy):
+    """Gives up on the first try of each named primitive: the head fires at once and nothing is done."""
+
+    def __init__(self, names):
+        super().__init__()
+        self.names, self.tried, self.failing = set(names), set(), False
+
+    def start(self, env, text, action, goal):
+        super().start(env, text, action, goal)
+        self.failing = action.name in self.names and action.name not in self.tried
+        self.tried.add(action.name)
+
+    def step(self, obs):
+        if self.failing:
+            return self._expert._hold(), 1.0
+        return super().step(obs)
+
+
+def test_replanning_retries_a_failed_subtask_mid_plan_and_after_the_last_one(env, tmp_path):
+    plain = Method("plain", GroundTruthState(), ClassicalPlanner(), None, _FailsFirstTry({"put-in"}))
+    r = run_episode(env, plain, seed=9_000_004)
+    assert not r.success and r.q_score < 1.0 and r.replans == 0
+    method = Method("replan", GroundTruthState(), ClassicalPlanner(), None, _FailsFirstTry({"pick", "put-in"}),
+                    replan=True)
+    lines = []
+    r = run_episode(env, method, seed=9_000_004, trace=tmp_path / "t.jsonl", report=lines.append)
+    # the failed pick: the state disagrees with the plan; the failed put-in was the last step: no goal
+    assert r.success and r.replans == 2
+    ev = _events(tmp_path / "t.jsonl")
+    subtasks = [e["action"] for e in ev if e["event"] == "subtask"]
+    assert subtasks == ["(pick alphabet_soup_1 table)"] * 2 + ["(put-in alphabet_soup_1 basket_1)"] * 2
+    assert [e["event"] for e in ev].count("replan") == 2
+    assert sum(line.startswith("replan (") for line in lines) == 2
+    capped = Method("capped", GroundTruthState(), ClassicalPlanner(), None, _FailsFirstTry({"pick", "put-in"}),
+                    replan=True, max_replans=1)
+    r = run_episode(env, capped, seed=9_000_004)
+    assert not r.success and r.replans == 1
