@@ -4,8 +4,8 @@ Once per task: estimate the logical state from the image and plan (logical world
 subtask: ask the visual world model for the latent subgoal f_pred^{m+1} and condition the policy.
 Every control step: run the policy and ask its completion head whether a_{m+1} is done; advance when
 it fires or when the subtask's step limit runs out. Optionally (not in the paper) re-estimate the
-state after each subtask and replan when it disagrees with the plan's prediction (after the last
-subtask: when the goal does not hold in it).
+state after a subtask that the completion head did not end (``replan_on="any"``: after every subtask) and
+replan when it disagrees with the plan's prediction (after the last subtask: when the goal does not hold in it).
 
 Every decision goes to a JSON-lines trace: the estimated vs true state, the plan with its predicted
 states and scores, each subtask's completion probabilities, and what the simulator says happened.
@@ -21,10 +21,14 @@ from typing import Any
 
 import numpy as np
 
+from hwm.errors import HwmError
 from hwm.logic.codec import format_action, format_state
 from hwm.runtime.components import Planner, PlanOutput, StateEstimator, SubgoalModel, SubtaskPolicy
 
 COMPLETION_STEPS = 10  # see Method.completion_steps
+
+
+REPLAN_ON = ("step-limit", "any")
 
 
 @dataclass
@@ -46,6 +50,14 @@ class Method:
     completion_steps: int = COMPLETION_STEPS
     replan: bool = False
     max_replans: int = 3
+    # Which subtask ends may trigger a replan: "step-limit" (only those the completion head did not end) or
+    # "any". In session-13 LoHo traces with "any", 51 of 111 replans followed a pick that had succeeded: the
+    # head fired while the object was barely lifted and the state estimator still saw it on the table.
+    replan_on: str = "step-limit"
+
+    def __post_init__(self) -> None:
+        if self.replan_on not in REPLAN_ON:
+            raise HwmError(f"replan_on must be one of {REPLAN_ON}, got {self.replan_on!r}")
     subtask_steps: int = 250  # control steps a subtask may take before the runtime moves on
 
 
@@ -172,7 +184,8 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
             how = "done (completion head)" if done else ("episode ended" if ended else "step limit")
             report(f"  {m + 1}/{len(plan.texts)} {text}: {how}; effect {'holds' if effect else 'missing'}")
         m += 1
-        if method.replan and not ended and replans < method.max_replans:
+        may_replan = method.replan_on == "any" or not done
+        if method.replan and may_replan and not ended and replans < method.max_replans:
             est = timed("estimate", method.estimator.estimate, obs, problem, env)
             # Mid-plan: the estimate disagrees with the predicted state. After the last subtask: the goal
             # does not hold in the estimate (a failed last step, e.g. a close-drawer, gets a retry too).

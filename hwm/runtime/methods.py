@@ -55,7 +55,7 @@ def _search_options(opts: dict[str, Any]) -> dict[str, Any]:
 
 
 def _method_options(opts: dict[str, Any]) -> dict[str, Any]:
-    keys = ("replan", "completion_threshold", "completion_steps", "subtask_steps", "max_replans")
+    keys = ("replan", "replan_on", "completion_threshold", "completion_steps", "subtask_steps", "max_replans")
     return {k: opts[k] for k in keys if k in opts}
 
 
@@ -114,8 +114,8 @@ def _hwm(root: str | Path, **opts: Any) -> Method:
                   **_method_options(opts))
 
 
-@register("hwm-replan", "H-WM that re-estimates the state after each subtask and replans when it disagrees "
-          "with the plan (not in the paper; = hwm with replan=true)")
+@register("hwm-replan", "H-WM that re-estimates the state when a subtask ran out of steps and replans when it "
+          "disagrees with the plan (not in the paper; = hwm with replan=true)")
 def _hwm_replan(root: str | Path, **opts: Any) -> Method:
     method = _hwm(root, **{**opts, "replan": True})
     method.name = "hwm-replan"

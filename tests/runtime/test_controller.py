@@ -4,6 +4,7 @@ import gymnasium as gym
 import pytest
 
 import hwm.sim  # noqa: F401
+from hwm.errors import HwmError
 from hwm.logic.core import Problem
 from hwm.runtime import ClassicalPlanner, ExpertPolicy, GroundTruthState, Method, PlanOutput, run_episode
 from hwm.runtime.planners import split_subtasks
@@ -104,11 +105,11 @@ def test_one_confident_frame_does_not_end_a_subtask_unless_asked(env, tmp_path):
 
 
 class _FailsFirstTry(ExpertPolicy):
-    """Gives up on the first try of each named primitive: the head fires at once and nothing is done."""
+    """Does nothing on the first try of each named primitive; ``fire``: its head says done at once."""
 
-    def __init__(self, names):
+    def __init__(self, names, fire=False):
         super().__init__()
-        self.names, self.tried, self.failing = set(names), set(), False
+        self.names, self.fire, self.tried, self.failing = set(names), fire, set(), False
 
     def start(self, env, text, action, goal):
         super().start(env, text, action, goal)
@@ -117,18 +118,20 @@ class _FailsFirstTry(ExpertPolicy):
 
     def step(self, obs):
         if self.failing:
-            return self._expert._hold(), 1.0
+            return self._expert._hold(), float(self.fire)
         return super().step(obs)
 
 
+def _method(policy, **kw):
+    return Method("m", GroundTruthState(), ClassicalPlanner(), None, policy, subtask_steps=120, **kw)
+
+
 def test_replanning_retries_a_failed_subtask_mid_plan_and_after_the_last_one(env, tmp_path):
-    plain = Method("plain", GroundTruthState(), ClassicalPlanner(), None, _FailsFirstTry({"put-in"}))
-    r = run_episode(env, plain, seed=9_000_004)
+    r = run_episode(env, _method(_FailsFirstTry({"put-in"})), seed=9_000_004)
     assert not r.success and r.q_score < 1.0 and r.replans == 0
-    method = Method("replan", GroundTruthState(), ClassicalPlanner(), None, _FailsFirstTry({"pick", "put-in"}),
-                    replan=True)
     lines = []
-    r = run_episode(env, method, seed=9_000_004, trace=tmp_path / "t.jsonl", report=lines.append)
+    r = run_episode(env, _method(_FailsFirstTry({"pick", "put-in"}), replan=True), seed=9_000_004,
+                    trace=tmp_path / "t.jsonl", report=lines.append)
     # the failed pick: the state disagrees with the plan; the failed put-in was the last step: no goal
     assert r.success and r.replans == 2
     ev = _events(tmp_path / "t.jsonl")
@@ -136,7 +139,17 @@ def test_replanning_retries_a_failed_subtask_mid_plan_and_after_the_last_one(env
     assert subtasks == ["(pick alphabet_soup_1 table)"] * 2 + ["(put-in alphabet_soup_1 basket_1)"] * 2
     assert [e["event"] for e in ev].count("replan") == 2
     assert sum(line.startswith("replan (") for line in lines) == 2
-    capped = Method("capped", GroundTruthState(), ClassicalPlanner(), None, _FailsFirstTry({"pick", "put-in"}),
-                    replan=True, max_replans=1)
-    r = run_episode(env, capped, seed=9_000_004)
+    r = run_episode(env, _method(_FailsFirstTry({"pick", "put-in"}), replan=True, max_replans=1), seed=9_000_004)
     assert not r.success and r.replans == 1
+
+
+def test_a_subtask_the_head_ended_is_trusted_unless_replan_on_any(env):
+    # The head fires on a failed put-in: by default the runtime believes it (the state estimator is the less
+    # reliable of the two right after a grasp); with replan_on="any" the estimate overrules it.
+    trusting = _method(_FailsFirstTry({"put-in"}, fire=True), replan=True)
+    assert run_episode(env, trusting, seed=9_000_005).replans == 0
+    r = run_episode(env, _method(_FailsFirstTry({"put-in"}, fire=True), replan=True, replan_on="any"),
+                    seed=9_000_005)
+    assert r.success and r.replans == 1
+    with pytest.raises(HwmError, match="replan_on"):
+        _method(ExpertPolicy(), replan_on="sometimes")
