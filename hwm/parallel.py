@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -11,6 +14,20 @@ from typing import Any
 from tqdm import tqdm
 
 from hwm.errors import HwmError
+
+
+def _exit_with_parent(parent: int) -> None:
+    while True:
+        time.sleep(1.0)
+        if os.getppid() != parent:  # re-parented: the main process was killed, so its work is orphaned
+            os._exit(1)
+
+
+def _init_worker(parent: int, initializer: Callable[[], None] | None) -> None:
+    # Without this, workers of a killed run finish their queued jobs (minutes of episodes) in the background.
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
+    if initializer:
+        initializer()
 
 
 def parallel_map(fn: Callable[[Any], Any], items: Iterable[Any], workers: int = 2, desc: str = "",
@@ -27,7 +44,8 @@ def parallel_map(fn: Callable[[Any], Any], items: Iterable[Any], workers: int = 
         bar.close()
         return
     # spawn, not fork: MuJoCo's GL contexts and torch's threads do not survive a fork.
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=initializer) as pool:
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_worker,
+                             initargs=(os.getpid(), initializer)) as pool:
         futures = [pool.submit(fn, item) for item in items]
         try:
             for fut in as_completed(futures):
