@@ -26,8 +26,6 @@ from hwm.logic.codec import format_action, format_state
 from hwm.runtime.components import Planner, PlanOutput, StateEstimator, SubgoalModel, SubtaskPolicy
 
 COMPLETION_STEPS = 10  # see Method.completion_steps
-
-
 REPLAN_ON = ("step-limit", "any")
 
 
@@ -51,14 +49,14 @@ class Method:
     replan: bool = False
     max_replans: int = 3
     # Which subtask ends may trigger a replan: "step-limit" (only those the completion head did not end) or
-    # "any". In session-13 LoHo traces with "any", 51 of 111 replans followed a pick that had succeeded: the
-    # head fired while the object was barely lifted and the state estimator still saw it on the table.
+    # "any". In session-13 LoHo traces with "any", 61 of 125 replans followed a subtask that had succeeded and
+    # that the head had ended; in 51 the object was barely lifted and the state estimator still saw it on the table.
     replan_on: str = "step-limit"
+    subtask_steps: int = 250  # control steps a subtask may take before the runtime moves on
 
     def __post_init__(self) -> None:
         if self.replan_on not in REPLAN_ON:
             raise HwmError(f"replan_on must be one of {REPLAN_ON}, got {self.replan_on!r}")
-    subtask_steps: int = 250  # control steps a subtask may take before the runtime moves on
 
 
 @dataclass
