@@ -44,11 +44,12 @@ def test_workers_of_a_killed_run_stop_instead_of_finishing_its_queue(tmp_path):
     alive = pids
     while alive and time.time() < deadline:
         time.sleep(0.2)
-        alive = [p for p in pids if os.path.exists(f"/proc/{p}") and "Z" not in _state(p)]
+        alive = [p for p in pids if _state(p) != "Z"]
     assert not alive, f"workers {alive} outlived the killed main process"
 
 
 def _state(pid):
+    """The process's state letter; "Z" (zombie) also for one that is gone."""
     try:
         with open(f"/proc/{pid}/stat") as f:
             return f.read().split(") ")[1][0]

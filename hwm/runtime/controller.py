@@ -136,12 +136,18 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
     estimate = timed("estimate", method.estimator.estimate, obs, problem, env)
     log("estimate", estimated=estimate, true=truth, exact=estimate == truth,
         missing=truth - estimate, extra=estimate - truth)
-    plan = _plan(method, problem, estimate, timed, u.task.instruction)
-    log("plan", texts=plan.texts, states=[format_state(s) for s in plan.states], ok=plan.ok,
-        reason=plan.reason, info=plan.info)
-    if report:
-        report(f"plan ({len(plan.texts)} subtasks): " + "; ".join(plan.texts) if plan.ok
-               else f"no plan: {plan.reason}")
+
+    def plan_from(state: Any, label: str, failed: str) -> PlanOutput:
+        """Plan from ``state``; log the plan and report it as ``label`` (or ``failed``: the reason)."""
+        out = _plan(method, problem, state, timed, u.task.instruction)
+        log("plan", texts=out.texts, states=[format_state(s) for s in out.states], ok=out.ok,
+            reason=out.reason, info=out.info)
+        if report:
+            report(f"{label} ({len(out.texts)} subtasks): " + "; ".join(out.texts) if out.ok
+                   else f"{failed}: {out.reason}")
+        return out
+
+    plan = plan_from(estimate, "plan", "no plan")
     fired = replans = steps = 0
     ended = False
     m = 0
@@ -191,12 +197,7 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
             if off_plan:
                 replans += 1
                 log("replan", estimated=est, predicted=nxt, true=u.logical_state)
-                plan = _plan(method, problem, est, timed, u.task.instruction)
-                log("plan", texts=plan.texts, states=[format_state(s) for s in plan.states], ok=plan.ok,
-                    reason=plan.reason, info=plan.info)
-                if report:
-                    report(f"replan ({len(plan.texts)} subtasks): " + "; ".join(plan.texts) if plan.ok
-                           else f"replan failed: {plan.reason}")
+                plan = plan_from(est, "replan", "replan failed")
                 m = 0
     success = bool(u.task.goal <= u.logical_state)
     result = EpisodeResult(
