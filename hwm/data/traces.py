@@ -27,12 +27,17 @@ X' = (X \ del) ∪ add, which keeps records short (a full 20-step state is ~100 
 lists goal atoms still false after the step (``(none)`` when the goal is reached); it comes last
 so that a planner in a hurry may stop generating after ``del``. ``left`` (in judge records) is the
 optimal number of steps from the next state. Deterministic from a seed.
+
+Records keep the prompts above; a model trained with ``LwmConfig.prompt_missing`` reads every prompt
+with one more line, ``<missing>`` (the goal atoms the state lacks), added by :func:`with_missing` on the
+way in, in training and in search alike.
 """
 
 from __future__ import annotations
 
 import json
 import random
+import re
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -70,6 +75,25 @@ def header(problem: Problem, state: frozenset[Atom]) -> str:
         f"<objects> {format_objects(problem)}\n<goal> {format_state(problem.goal)}\n"
         f"<state> {format_state(state)}\n"
     )
+
+
+_ATOM = re.compile(r"\([^()]*\)")
+
+
+def with_missing(prompt: str) -> str:
+    """The prompt with a ``<missing>`` line after its ``<state>`` line: the goal atoms that the state
+    lacks (set difference of the two lines' texts; no knowledge of the actions). A model trained on
+    such prompts (``LwmConfig.prompt_missing``) need not match the goal against the state itself to
+    see which objects still have to move. Prompts without a goal and a state line are unchanged."""
+    lines = prompt.split("\n")
+    goal = next((ln for ln in lines if ln.startswith("<goal> ")), None)
+    at = next((k for k, ln in enumerate(lines) if ln.startswith("<state> ")), None)
+    if goal is None or at is None or (at + 1 < len(lines) and lines[at + 1].startswith("<missing> ")):
+        return prompt
+    have = set(_ATOM.findall(lines[at]))
+    missing = [a for a in _ATOM.findall(goal) if a not in have]
+    lines.insert(at + 1, "<missing> " + (" ".join(missing) if missing else EMPTY_STATE))
+    return "\n".join(lines)
 
 
 def search_prompt(problem: Problem, state: frozenset[Atom]) -> str:

@@ -11,6 +11,7 @@ from hwm.data.traces import (
     search_prompt,
     sentence_to_action,
     traces_for_plan,
+    with_missing,
 )
 from hwm.errors import HwmError
 from hwm.logic import check_plan, format_state, parse_action, parse_plan, parse_state, plan
@@ -44,6 +45,25 @@ def test_search_records_follow_the_plan_and_the_domain(t5_records):
         assert parse_state(f["missing"]) == problem.goal - nxt
         assert rec.meta["left"] == 7 - k - 1
         state = nxt
+
+
+def test_the_missing_line_lists_the_goal_atoms_the_state_lacks(t5_records):
+    spec, records = t5_records
+    problem = spec.problem()
+    seen = set()
+    for rec in records:
+        if rec.kind not in ("search", "judge"):
+            continue
+        text = with_missing(rec.prompt)
+        lines = dict(line.split(" ", 1) for line in text.splitlines() if " " in line)
+        state = parse_state(lines["<state>"], problem)
+        missing = problem.goal - state
+        assert lines["<missing>"] == format_state(missing)  # "(none)" when nothing is missing
+        assert text.splitlines()[3].startswith("<missing> ")  # right after the state line
+        assert with_missing(text) == text  # once only
+        seen.add(len(missing))
+    assert seen == {1, 2, 3, 4}  # along the plan the goal fills up (t5: 4 goal atoms)
+    assert with_missing("<state> (handempty)\n<propose>") == "<state> (handempty)\n<propose>"
 
 
 def test_judge_negatives_carry_correct_verdicts(t5_records):

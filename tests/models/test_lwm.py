@@ -49,6 +49,20 @@ def test_training_lowers_the_loss_and_saves_a_loadable_model(trained):
     assert model.cfg.hidden_size == 48 and len(model.tokenizer) == model.cfg.vocab_size
 
 
+def test_the_model_reads_the_missing_line_it_was_trained_with(trained):
+    from hwm.data.traces import search_prompt, with_missing
+
+    _, path = trained
+    model = LogicalWorldModel.load(path)
+    problem = load_task("loho/t2").problem()
+    prompt = search_prompt(problem, problem.init)
+    ids = model.prompt_ids(prompt)
+    assert model.cfg.prompt_missing and ids == model.prompt_ids(with_missing(prompt))
+    assert model.tokenizer.unk_token_id not in ids
+    model.cfg.prompt_missing = False  # a checkpoint from before the line: the prompt as written
+    assert len(model.prompt_ids(prompt)) < len(ids)
+
+
 def test_resume_continues_from_the_checkpoint(trained):
     root, _ = trained
     cfg = preset("micro", steps=50, lr=3e-3)

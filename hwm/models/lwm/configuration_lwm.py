@@ -45,6 +45,10 @@ class LwmConfig:
     # Each step has one search record and several judge records (ok + negatives); repeating the search
     # records keeps the proposer from being starved by the judge's data.
     search_repeats: int = 2
+    # Give every prompt a ``<missing>`` line, the goal atoms its state lacks (hwm.data.traces.with_missing),
+    # added in ``prompt_ids`` so that training and search read the same text. Off for checkpoints saved
+    # before session 14 (their config lacks the key); the tiny preset turns it on.
+    prompt_missing: bool = False
     # Training
     steps: int = 2400
     batch_size: int = 32
@@ -66,9 +70,10 @@ class LwmConfig:
 PRESETS: dict[str, LwmConfig] = {
     # For tests: trains a few steps in seconds.
     "micro": LwmConfig(hidden_size=48, num_layers=2, num_heads=2, num_kv_heads=1, head_dim=24,
-                       intermediate_size=96, max_length=384, steps=20, batch_size=8, warmup_steps=2),
+                       intermediate_size=96, max_length=384, steps=20, batch_size=8, warmup_steps=2,
+                       prompt_missing=True),
     # CPU default: ~2M parameters, trains within an hour on 2 cores.
-    "tiny": LwmConfig(),
+    "tiny": LwmConfig(prompt_missing=True),
     # The paper: Qwen3-4B-Instruct + LoRA, lr 1e-5, 10k steps (path supplied by the user).
     "paper": LwmConfig(backbone="pretrained", pretrained_path="/path/to/Qwen3-4B-Instruct-2507",
                        chat_format=True, lora_rank=16, lr=1e-5, steps=10_000, batch_size=16,

@@ -16,6 +16,7 @@ import torch
 from torch import nn
 from transformers import PreTrainedTokenizerBase, Qwen3Config, Qwen3ForCausalLM
 
+from hwm.data.traces import with_missing
 from hwm.models.io import CheckpointError, load_config, load_weights, save_config, save_weights
 from hwm.models.lwm.configuration_lwm import LwmConfig
 
@@ -75,6 +76,8 @@ class LogicalWorldModel(nn.Module):
     # ------------------------------------------------------------------ text <-> ids
     def prompt_ids(self, prompt: str) -> list[int]:
         tok = self.tokenizer
+        if self.cfg.prompt_missing:
+            prompt = with_missing(prompt)
         if self.cfg.chat_format:
             return tok.apply_chat_template([{"role": "user", "content": prompt}], add_generation_prompt=True,
                                            tokenize=True)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import torch
 
-from hwm.data.traces import TraceRecord, read_jsonl
+from hwm.data.traces import TraceRecord, read_jsonl, with_missing
 from hwm.errors import HwmError
 from hwm.models.lwm.configuration_lwm import LwmConfig
 from hwm.models.lwm.modeling_lwm import LogicalWorldModel
@@ -56,7 +56,8 @@ def train_lwm(cfg: LwmConfig, traces: str | Path, out: str | Path, val_traces: s
         if (tok_dir / "tokenizer.json").is_file():
             tokenizer = load_tokenizer(tok_dir)
         else:
-            tokenizer = train_tokenizer((r.prompt + r.completion for r in records), object_vocabulary())
+            shown = with_missing if cfg.prompt_missing else str  # the text prompt_ids will read
+            tokenizer = train_tokenizer((shown(r.prompt) + r.completion for r in records), object_vocabulary())
             tokenizer.save_pretrained(str(tok_dir))
     else:
         from transformers import AutoTokenizer
