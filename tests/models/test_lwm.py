@@ -1,3 +1,4 @@
+import itertools
 import json
 import random
 
@@ -6,7 +7,7 @@ import torch
 
 from hwm.data.traces import traces_for_plan, write_jsonl
 from hwm.errors import HwmError
-from hwm.logic import check_plan
+from hwm.logic import check_plan, plan
 from hwm.models.io import CheckpointError
 from hwm.models.lwm.configuration_lwm import preset
 from hwm.models.lwm.modeling_lwm import LogicalWorldModel
@@ -196,19 +197,30 @@ def test_language_baseline_trains_and_is_scored_by_mapping_sentences(trained, tm
 
 
 def test_decoding_never_names_an_object_the_problem_lacks(trained):
-    _, path = trained
-    model = LogicalWorldModel.load(path)
-    problem = load_task("short/alphabet_soup_in_basket").problem()
-    banned = model.absent_object_tokens(sorted(problem.objects))
-    vocab = {i: t for t, i in model.tokenizer.get_vocab().items()}
-    banned_words = {vocab[b[0]] for b in banned}
-    assert "alphabet_soup" not in banned_words and "basket" not in banned_words and "ketchup" in banned_words
     from hwm.data.traces import search_prompt
 
-    outs = model.generate([search_prompt(problem, problem.init)], num_samples=8, temperature=1.5,
-                          max_new_tokens=40, seed=0, bad_words_ids=banned)[0]
-    words = {w for text in outs for w in model.tokenizer.tokenize(text)}
-    assert not words & banned_words
+    _, path = trained
+    problem = load_task("short/alphabet_soup_in_basket").problem()
+    fast, slow = LogicalWorldModel.load(path), LogicalWorldModel.load(path)
+    slow.cfg.fast_decode = False
+    banned = fast.absent_object_tokens(sorted(problem.objects))
+    vocab = {i: t for t, i in fast.tokenizer.get_vocab().items()}
+    classes = {vocab[b[0]] for b in banned if len(b) == 1}
+    indices = {(vocab[b[0]], vocab[b[1]]) for b in banned if len(b) == 2}
+    assert "alphabet_soup" not in classes and "basket" not in classes and "ketchup" in classes
+    assert ("alphabet_soup", "##_2") in indices and ("alphabet_soup", "##_1") not in indices
+    assert not any(head == "table" for head, _ in indices)
+    for model in (fast, slow):
+        outs = model.generate([search_prompt(problem, problem.init)], num_samples=16, temperature=1.5,
+                              max_new_tokens=40, seed=0, bad_words_ids=banned)[0]
+        for text in outs:
+            words = model.tokenizer.tokenize(text)
+            assert not set(words) & classes
+            assert not set(itertools.pairwise(words)) & indices
+    # Unconstrained, the same sampling does name absent indices: the ban is what removes them.
+    free = [w for text in fast.generate([search_prompt(problem, problem.init)], num_samples=16, temperature=1.5,
+                                        max_new_tokens=40, seed=0)[0] for w in [fast.tokenizer.tokenize(text)]]
+    assert any(set(itertools.pairwise(w)) & indices for w in free)
 
 
 def test_search_drops_proposals_that_return_to_a_visited_state():
@@ -324,6 +336,38 @@ def test_incomplete_state_believes_the_proposals_reasons_instead_of_rejecting_th
     assert rejected == 1
 
 
+class _InventingModel(_OracleModel):
+    """Besides the planner's step, proposes putting away an object it does not hold (believing it grasped):
+    the kind of proposal incomplete_state accepts, and that reaches a goal atom at once."""
+
+    def generate(self, prompts, num_samples=1, **kw):
+        from hwm.data.traces import search_completion
+        from hwm.logic import parse_state
+
+        out = super().generate(prompts, 1, **kw)
+        for prompt, texts in zip(prompts, out, strict=True):
+            state = parse_state(prompt.split("<state> ")[1].split("\n")[0])
+            for act in self.problem.ground_actions():
+                if act.name == "put-in" and act.add & (self.problem.goal - state) and not act.pre <= state:
+                    text = search_completion(self.problem, act, act.apply(state | act.pre))
+                    texts.append(text.split(" | missing")[0])
+                    break
+        return out
+
+
+def test_believing_costs_so_a_proposal_that_invents_no_fact_wins():
+    problem = load_task("loho/t5").problem()
+    model = _InventingModel(problem)
+    first = {}
+    for weight in (0.0, 3.0):
+        cfg = SearchConfig(incomplete_state=True, believe_weight=weight, beam_width=1, max_steps=1, restarts=0,
+                           backtrack=False)
+        first[weight] = plan_with_lwm(model, problem, cfg=cfg).actions[0]
+    planner_step = plan(problem).actions[0]
+    assert first[0.0].name == "put-in" and first[0.0] != planner_step  # the invented grasp reaches a goal atom
+    assert first[3.0] == planner_step
+
+
 class _UnluckyModel(_OracleModel):
     """Writes junk under the first search's sampling seeds and planner steps under any other."""
 
@@ -365,7 +409,7 @@ def test_fast_decoder_matches_generate(trained):
     s2 = fast.generate(prompts[:1], num_samples=4, temperature=1.0, max_new_tokens=30, seed=3, bad_words_ids=banned)
     assert s1 == s2 and len(s1[0]) == 4
     ids = {i for text in s1[0] for i in fast.tokenizer(text, add_special_tokens=False)["input_ids"]}
-    assert not ids & {b[0] for b in banned}
+    assert not ids & {b[0] for b in banned if len(b) == 1}
 
 
 def test_reading_a_prompt_once_for_all_its_samples_changes_no_sample(trained):
@@ -437,3 +481,14 @@ def test_best_of_returns_the_shortest_plan_the_searches_found():
     assert best.proposals > first.proposals and best.restarts == 0
     with pytest.raises(HwmError, match="best_of"):
         plan_with_lwm(_DetourModel(problem), problem, cfg=SearchConfig(best_of=0))
+
+
+def test_a_resumed_run_goes_on_with_the_batches_it_had_not_seen():
+    from hwm.models.lwm.train_lwm import _batches
+
+    examples = [([1] * (1 + i % 7), [i]) for i in range(50)]
+    collate = lambda b: [y[0] for _, y in b]  # which examples a batch holds
+    whole = _batches(examples, 4, 0, collate)
+    stream = [next(whole) for _ in range(30)]  # past one epoch (13 batches)
+    resumed = _batches(examples, 4, 0, collate, skip=17)
+    assert [next(resumed) for _ in range(13)] == stream[17:30]

@@ -76,12 +76,14 @@ class FastDecoder:
     def decode(self, prompts: list[list[int]], max_new_tokens: int, stop_ids: list[int], pad_id: int,
                temperature: float = 0.0, suppress_ids: list[int] | None = None,
                generator: torch.Generator | None = None, repeats: int = 1,
-               owners: list[int] | None = None, suffixes: list[list[int]] | None = None) -> Decoded:
+               owners: list[int] | None = None, suffixes: list[list[int]] | None = None,
+               suppress_after: list[tuple[int, int]] | None = None) -> Decoded:
         """Continue each row's tokens. By default one row per prompt; ``repeats`` gives each prompt that many
         rows (prompt-major: p0, p0, ..., p1, ...); ``owners`` names each row's prompt instead and ``suffixes``
         adds tokens of its own after it. Each prompt is read once and its cache copied to its rows: the
         search samples 8 proposals from one prompt per beam, and judges every proposal with the beam's state
-        as the shared head of its prompt; reading those ~200 tokens was most of the cost."""
+        as the shared head of its prompt; reading those ~200 tokens was most of the cost.
+        ``suppress_ids`` are never generated; a pair (x, y) of ``suppress_after`` bans y right after x."""
         if repeats < 1:
             raise ValueError(f"repeats must be >= 1, got {repeats}")
         if owners is None:
@@ -136,6 +138,12 @@ class FastDecoder:
             logits = torch.where(has[:, None], suffix_logits, logits)  # an empty suffix continues its prompt
         first = logits.clone()
         suppress = torch.tensor(suppress_ids or [], dtype=torch.long, device=dev)
+        after = None
+        if suppress_after:
+            vocab = logits.shape[-1]
+            after = torch.zeros(vocab, vocab, dtype=torch.bool, device=dev)
+            after[tuple(torch.tensor(suppress_after, dtype=torch.long, device=dev).T)] = True
+        prev = torch.full((b,), pad_id, dtype=torch.long, device=dev)  # nothing is banned after the prompt
         stops = torch.tensor(stop_ids, dtype=torch.long, device=dev)
         done = torch.zeros(b, dtype=torch.bool, device=dev)
         out = torch.full((b, max_new_tokens), pad_id, dtype=torch.long, device=dev)
@@ -144,6 +152,8 @@ class FastDecoder:
         for t in range(max_new_tokens):
             if len(suppress):
                 logits[:, suppress] = -torch.inf
+            if after is not None:
+                logits = logits.masked_fill(after[prev], -torch.inf)
             if temperature > 0:
                 probs = torch.softmax(logits.float() / temperature, dim=-1)
                 nxt = torch.multinomial(probs, 1, generator=generator).squeeze(1)
@@ -152,6 +162,7 @@ class FastDecoder:
             was_done = done
             nxt = torch.where(was_done, torch.full_like(nxt, pad_id), nxt)
             out[:, t] = nxt
+            prev = nxt
             steps = t + 1
             done = was_done | torch.isin(nxt, stops)
             if bool(done.all()) or t == max_new_tokens - 1:

@@ -127,11 +127,14 @@ class LogicalWorldModel(nn.Module):
         return ids
 
     def absent_object_tokens(self, objects: list[str]) -> list[list[int]] | None:
-        """Token ids of object names that are not in the problem, to forbid while decoding.
+        """Token sequences of object names that are not in the problem, to forbid while decoding: the
+        class names the problem lacks (``[ketchup]``), and for a class it has, the indices it lacks
+        (``[butter, ##_2]`` when only ``butter_1`` is there).
 
         Constrained decoding in the spirit of the strict codec: a tiny model otherwise names objects
-        of other scenes it saw in training. Only for our tokenizer, where an object's class name is one
-        token (``butter`` ``##_1``); a pretrained tokenizer is left unconstrained.
+        of other scenes it saw in training (session 14: half the proposals in some states of the long
+        random problems named a ``black_bowl_2`` the scene did not have). Only for our tokenizer, where an
+        object's class name is one token (``butter`` ``##_1``); a pretrained tokenizer is left unconstrained.
         """
         if self.cfg.backbone != "tiny":
             return None
@@ -141,13 +144,19 @@ class LogicalWorldModel(nn.Module):
         present = {split_word(o)[0] for o in objects}
         heads = {split_word(n)[0] for n in object_vocabulary()}
         absent = sorted(heads - present)
-        banned = {vocab[h] for h in absent if h in vocab}
-        if self.cfg.style == "language":
+        banned: set[tuple[int, ...]] = {(vocab[h],) for h in absent if h in vocab}
+        if self.cfg.style != "language":
+            known = set(objects)
+            for name in object_vocabulary():
+                head, *rest = split_word(name)
+                if head in present and name not in known and len(rest) == 1 and rest[0] in vocab:
+                    banned.add((vocab[head], vocab[rest[0]]))
+        else:
             # Sentences name objects word by word ("the bbq sauce 1"): ban the words that only absent
             # objects have ("bbq", not "sauce" while the tomato sauce is on the table).
             keep = {w for h in present for w in h.split("_")}
-            banned |= {vocab[w] for h in absent for w in h.split("_") if w not in keep and w in vocab}
-        return [[i] for i in sorted(banned)] or None
+            banned |= {(vocab[w],) for h in absent for w in h.split("_") if w not in keep and w in vocab}
+        return [list(w) for w in sorted(banned)] or None
 
     @torch.no_grad()
     def generate(self, prompts: list[str], num_samples: int = 1, temperature: float = 0.0,
@@ -163,10 +172,12 @@ class LogicalWorldModel(nn.Module):
             prompt_ids = [self.prompt_ids(p) for p in prompts]
             gen = torch.Generator().manual_seed(seed) if seed is not None else None
             suppress = sorted({w[0] for w in bad_words_ids or [] if len(w) == 1})
-            if any(len(w) != 1 for w in bad_words_ids or []):
-                raise ValueError("the fast decoder bans single tokens only (bad_words_ids of length 1)")
+            pairs = sorted({(w[0], w[1]) for w in bad_words_ids or [] if len(w) == 2})
+            if any(len(w) not in (1, 2) for w in bad_words_ids or []):
+                raise ValueError("the fast decoder bans single tokens and token pairs only (bad_words_ids of "
+                                 "length 1 or 2)")
             dec = fast.decode(prompt_ids, max_new_tokens, self._stop_ids(stop_word), self.tokenizer.pad_token_id,
-                              temperature, suppress, gen, repeats=per)
+                              temperature, suppress, gen, repeats=per, suppress_after=pairs)
             texts = self.tokenizer.batch_decode(dec.tokens, skip_special_tokens=True)
             groups = [texts[i * per:(i + 1) * per] for i in range(len(prompts))]
             return [g * (num_samples if not sample else 1) for g in groups]

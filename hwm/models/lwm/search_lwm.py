@@ -53,6 +53,10 @@ class SearchConfig:
     # model's inference of a hidden fact: it is believed (added to the state) instead of rejected.
     # Only reasons that contradict the state ("(not p)" with p present) still reject.
     incomplete_state: bool = False
+    # With incomplete_state: every atom a proposal asks us to believe costs this much log-score along the
+    # path, so that a proposal that needs no hidden fact wins over one that invents one (session 14: a
+    # model that samples more freely "put in" the object it does not hold, believing it grasped).
+    believe_weight: float = 1.0
     # When no beam has a usable child, continue from the best alternatives set aside at the latest
     # step that had some (depth-first backtracking), instead of giving up.
     backtrack: bool = True
@@ -62,6 +66,10 @@ class SearchConfig:
     # other sampling seeds, this many times: sampled search from one fixed seed fails the same way
     # on every episode that starts from the same state.
     restarts: int = 2
+    # Proposals per beam in those later searches (0 = ``proposals``): a search that failed with 8 samples
+    # per state draws more, so that the easy problems keep the first search's speed (session 14, 10 random
+    # problems of 10-20 steps: 16 after a failure solves 6 against 4; 16 from the start cost LoHo 1%).
+    restart_proposals: int = 16
     # Keep searching with fresh seeds until this many searches have reached the goal (or restarts +
     # best_of searches are spent) and return the shortest plan. Judged in the model's own predicted
     # states: no symbolic check. After a plan of M steps, later searches stop at M - 1 steps.
@@ -163,6 +171,8 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
     out = best = None
     for r in range(max(0, cfg.restarts) + cfg.best_of):
         changes: dict = {"seed": cfg.seed + 104_729 * r} if r else {}
+        if r and cfg.restart_proposals:
+            changes["proposals"] = cfg.restart_proposals
         if best is not None:  # only a shorter plan can win now
             changes["max_steps"] = len(best.actions) - 1
         run = SearchConfig(**{**cfg.__dict__, **changes}) if changes else cfg
@@ -201,7 +211,7 @@ def _search(model: LogicalWorldModel, problem: Problem, init: frozenset[Atom] | 
     for depth in range(cfg.max_steps):
         prompts = [search_prompt(problem, b.state) for b in beams]
         children: list[tuple[Node, GroundAction, frozenset[Atom], int]] = []
-        effects: list[tuple[frozenset[Atom], frozenset[Atom]]] = []
+        effects: list[tuple[frozenset[Atom], frozenset[Atom], int]] = []  # add, del, atoms believed
         for attempt in range(1 + cfg.resample):
             outs = model.generate(prompts, num_samples=cfg.proposals, temperature=cfg.temperature + 0.3 * attempt,
                                   max_new_tokens=80, stop_word="missing", seed=cfg.seed + depth + 7919 * attempt,
@@ -222,7 +232,7 @@ def _search(model: LogicalWorldModel, problem: Problem, init: frozenset[Atom] | 
         if cfg.use_judge:
             judged = model.judge([
                 judge_prompt(problem, b.state, format_action(a), add, delete)
-                for (b, a, _, _), (add, delete) in zip(children, effects, strict=True)
+                for (b, a, _, _), (add, delete, _) in zip(children, effects, strict=True)
             ])
         nodes = []
         for k, (beam, action, nxt, votes) in enumerate(children):
@@ -235,6 +245,7 @@ def _search(model: LogicalWorldModel, problem: Problem, init: frozenset[Atom] | 
                 logp, left = math.log(votes / cfg.proposals), 0.0
                 info = {"votes": votes}
             cost = cfg.left_weight * left + cfg.goal_weight * len(problem.goal - nxt)
+            logp -= cfg.believe_weight * effects[k][2]
             nodes.append(Node(nxt, [*beam.actions, action], [*beam.states, nxt], [*beam.judgements, info],
                               beam.logp + logp, cost))
         nodes.sort(key=lambda n: n.score, reverse=True)
@@ -256,7 +267,7 @@ def _collect(outs: list[list[str]], beams: list[Node], problem: Problem, cfg: Se
     (proposals, rejected)."""
     n_props = n_rejected = 0
     seen = {(id(b), format_action(a), add, delete): k
-            for k, ((b, a, _, _), (add, delete)) in enumerate(zip(children, effects, strict=True))}
+            for k, ((b, a, _, _), (add, delete, _)) in enumerate(zip(children, effects, strict=True))}
     for beam, texts in zip(beams, outs, strict=True):
         for text in texts:
             n_props += 1
@@ -292,7 +303,7 @@ def _collect(outs: list[list[str]], beams: list[Node], problem: Problem, cfg: Se
                 continue
             seen[key] = len(children)
             children.append((beam, action, nxt, 1))
-            effects.append((add, delete))
+            effects.append((add, delete, len(base - beam.state)))
     return n_props, n_rejected
 
 

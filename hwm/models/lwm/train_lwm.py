@@ -28,14 +28,18 @@ def load_records(folder: str | Path, style: str) -> list[TraceRecord]:
     return [r for r in records if r.kind == "plan" and r.meta.get("style") == "language"]
 
 
-def _batches(examples: list, batch_size: int, seed: int, collate) -> Iterator[dict]:
-    """Endless batches of similar length (less padding), in a seeded random order."""
+def _batches(examples: list, batch_size: int, seed: int, collate, skip: int = 0) -> Iterator[dict]:
+    """Endless batches of similar length (less padding), in a seeded random order. ``skip`` passes over
+    the first batches without building them: a resumed run goes on with the batches it had not seen."""
     rng = random.Random(seed)
     order = sorted(range(len(examples)), key=lambda i: len(examples[i][0]))
     buckets = [order[i:i + batch_size] for i in range(0, len(order), batch_size)]
     while True:
         rng.shuffle(buckets)
         for b in buckets:
+            if skip:
+                skip -= 1
+                continue
             yield collate([examples[i] for i in b])
 
 
@@ -101,6 +105,7 @@ def train_lwm(cfg: LwmConfig, traces: str | Path, out: str | Path, val_traces: s
             print(f"step {tr.step}: val loss {tr.history[-1]['val_loss']:.4f}")
         raw.save(out / "model")  # the latest usable model, also mid-training
 
-    trainer.fit(_batches(examples, cfg.batch_size, cfg.seed, model.collate), loss_fn, on_checkpoint)
+    trainer.fit(_batches(examples, cfg.batch_size, cfg.seed, model.collate, skip=trainer.step), loss_fn,
+                on_checkpoint)
     trainer.plot_curve()
     return out / "model"
