@@ -328,8 +328,9 @@ def test_incomplete_state_believes_the_proposals_reasons_instead_of_rejecting_th
         _, rejected = _collect([[text]], [root], problem, SearchConfig(incomplete_state=incomplete), {partial},
                                children, effects)
         assert (rejected, len(children)) == (1 - kept, kept)
-    # The believed precondition is restored, so the predicted next state is the true one.
-    assert children[0][2] == step.apply(problem.init)
+    # The believed precondition is restored, so the predicted next state is the true one; it is counted
+    # (believe_weight charges it along the path).
+    assert children[0][2] == step.apply(problem.init) and effects[0][2] == 1
     # A reason that contradicts a known atom still rejects.
     wrong = text.replace("because: ", f"because: (not {sorted(problem.init - {hidden})[0]}) ", 1)
     _, rejected = _collect([[wrong]], [root], problem, SearchConfig(incomplete_state=True), {partial}, [], [])
@@ -338,7 +339,7 @@ def test_incomplete_state_believes_the_proposals_reasons_instead_of_rejecting_th
 
 class _InventingModel(_OracleModel):
     """Besides the planner's step, proposes putting away an object it does not hold (believing it grasped):
-    the kind of proposal incomplete_state accepts, and that reaches a goal atom at once."""
+    an invention that reaches a goal atom at once."""
 
     def generate(self, prompts, num_samples=1, **kw):
         from hwm.data.traces import search_completion
@@ -355,17 +356,19 @@ class _InventingModel(_OracleModel):
         return out
 
 
-def test_believing_costs_so_a_proposal_that_invents_no_fact_wins():
+def test_an_incomplete_state_believes_hidden_facts_but_not_inventions():
+    from hwm.logic.codec import format_atom
+    from hwm.models.lwm.search_lwm import believed_state
+
     problem = load_task("loho/t5").problem()
-    model = _InventingModel(problem)
-    first = {}
-    for weight in (0.0, 3.0):
-        cfg = SearchConfig(incomplete_state=True, believe_weight=weight, beam_width=1, max_steps=1, restarts=0,
-                           backtrack=False)
-        first[weight] = plan_with_lwm(model, problem, cfg=cfg).actions[0]
-    planner_step = plan(problem).actions[0]
-    assert first[0.0].name == "put-in" and first[0.0] != planner_step  # the invented grasp reaches a goal atom
-    assert first[3.0] == planner_step
+    # The invented grasp is of an object the state places on the table: rejected even when believing is free.
+    cfg = SearchConfig(incomplete_state=True, believe_weight=0.0, beam_width=1, max_steps=1, restarts=0,
+                       backtrack=False)
+    assert plan_with_lwm(_InventingModel(problem), problem, cfg=cfg).actions[0] == plan(problem).actions[0]
+    where = next(a for a in sorted(problem.init) if a.predicate == "on")
+    partial = problem.init - {where}  # the estimator missed everything it knew about this object
+    assert believed_state(format_atom(where), problem, partial, frozenset()) == problem.init
+    assert believed_state(f"(grasped {where.args[0]})", problem, problem.init, frozenset()) is None
 
 
 class _UnluckyModel(_OracleModel):

@@ -51,7 +51,8 @@ class SearchConfig:
     # The start state may lack true atoms (a state estimator's miss, the robustness eval's dropout).
     # Then a stated reason or "del" atom absent from the state is not a contradiction but the
     # model's inference of a hidden fact: it is believed (added to the state) instead of rejected.
-    # Only reasons that contradict the state ("(not p)" with p present) still reject.
+    # Only reasons that contradict the state ("(not p)" with p present) still reject, and claims about an object
+    # the state already describes (believed_state).
     incomplete_state: bool = False
     # With incomplete_state: every atom a proposal asks us to believe costs this much log-score along the
     # path, so that a proposal that needs no hidden fact wins over one that invents one (session 14: a
@@ -133,7 +134,13 @@ def believed_state(because: str, problem: Problem, state: frozenset[Atom], delet
         return None
     if must_not & state:
         return None
-    return state | must | delete
+    claimed = (must | delete) - state
+    # A state estimator that misses an atom misses what it says about an object; a claim about an object the
+    # state already describes ((grasped a) beside (on a table)) is an invention, not a hidden fact.
+    described = {a.args[0] for a in state if a.args}
+    if any(a.args and a.args[0] in described for a in claimed):
+        return None
+    return state | claimed
 
 
 def proposal_fields(text: str) -> dict[str, str]:
