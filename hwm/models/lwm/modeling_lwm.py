@@ -142,13 +142,12 @@ class LogicalWorldModel(nn.Module):
 
         vocab = self.tokenizer.get_vocab()
         present = {split_word(o)[0] for o in objects}
-        heads = {split_word(n)[0] for n in object_vocabulary()}
-        absent = sorted(heads - present)
+        names = {n: split_word(n) for n in object_vocabulary()}
+        absent = sorted({pieces[0] for pieces in names.values()} - present)
         banned: set[tuple[int, ...]] = {(vocab[h],) for h in absent if h in vocab}
         if self.cfg.style != "language":
             known = set(objects)
-            for name in object_vocabulary():
-                head, *rest = split_word(name)
+            for name, (head, *rest) in names.items():
                 if head in present and name not in known and len(rest) == 1 and rest[0] in vocab:
                     banned.add((vocab[head], vocab[rest[0]]))
         else:
