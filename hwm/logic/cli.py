@@ -36,6 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="plan with a trained logical world model (folder) instead of the classical planner")
     p.add_argument("--greedy", action="store_true", help="with --model: greedy decoding, no search")
     p.add_argument("--verifier", action="store_true", help="with --model: symbolic verifier in the loop")
+    p.add_argument("--strategy", choices=["beam", "best-first"], default=None,
+                   help="with --model: beam search, or best-first tree search (default: SearchConfig's)")
     p.add_argument("--drop", type=float, default=0.0,
                    help="remove this fraction of the initial atoms (robustness to incomplete labels)")
     p.add_argument("--seed", type=int, default=0, help="sampling seed (with --model) and --drop seed")
@@ -159,6 +161,8 @@ def _plan_with_model(args, spec, problem, init, console: Console) -> int:
     torch.set_num_threads(1)
     model = LogicalWorldModel.load(args.model)
     cfg = SearchConfig.greedy() if args.greedy else SearchConfig(verifier=args.verifier, seed=args.seed)
+    if args.strategy and not args.greedy:
+        cfg.strategy = args.strategy
     result = plan_with_lwm(model, problem, init=init, cfg=cfg)
     console.print(f"[bold]{spec.name}[/bold]: {spec.instruction}")
     console.print(f"goal: {format_state(spec.goal)}")

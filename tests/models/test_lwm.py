@@ -128,8 +128,8 @@ def test_evaluation_runs_every_configuration_and_writes_a_report(trained, tmp_pa
     _, path = trained
     results = evaluate(path, tmp_path, n_random=1, loho_seeds=1, dropouts=(0.2,), ablations=True, workers=1,
                        search_overrides={"max_steps": 1, "proposals": 2})
-    assert set(results) >= {"search", "greedy", "search-no-judge", "search+verifier", "dropout-0.2",
-                            "classical-dropout-0.2"}
+    assert set(results) >= {"search", "greedy", "search-no-judge", "search+verifier", "search-ungrounded",
+                            "search-best-first", "dropout-0.2", "classical-dropout-0.2"}
     assert results["search"]["loho"]["n"] == 5 and set(results["search"]["loho_per_task"]) == {
         f"loho/t{i}" for i in range(1, 6)}
     assert 0.0 <= results["classical-dropout-0.2"]["loho"]["success"] <= 1.0
@@ -495,3 +495,123 @@ def test_a_resumed_run_goes_on_with_the_batches_it_had_not_seen():
     stream = [next(whole) for _ in range(30)]  # past one epoch (13 batches)
     resumed = _batches(examples, 4, 0, collate, skip=17)
     assert [next(resumed) for _ in range(13)] == stream[17:30]
+
+
+def test_reason_constraint_allows_only_state_atoms_between_reasons(trained):
+    from hwm.models.lwm.constrain_lwm import ReasonConstraint
+
+    _, path = trained
+    tok = LogicalWorldModel.load(path).tokenizer
+    ids = lambda text: tok(text, add_special_tokens=False)["input_ids"]
+    state = ["(handempty)", "(on butter_1 table)"]
+    c = ReasonConstraint(tok, [state], owners=[0], vocab_size=len(tok))
+    assert c.allowed() is None  # nothing is constrained before "because:"
+    c.advance(ids(" because:")[:1])
+    c.advance(ids(" because:")[1:])
+    starts = {ids(" " + a)[0] for a in state} | {ids(" (not")[0], ids(" |")[0]}
+    assert set(c.allowed()[0].nonzero().flatten().tolist()) == starts
+    for t in ids(" (on butter_1"):  # inside an atom only its own continuation may follow
+        c.advance([t])
+    assert c.allowed()[0].nonzero().flatten().tolist() == [ids(" table)")[0]]
+    negated = ids(" table) (not (closed drawer_1))")
+    for k, t in enumerate(negated):  # a negated reason is free until its parentheses close
+        assert (c.allowed() is None) == (k >= 3)  # table ##) | (not: free | ... ##) ##)
+        c.advance([t])
+    assert set(c.allowed()[0].nonzero().flatten().tolist()) == starts
+    c.advance(ids(" |"))
+    assert c.allowed() is None  # the field is over
+    assert c.prefix_allowed(0, ids(" because: (on")) == [ids(" butter_1")[0]]
+
+
+def test_grounded_decoding_writes_only_true_reasons(trained):
+    from hwm.data.traces import search_prompt
+    from hwm.logic.codec import format_atom
+    from hwm.models.lwm.search_lwm import parse_because
+
+    _, path = trained
+    problem = load_task("loho/t2").problem()
+    state = sorted(problem.init)
+    fast, slow = LogicalWorldModel.load(path), LogicalWorldModel.load(path)
+    slow.cfg.fast_decode = False
+
+    def reasons(model, grounded):
+        outs = model.generate([search_prompt(problem, problem.init)], num_samples=24, temperature=0.6,
+                              max_new_tokens=40, seed=0,
+                              reason_atoms=[[format_atom(a) for a in state]] if grounded else None)[0]
+        found = []
+        for text in outs:
+            field = text.split("because:")[1].split("|")[0] if "because:" in text else ""
+            try:
+                found.append(parse_because(field, problem)[0])
+            except HwmError:
+                found.append(None)
+        return found
+
+    for model in (fast, slow):
+        grounded = reasons(model, True)
+        assert sum(bool(r) for r in grounded) >= 4  # the field is written, and parses
+        assert all(r <= problem.init for r in grounded if r is not None)
+        # The micro model's free samples from the same seed write fewer true reasons (session 15: none).
+        free = reasons(model, False)
+        assert sum(bool(r) and r <= problem.init for r in free) < sum(bool(r) for r in grounded)
+
+
+class _WanderModel(_OracleModel):
+    """At the start it proposes a tempting step off the plan (judged best) and the planner's step; from the
+    tempting step on it keeps proposing moves that never undo it, so go nowhere; elsewhere it is the oracle."""
+
+    def __init__(self, problem):
+        super().__init__(problem)
+        from hwm.logic import plan
+
+        self.good = plan(problem).actions[0]
+        self.trap = next(a for a in sorted(problem.ground_actions(), key=str)
+                         if a.applicable(problem.init) and a != self.good)
+        self.lost = {self.trap.apply(problem.init)}
+
+    def generate(self, prompts, num_samples=1, **kw):
+        from hwm.data.traces import search_completion
+        from hwm.logic import parse_state
+
+        out = []
+        for prompt in prompts:
+            state = parse_state(prompt.split("<state> ")[1].split("\n")[0])
+            if state == self.problem.init:
+                steps = [self.trap, self.good]
+            elif state in self.lost:
+                step = next((a for a in sorted(self.problem.ground_actions(), key=str)
+                             if a.applicable(state) and a.apply(state) not in self.lost | {self.problem.init}
+                             and self.trap.add <= a.apply(state)), None)  # never undoes the tempting step
+                if step is None:
+                    out.append(["garbage"] * num_samples)
+                    continue
+                self.lost.add(step.apply(state))
+                steps = [step]
+            else:
+                out.extend(super().generate([prompt], num_samples, **kw))
+                continue
+            out.append([search_completion(self.problem, a, a.apply(state)).split(" | missing")[0] for a in steps])
+        return out
+
+    def judge(self, prompts):
+        from hwm.logic.codec import format_action
+        from hwm.models.lwm.modeling_lwm import Judgement
+
+        trap = format_action(self.trap)
+        return [Judgement(0.95 if f"<action> {trap}\n" in p else 0.5, "ok", 1, "ok") for p in prompts]
+
+
+def test_best_first_search_leaves_a_branch_that_goes_nowhere():
+    problem = load_task("loho/t5").problem()
+    cfg = SearchConfig(beam_width=1, proposals=2, resample=0, restarts=0, max_steps=8)
+    beam = plan_with_lwm(_WanderModel(problem), problem, cfg=cfg)
+    assert beam.actions[0] == _WanderModel(problem).trap  # the beam holds on to the branch it took
+    assert not beam.reached_goal
+    tree = plan_with_lwm(_WanderModel(problem), problem, cfg=SearchConfig(**{**cfg.__dict__, "strategy": "best-first"}))
+    assert tree.reached_goal and check_plan(problem, tree.actions).ok
+    assert len(tree.actions) == len(plan(problem).actions)  # it went back and took the planner's path
+    junk = plan_with_lwm(_OracleModel(problem, junk=True), problem,
+                         cfg=SearchConfig(strategy="best-first", proposals=2, restarts=0))
+    assert not junk.reached_goal and junk.reason == "search space exhausted"
+    with pytest.raises(HwmError, match="strategy"):
+        SearchConfig(strategy="astar")

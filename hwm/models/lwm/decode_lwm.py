@@ -77,13 +77,14 @@ class FastDecoder:
                temperature: float = 0.0, suppress_ids: list[int] | None = None,
                generator: torch.Generator | None = None, repeats: int = 1,
                owners: list[int] | None = None, suffixes: list[list[int]] | None = None,
-               suppress_after: list[tuple[int, int]] | None = None) -> Decoded:
+               suppress_after: list[tuple[int, int]] | None = None, constraint=None) -> Decoded:
         """Continue each row's tokens. By default one row per prompt; ``repeats`` gives each prompt that many
         rows (prompt-major: p0, p0, ..., p1, ...); ``owners`` names each row's prompt instead and ``suffixes``
         adds tokens of its own after it. Each prompt is read once and its cache copied to its rows: the
         search samples 8 proposals from one prompt per beam, and judges every proposal with the beam's state
         as the shared head of its prompt; reading those ~200 tokens was most of the cost.
-        ``suppress_ids`` are never generated; a pair (x, y) of ``suppress_after`` bans y right after x."""
+        ``suppress_ids`` are never generated; a pair (x, y) of ``suppress_after`` bans y right after x.
+        ``constraint`` (a ``ReasonConstraint`` over these rows) says which tokens each row may produce next."""
         if repeats < 1:
             raise ValueError(f"repeats must be >= 1, got {repeats}")
         if owners is None:
@@ -154,6 +155,9 @@ class FastDecoder:
                 logits[:, suppress] = -torch.inf
             if after is not None:
                 logits = logits.masked_fill(after[prev], -torch.inf)
+            allowed = constraint.allowed() if constraint is not None else None
+            if allowed is not None:
+                logits = logits.masked_fill(~allowed.to(dev), -torch.inf)
             if temperature > 0:
                 probs = torch.softmax(logits.float() / temperature, dim=-1)
                 nxt = torch.multinomial(probs, 1, generator=generator).squeeze(1)
@@ -163,6 +167,8 @@ class FastDecoder:
             nxt = torch.where(was_done, torch.full_like(nxt, pad_id), nxt)
             out[:, t] = nxt
             prev = nxt
+            if constraint is not None:
+                constraint.advance(nxt.tolist())
             steps = t + 1
             done = was_done | torch.isin(nxt, stops)
             if bool(done.all()) or t == max_new_tokens - 1:

@@ -160,9 +160,11 @@ class LogicalWorldModel(nn.Module):
     @torch.no_grad()
     def generate(self, prompts: list[str], num_samples: int = 1, temperature: float = 0.0,
                  max_new_tokens: int = 96, stop_word: str | None = None, seed: int | None = None,
-                 bad_words_ids: list[list[int]] | None = None) -> list[list[str]]:
+                 bad_words_ids: list[list[int]] | None = None,
+                 reason_atoms: list[list[str]] | None = None) -> list[list[str]]:
         """``num_samples`` continuations per prompt (greedy when temperature is 0); ``bad_words_ids``
-        are token sequences never generated."""
+        are token sequences never generated; with ``reason_atoms`` (atom texts per prompt) every positive
+        reason of a ``because`` field is one of its prompt's atoms (hwm/models/lwm/constrain_lwm.py)."""
         self.lm.eval()
         sample = temperature > 0
         fast = self._fast_decoder()
@@ -175,12 +177,16 @@ class LogicalWorldModel(nn.Module):
             if any(len(w) not in (1, 2) for w in bad_words_ids or []):
                 raise ValueError("the fast decoder bans single tokens and token pairs only (bad_words_ids of "
                                  "length 1 or 2)")
+            owners = [i for i in range(len(prompts)) for _ in range(per)]
             dec = fast.decode(prompt_ids, max_new_tokens, self._stop_ids(stop_word), self.tokenizer.pad_token_id,
-                              temperature, suppress, gen, repeats=per, suppress_after=pairs)
+                              temperature, suppress, gen, repeats=per, suppress_after=pairs,
+                              constraint=self._reasons(reason_atoms, owners))
             texts = self.tokenizer.batch_decode(dec.tokens, skip_special_tokens=True)
             groups = [texts[i * per:(i + 1) * per] for i in range(len(prompts))]
             return [g * (num_samples if not sample else 1) for g in groups]
         ids, mask = self._left_pad([self.prompt_ids(p) for p in prompts])
+        per = num_samples if sample else 1
+        constraint = self._reasons(reason_atoms, [i for i in range(len(prompts)) for _ in range(per)])
         if seed is not None:
             torch.manual_seed(seed)
         out = self.lm.generate(
@@ -188,11 +194,19 @@ class LogicalWorldModel(nn.Module):
             temperature=temperature if sample else None, top_p=None, top_k=None,
             num_return_sequences=num_samples if sample else 1, eos_token_id=self._stop_ids(stop_word),
             pad_token_id=self.tokenizer.pad_token_id, bad_words_ids=bad_words_ids,
+            prefix_allowed_tokens_fn=None if constraint is None else
+            lambda row, seq: constraint.prefix_allowed(row, seq[ids.shape[1]:].tolist()),
         )
         texts = self.tokenizer.batch_decode(out[:, ids.shape[1]:], skip_special_tokens=True)
-        per = num_samples if sample else 1
         groups = [texts[i * per:(i + 1) * per] for i in range(len(prompts))]
         return [g * (num_samples if not sample else 1) for g in groups]
+
+    def _reasons(self, reason_atoms: list[list[str]] | None, owners: list[int]):
+        if reason_atoms is None:
+            return None
+        from hwm.models.lwm.constrain_lwm import ReasonConstraint
+
+        return ReasonConstraint(self.tokenizer, reason_atoms, owners, self.lm.lm_head.weight.shape[0])
 
     @torch.no_grad()
     def judge(self, prompts: list[str], max_new_tokens: int = 8) -> list[Judgement]:

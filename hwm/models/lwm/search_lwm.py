@@ -14,6 +14,8 @@ runs without it. ``use_judge=False`` ranks by how many samples agree instead. Gr
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
 import re
 import time
@@ -21,7 +23,7 @@ from dataclasses import dataclass, field
 
 from hwm.data.traces import apply_effects, judge_prompt, search_prompt
 from hwm.errors import HwmError
-from hwm.logic.codec import EMPTY_STATE, format_action, parse_action, parse_state
+from hwm.logic.codec import EMPTY_STATE, format_action, format_atom, parse_action, parse_state
 from hwm.logic.core import Atom, GroundAction, Problem
 from hwm.models.lwm.modeling_lwm import LogicalWorldModel
 
@@ -54,6 +56,10 @@ class SearchConfig:
     # Only reasons that contradict the state ("(not p)" with p present) still reject, and claims about an object
     # the state already describes (believed_state).
     incomplete_state: bool = False
+    # Decode each proposal's positive reasons from its state's atoms (hwm/models/lwm/constrain_lwm.py), so
+    # that a sample which would copy a goal atom as a reason names a true fact instead. Only with
+    # self_consistent (it enforces while decoding what that check would reject) and a complete state.
+    ground_reasons: bool = True
     # With incomplete_state: every atom a proposal asks us to believe costs this much log-score along the
     # path, so that a proposal that needs no hidden fact wins over one that invents one (session 14: a
     # model that samples more freely "put in" the object it does not hold, believing it grasped).
@@ -75,6 +81,17 @@ class SearchConfig:
     # best_of searches are spent) and return the shortest plan. Judged in the model's own predicted
     # states: no symbolic check. After a plan of M steps, later searches stop at M - 1 steps.
     best_of: int = 1
+    # "beam": keep the beam_width best children of the current beams at every depth (backtracking only when
+    # none is usable). "best-first": a tree search that keeps every unexpanded node in one frontier and
+    # expands the beam_width best of them, at any depth, each round; it returns to an earlier, better node
+    # as soon as a branch turns out worse, where beam search keeps going down the branch it holds.
+    strategy: str = "beam"
+    # best-first: rounds (each expands up to beam_width nodes) before the search gives up.
+    expansions: int = 60
+
+    def __post_init__(self) -> None:
+        if self.strategy not in ("beam", "best-first"):
+            raise HwmError(f"search strategy must be 'beam' or 'best-first', got {self.strategy!r}")
 
     @classmethod
     def greedy(cls) -> SearchConfig:
@@ -183,7 +200,8 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
         if best is not None:  # only a shorter plan can win now
             changes["max_steps"] = len(best.actions) - 1
         run = SearchConfig(**{**cfg.__dict__, **changes}) if changes else cfg
-        out = _search(model, problem, init, run) if run.max_steps > 0 else None
+        search = _best_first if run.strategy == "best-first" else _search
+        out = search(model, problem, init, run) if run.max_steps > 0 else None
         if out is None:
             break
         props, rejected = props + out.proposals, rejected + out.rejected
@@ -222,7 +240,7 @@ def _search(model: LogicalWorldModel, problem: Problem, init: frozenset[Atom] | 
         for attempt in range(1 + cfg.resample):
             outs = model.generate(prompts, num_samples=cfg.proposals, temperature=cfg.temperature + 0.3 * attempt,
                                   max_new_tokens=80, stop_word="missing", seed=cfg.seed + depth + 7919 * attempt,
-                                  bad_words_ids=banned)
+                                  bad_words_ids=banned, **_reason_atoms(cfg, beams))
             n_props_step, n_rej_step = _collect(outs, beams, problem, cfg, visited, children, effects)
             n_props += n_props_step
             n_rejected += n_rej_step
@@ -236,25 +254,7 @@ def _search(model: LogicalWorldModel, problem: Problem, init: frozenset[Atom] | 
             continue
         if not children:
             return _finish(beams[0], False, t0, n_props, n_rejected, f"no usable proposal at step {depth + 1}")
-        if cfg.use_judge:
-            judged = model.judge([
-                judge_prompt(problem, b.state, format_action(a), add, delete)
-                for (b, a, _, _), (add, delete, _) in zip(children, effects, strict=True)
-            ])
-        nodes = []
-        for k, (beam, action, nxt, votes) in enumerate(children):
-            if cfg.use_judge:
-                j = judged[k]
-                logp = math.log(max(j.p_ok, 1e-9))
-                left = float(j.left) if j.left is not None else float(len(problem.goal - nxt))
-                info = {"p_ok": round(j.p_ok, 4), "verdict": j.verdict, "left": j.left, "votes": votes}
-            else:
-                logp, left = math.log(votes / cfg.proposals), 0.0
-                info = {"votes": votes}
-            cost = cfg.left_weight * left + cfg.goal_weight * len(problem.goal - nxt)
-            logp -= cfg.believe_weight * effects[k][2]
-            nodes.append(Node(nxt, [*beam.actions, action], [*beam.states, nxt], [*beam.judgements, info],
-                              beam.logp + logp, cost))
+        nodes = _judge_children(model, problem, cfg, children, effects)
         nodes.sort(key=lambda n: n.score, reverse=True)
         done = [n for n in nodes if problem.goal <= n.state]
         if done:
@@ -266,6 +266,83 @@ def _search(model: LogicalWorldModel, problem: Problem, init: frozenset[Atom] | 
         beams, reserve = ranked[: cfg.beam_width], ranked[cfg.beam_width:] + reserve
         visited.update(n.state for n in beams)
     return _finish(beams[0], False, t0, n_props, n_rejected, f"no plan within {cfg.max_steps} steps")
+
+
+def _best_first(model: LogicalWorldModel, problem: Problem, init: frozenset[Atom] | None,
+                cfg: SearchConfig) -> LwmPlan:
+    """Best-first tree search over M_L^search proposals, ranked by the same score as the beam search."""
+    t0 = time.perf_counter()
+    start = problem.init if init is None else init
+    root = Node(start, states=[start])
+    tie = itertools.count()  # equal scores pop in the order they were pushed
+    frontier: list[tuple[float, int, Node]] = [(-root.score, next(tie), root)]
+    generated: set[frozenset[Atom]] = {start}  # a state reached twice keeps only its first (best-ranked) path
+    n_props = n_rejected = 0
+    best = root
+    constrain = cfg.constrain_objects and hasattr(model, "absent_object_tokens")
+    banned = model.absent_object_tokens(sorted(problem.objects)) if constrain else None
+    for round_ in range(cfg.expansions):
+        batch: list[Node] = []
+        while frontier and len(batch) < cfg.beam_width:
+            node = heapq.heappop(frontier)[2]
+            if len(node.actions) < cfg.max_steps:
+                batch.append(node)
+        if not batch:
+            return _finish(best, False, t0, n_props, n_rejected, "search space exhausted")
+        outs = model.generate([search_prompt(problem, b.state) for b in batch], num_samples=cfg.proposals,
+                              temperature=cfg.temperature, max_new_tokens=80, stop_word="missing",
+                              seed=cfg.seed + round_, bad_words_ids=banned, **_reason_atoms(cfg, batch))
+        children: list = []
+        effects: list = []
+        p, r = _collect(outs, batch, problem, cfg, generated if cfg.avoid_revisits else set(), children, effects)
+        n_props, n_rejected = n_props + p, n_rejected + r
+        if not children:
+            continue
+        nodes = sorted(_judge_children(model, problem, cfg, children, effects), key=lambda n: n.score,
+                       reverse=True)
+        done = [n for n in nodes if problem.goal <= n.state]
+        if done:
+            return _finish(done[0], True, t0, n_props, n_rejected)
+        for n in nodes:
+            if n.state in generated:
+                continue
+            generated.add(n.state)
+            heapq.heappush(frontier, (-n.score, next(tie), n))
+            if n.score > best.score or best is root:
+                best = n
+    return _finish(best, False, t0, n_props, n_rejected, f"no plan within {cfg.expansions} expansion rounds")
+
+
+def _reason_atoms(cfg: SearchConfig, nodes: list[Node]) -> dict:
+    """``generate``'s ``reason_atoms`` argument when the search grounds reasons (SearchConfig.ground_reasons)."""
+    if not (cfg.ground_reasons and cfg.self_consistent and not cfg.incomplete_state):
+        return {}
+    return {"reason_atoms": [[format_atom(a) for a in sorted(n.state)] for n in nodes]}
+
+
+def _judge_children(model: LogicalWorldModel, problem: Problem, cfg: SearchConfig, children: list,
+                    effects: list) -> list[Node]:
+    """M_L^eval's score for every usable proposal: a Node whose score ranks it (higher is better)."""
+    if cfg.use_judge:
+        judged = model.judge([
+            judge_prompt(problem, b.state, format_action(a), add, delete)
+            for (b, a, _, _), (add, delete, _) in zip(children, effects, strict=True)
+        ])
+    nodes = []
+    for k, (beam, action, nxt, votes) in enumerate(children):
+        if cfg.use_judge:
+            j = judged[k]
+            logp = math.log(max(j.p_ok, 1e-9))
+            left = float(j.left) if j.left is not None else float(len(problem.goal - nxt))
+            info = {"p_ok": round(j.p_ok, 4), "verdict": j.verdict, "left": j.left, "votes": votes}
+        else:
+            logp, left = math.log(votes / cfg.proposals), 0.0
+            info = {"votes": votes}
+        cost = cfg.left_weight * left + cfg.goal_weight * len(problem.goal - nxt)
+        logp -= cfg.believe_weight * effects[k][2]
+        nodes.append(Node(nxt, [*beam.actions, action], [*beam.states, nxt], [*beam.judgements, info],
+                          beam.logp + logp, cost))
+    return nodes
 
 
 def _collect(outs: list[list[str]], beams: list[Node], problem: Problem, cfg: SearchConfig,
