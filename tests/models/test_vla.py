@@ -540,3 +540,18 @@ def test_training_rows_carry_the_replayed_command_lead(micro_data):
     cfg = preset("micro", variant="logic", command_input=True)
     d = build_data(micro_data / "ds", cfg, cache_dir=micro_data / "cache")
     assert d.state.shape[1] == cfg.state_input_dim and np.isfinite(d.state).all()
+
+
+def test_eval_overrides_only_inference_settings(tmp_path):
+    from hwm.models.vla import eval_vla
+
+    torch.manual_seed(0)
+    save_policy(tmp_path / "p", GuidedVLA(preset("micro", variant="logic", vocab=VOCAB)).eval(), _unit_normalizer())
+    eval_vla._init_worker(str(tmp_path / "p"), None, 1, overrides={"n_action_steps": 1})
+    assert eval_vla._POLICY.cfg.n_action_steps == 1 and eval_vla._POLICY.model.cfg.n_action_steps == 1
+    job = eval_vla.Job("place wooden_tray_1", "short/butter_on_tray", 1, 9_000_001, max_steps=3)
+    assert eval_vla.run_job(job)["steps"] == 3
+    with pytest.raises(HwmError, match="hidden_size"):
+        eval_vla.inference_config(eval_vla._POLICY.cfg, {"hidden_size": 8})
+    with pytest.raises(HwmError, match="n_action_steps"):
+        eval_vla.inference_config(eval_vla._POLICY.cfg, {"n_action_steps": 99})  # more than the chunk

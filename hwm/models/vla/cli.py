@@ -68,11 +68,15 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
                    "(gripper teleported beside the target) and on it (grounding_probe.json); --layouts 0 "
                    "for the probe alone")
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="overrides",
+                   help="inference-only policy settings, e.g. n_action_steps=2 (actions executed per chunk) "
+                        "num_denoise_steps=5")
     p.set_defaults(func=cmd_eval)
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
     from hwm.models.vla.eval_vla import evaluate, format_report
+    from hwm.training.cli_args import parse_overrides
 
     out = args.out or args.model.parent / "eval"
     report = []
@@ -83,7 +87,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.layouts > 0:
         summary = evaluate(args.model, out, layouts=args.layouts, max_steps=args.max_steps, workers=args.workers,
                            encoder_path=args.encoder, primitives=args.primitive, video_dir=args.video_dir,
-                           vwm_path=args.vwm)
+                           vwm_path=args.vwm, overrides=parse_overrides(args.overrides))
         goal = f", f_pred from {args.vwm}" if args.vwm else ""
         report.append(format_report(f"{args.model} ({args.layouts} held-out layouts per primitive{goal})", summary))
     text = "\n\n".join(report)

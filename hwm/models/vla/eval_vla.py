@@ -64,7 +64,25 @@ _ENCODER = None
 _VWM = None
 
 
-def _init_worker(model: str, encoder_path: str | None, threads: int = 1, vwm_path: str | None = None) -> None:
+# VlaConfig fields that only change how a trained policy acts (``hwm eval vla --set``), not its weights.
+INFERENCE_FIELDS = ("n_action_steps", "num_denoise_steps")
+
+
+def inference_config(cfg, overrides: dict | None):
+    """``cfg`` with inference-only fields replaced; a clear error for any other field."""
+    import dataclasses
+
+    from hwm.errors import HwmError
+
+    bad = sorted(set(overrides or {}) - set(INFERENCE_FIELDS))
+    if bad:
+        raise HwmError(f"--set: {bad} change the trained policy, not how it acts; "
+                       f"settable here: {list(INFERENCE_FIELDS)}")
+    return dataclasses.replace(cfg, **(overrides or {}))  # __post_init__ checks the values
+
+
+def _init_worker(model: str, encoder_path: str | None, threads: int = 1, vwm_path: str | None = None,
+                 overrides: dict | None = None) -> None:
     import torch
 
     from hwm.models.vla.policy_vla import VlaPolicy
@@ -72,6 +90,7 @@ def _init_worker(model: str, encoder_path: str | None, threads: int = 1, vwm_pat
     torch.set_num_threads(threads)
     global _POLICY, _ENCODER
     _POLICY = VlaPolicy.load(model)
+    _POLICY.cfg = _POLICY.model.cfg = inference_config(_POLICY.cfg, overrides)
     if encoder_path:
         from hwm.models.encoder.modeling_encoder import load_frozen_encoder
 
@@ -255,11 +274,13 @@ def format_report(name: str, summary: dict) -> str:
 
 def evaluate(model: str | Path, out: str | Path, layouts: int = 50, max_steps: int = 250, workers: int = 2,
              encoder_path: str | None = None, primitives: list[str] | None = None,
-             video_dir: str | Path | None = None, vwm_path: str | None = None) -> dict:
+             video_dir: str | Path | None = None, vwm_path: str | None = None,
+             overrides: dict | None = None) -> dict:
+    """``overrides``: inference-only VlaConfig fields (INFERENCE_FIELDS), e.g. {"n_action_steps": 2}."""
     from hwm.models.vla.policy_vla import load_policy_parts
     from hwm.parallel import parallel_map
 
-    model_cfg = load_policy_parts(model)[0].cfg  # fail fast, before starting workers
+    model_cfg = inference_config(load_policy_parts(model)[0].cfg, overrides)  # fail fast, before starting workers
     if model_cfg.uses_goal and not (encoder_path or model_cfg.encoder_path):
         raise ValueError("the hwm policy needs the frozen encoder for f_goal: pass --encoder")
     encoder_path = encoder_path or model_cfg.encoder_path
@@ -273,7 +294,7 @@ def evaluate(model: str | Path, out: str | Path, layouts: int = 50, max_steps: i
                 seen.add(j.primitive)
                 j.video = str(Path(video_dir) / f"{j.primitive.replace(' ', '_')}_seed{j.seed}.mp4")
     # One thread: batch-1 inference is dispatch-bound, and a second thread stalls when the other core is busy.
-    init = functools.partial(_init_worker, str(model), encoder_path, 1, vwm_path)
+    init = functools.partial(_init_worker, str(model), encoder_path, 1, vwm_path, overrides)
     results = list(parallel_map(run_job, jobs, workers=workers, desc="vla eval", initializer=init))
     summary = summarize(results)
     name = "vla_eval_fpred.json" if vwm_path else "vla_eval.json"
