@@ -54,9 +54,20 @@ def _store_half(src: Path, dst: Path) -> None:
     save_file(tensors, str(dst), metadata={**meta, "hwm_stored_dtype": f"float16 (tensors >= {HALF_MIN_ELEMENTS})"})
 
 
+def _set_config(name: str, path: Path, changes: dict[str, Any]) -> None:
+    """A recipe's ``"set"``: settings of the packaged copy that differ from the trained folder's (e.g. how many
+    actions of each chunk the policy executes). Only fields the config already has; the manifest records them."""
+    cfg = json.loads(path.read_text())
+    unknown = sorted(set(changes) - set(cfg))
+    if unknown:
+        raise HwmError(f"{name}: 'set' names {unknown}, not fields of its config.json")
+    path.write_text(json.dumps({**cfg, **changes}, indent=2, sort_keys=True))
+
+
 def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float = LIMIT_MB,
             float16: bool = False, only: list[str] | None = None) -> dict[str, Any]:
-    """``recipe``: component name -> {"source": model folder, "command": ..., "data": ..., "seed": ...}.
+    """``recipe``: component name -> {"source": model folder, "command": ..., "data": ..., "seed": ...}, and
+    optionally ``"set"``: {config field: value} changed in the packaged copy only (see ``_set_config``).
 
     ``float16`` halves the weight files (see ``HALF_MIN_ELEMENTS``); the source folders are untouched.
     ``only`` repackages these components and keeps every other one as it is in ``out`` (its files are
@@ -89,9 +100,11 @@ def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float 
                 _store_half(p, dst / p.name)
             else:
                 shutil.copy2(p, dst / p.name)
+        if spec.get("set"):
+            _set_config(name, dst / "config.json", spec["set"])
         entries[name] = {**{k: v for k, v in spec.items() if k != "source"}, "source": str(src),
                          "stored_dtype": "float16" if float16 else "float32",
-                         "config": json.loads((src / "config.json").read_text()),
+                         "config": json.loads((dst / "config.json").read_text()),
                          "files": {p.name: {"sha256": _sha256(dst / p.name), "bytes": (dst / p.name).stat().st_size}
                                    for p in files}}
     total = sum(f["bytes"] for e in entries.values() for f in e["files"].values()) / 2**20

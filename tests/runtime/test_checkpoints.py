@@ -62,3 +62,30 @@ def test_packaging_only_some_components_keeps_the_others_byte_for_byte(tmp_path)
     verify(tmp_path / "ckpt")
     with pytest.raises(HwmError, match="not in the recipe"):
         package(recipe, tmp_path / "ckpt", only=["c"])
+
+
+def test_a_recipe_can_change_how_a_packaged_policy_acts_and_the_manifest_says_so(tmp_path):
+    import json
+
+    from hwm.models.vla.configuration_vla import preset as vla_preset
+    from hwm.models.vla.modeling_vla import GuidedVLA
+    from hwm.models.vla.policy_vla import VlaPolicy, save_policy
+    from hwm.models.vla.text_vla import build_vocab, suite_texts
+    from hwm.data.normalize import Normalizer
+
+    unit = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
+                       "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
+                      {"observation.state": "mean_std", "action": "quantile"})
+    policy = GuidedVLA(vla_preset("micro", variant="logic", vocab=build_vocab(suite_texts())))
+    save_policy(tmp_path / "run" / "vla", policy, unit)
+    recipe = {"vla": {"source": str(tmp_path / "run" / "vla"), "command": "hwm train vla ...", "seed": 0,
+                      "set": {"n_action_steps": 1}}}
+    m = package(recipe, tmp_path / "ckpt")
+    assert m["components"]["vla"]["set"] == {"n_action_steps": 1}
+    assert m["components"]["vla"]["config"]["n_action_steps"] == 1
+    assert json.loads((tmp_path / "run" / "vla" / "config.json").read_text())["n_action_steps"] == 2  # source as is
+    verify(tmp_path / "ckpt")
+    assert VlaPolicy.load(tmp_path / "ckpt" / "vla").cfg.n_action_steps == 1
+    recipe["vla"]["set"] = {"n_action_step": 1}
+    with pytest.raises(HwmError, match="n_action_step"):
+        package(recipe, tmp_path / "other")
