@@ -67,11 +67,11 @@ def test_packaging_only_some_components_keeps_the_others_byte_for_byte(tmp_path)
 def test_a_recipe_can_change_how_a_packaged_policy_acts_and_the_manifest_says_so(tmp_path):
     import json
 
+    from hwm.data.normalize import Normalizer
     from hwm.models.vla.configuration_vla import preset as vla_preset
     from hwm.models.vla.modeling_vla import GuidedVLA
     from hwm.models.vla.policy_vla import VlaPolicy, save_policy
     from hwm.models.vla.text_vla import build_vocab, suite_texts
-    from hwm.data.normalize import Normalizer
 
     unit = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
                        "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
