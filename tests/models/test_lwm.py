@@ -556,15 +556,13 @@ def test_grounded_decoding_writes_only_true_reasons(trained):
         assert sum(bool(r) and r <= problem.init for r in free) < sum(bool(r) for r in grounded)
 
 
-class _WanderModel(_OracleModel):
+class _WanderModel(_DeadEndModel):
     """At the start it proposes a tempting step off the plan (judged best) and the planner's step; from the
-    tempting step on it keeps proposing moves that never undo it, so go nowhere; elsewhere it is the oracle."""
+    tempting step on it keeps proposing moves that never undo it, so go nowhere; elsewhere it is the oracle.
+    Judged like the dead-end model: the tempting step best."""
 
     def __init__(self, problem):
         super().__init__(problem)
-        from hwm.logic import plan
-
-        self.good = plan(problem).actions[0]
         self.trap = next(a for a in sorted(problem.ground_actions(), key=str)
                          if a.applicable(problem.init) and a != self.good)
         self.lost = {self.trap.apply(problem.init)}
@@ -592,13 +590,6 @@ class _WanderModel(_OracleModel):
                 continue
             out.append([search_completion(self.problem, a, a.apply(state)).split(" | missing")[0] for a in steps])
         return out
-
-    def judge(self, prompts):
-        from hwm.logic.codec import format_action
-        from hwm.models.lwm.modeling_lwm import Judgement
-
-        trap = format_action(self.trap)
-        return [Judgement(0.95 if f"<action> {trap}\n" in p else 0.5, "ok", 1, "ok") for p in prompts]
 
 
 def test_best_first_search_leaves_a_branch_that_goes_nowhere():

@@ -49,10 +49,6 @@ def eval_problems(n_random: int = 30, min_steps: int = 10, max_steps: int = 20) 
     return out
 
 
-def _other(strategy: str) -> str:
-    return "best-first" if strategy == "beam" else "beam"
-
-
 def drop_atoms(state: frozenset[Atom], fraction: float, seed: int) -> frozenset[Atom]:
     atoms = sorted(state)
     k = round(len(atoms) * fraction)
@@ -138,8 +134,8 @@ def evaluate(model_dir: str | Path, out: Path, n_random: int = 30, loho_seeds: i
                     "search+verifier": SearchConfig(verifier=True),
                     # reasons decoded freely, as before session 15 (constrain_lwm.py)
                     "search-ungrounded": SearchConfig(ground_reasons=False),
-                    # the other search strategy than the default (beam <-> best-first tree search)
-                    "search-" + _other(SearchConfig().strategy): SearchConfig(strategy=_other(SearchConfig().strategy))}
+                    # the tree search instead of the default beam search
+                    "search-best-first": SearchConfig(strategy="best-first")}
     configs = {k: dataclasses.replace(c, **(search_overrides or {})) for k, c in configs.items()}
     jobs = []
     for name, cfg in configs.items():

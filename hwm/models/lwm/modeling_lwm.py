@@ -167,9 +167,10 @@ class LogicalWorldModel(nn.Module):
         reason of a ``because`` field is one of its prompt's atoms (hwm/models/lwm/constrain_lwm.py)."""
         self.lm.eval()
         sample = temperature > 0
+        per = num_samples if sample else 1
+        constraint = self._reasons(reason_atoms, [i for i in range(len(prompts)) for _ in range(per)])
         fast = self._fast_decoder()
         if fast is not None:
-            per = num_samples if sample else 1
             prompt_ids = [self.prompt_ids(p) for p in prompts]
             gen = torch.Generator().manual_seed(seed) if seed is not None else None
             suppress = sorted({w[0] for w in bad_words_ids or [] if len(w) == 1})
@@ -177,16 +178,12 @@ class LogicalWorldModel(nn.Module):
             if any(len(w) not in (1, 2) for w in bad_words_ids or []):
                 raise ValueError("the fast decoder bans single tokens and token pairs only (bad_words_ids of "
                                  "length 1 or 2)")
-            owners = [i for i in range(len(prompts)) for _ in range(per)]
             dec = fast.decode(prompt_ids, max_new_tokens, self._stop_ids(stop_word), self.tokenizer.pad_token_id,
-                              temperature, suppress, gen, repeats=per, suppress_after=pairs,
-                              constraint=self._reasons(reason_atoms, owners))
+                              temperature, suppress, gen, repeats=per, suppress_after=pairs, constraint=constraint)
             texts = self.tokenizer.batch_decode(dec.tokens, skip_special_tokens=True)
             groups = [texts[i * per:(i + 1) * per] for i in range(len(prompts))]
             return [g * (num_samples if not sample else 1) for g in groups]
         ids, mask = self._left_pad([self.prompt_ids(p) for p in prompts])
-        per = num_samples if sample else 1
-        constraint = self._reasons(reason_atoms, [i for i in range(len(prompts)) for _ in range(per)])
         if seed is not None:
             torch.manual_seed(seed)
         out = self.lm.generate(
