@@ -555,3 +555,35 @@ def test_eval_overrides_only_inference_settings(tmp_path):
         eval_vla.inference_config(eval_vla._POLICY.cfg, {"hidden_size": 8})
     with pytest.raises(HwmError, match="n_action_steps"):
         eval_vla.inference_config(eval_vla._POLICY.cfg, {"n_action_steps": 99})  # more than the chunk
+
+
+def test_temporal_ensembling_executes_the_weighted_mean_of_every_live_chunks_plan(tmp_path):
+    import dataclasses
+
+    torch.manual_seed(0)
+    save_policy(tmp_path / "p", GuidedVLA(preset("micro", variant="logic", vocab=VOCAB)).eval(), _unit_normalizer())
+    policy = VlaPolicy.load(tmp_path / "p")
+    k, n, m = policy.cfg.chunk_size, 2, 0.5
+    policy.cfg = policy.model.cfg = dataclasses.replace(policy.cfg, n_action_steps=n, temporal_ensemble=m)
+    chunks = []
+    sample = policy.model.sample_actions
+
+    def recording(batch, **kw):  # keep what each call planned, to recompute the mean here
+        out = sample(batch, **kw)
+        chunks.append(np.clip(out[0][0].numpy(), -1.0, 1.0))
+        return out
+
+    policy.model.sample_actions = recording
+    obs = {c: np.zeros((16, 16, 3), np.uint8) for c in policy.cfg.cameras} | {"observation.state": np.zeros(5)}
+    policy.reset(seed=0)
+    overlap = 0
+    for t in range(2 * k):
+        got = policy.step(obs, ACTIONS[0]).action
+        live = [(s, c) for s, c in zip(range(0, 2 * k, n), chunks, strict=False) if s <= t < s + k]
+        w = np.exp(-m * np.arange(len(live)))
+        want = sum(wi * c[t - s] for wi, (s, c) in zip(w, live, strict=True)) / w.sum()
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+        overlap = max(overlap, len(live))
+    assert len(chunks) == 2 * k // n and overlap == k // n  # one chunk per n steps, k / n plans per step
+    first = policy.step(obs, ACTIONS[1]).action  # new conditioning: the old plans no longer count
+    np.testing.assert_allclose(first, chunks[-1][0], rtol=1e-5, atol=1e-6)

@@ -71,6 +71,12 @@ class VlaConfig:
     action_dim: int = 5
     chunk_size: int = 10  # k
     n_action_steps: int = 5  # execute the first n of k, then re-plan
+    # Temporal ensembling at inference (ACT, Zhao et al. 2023): the action executed at step t is the
+    # weighted mean of what every chunk sampled so far (in this subtask) planned for t, weights
+    # exp(-m * i) with i = 0 for the oldest such chunk; None executes the newest chunk's actions as they
+    # are. m > 0 trusts older plans more, m < 0 newer ones. A chunk is still sampled every n_action_steps
+    # steps, so the cost does not change. Off by default: session 16 measured no clear gain (README).
+    temporal_ensemble: float | None = None
     num_denoise_steps: int = 10
     # Time conditioning of the action expert: "concat" = pi0-style MLP over [action emb, sincos(t)]
     # per action token (the only mode implemented; adaRMSNorm would need a patched Gemma norm).

@@ -65,7 +65,7 @@ _VWM = None
 
 
 # VlaConfig fields that only change how a trained policy acts (``hwm eval vla --set``), not its weights.
-INFERENCE_FIELDS = ("n_action_steps", "num_denoise_steps")
+INFERENCE_FIELDS = ("n_action_steps", "num_denoise_steps", "temporal_ensemble")
 
 
 def inference_config(cfg, overrides: dict | None):

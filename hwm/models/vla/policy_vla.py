@@ -129,6 +129,8 @@ class VlaPolicy:
             self.generator.manual_seed(seed)
             self._command = None
         self._queue: deque[np.ndarray] = deque()
+        self._plans: deque[tuple[int, np.ndarray]] = deque()  # (step sampled at, its k actions): ensembling
+        self._t = 0  # control steps since the conditioning last changed
         self._key: tuple | None = None
 
     def set_command(self, command: np.ndarray | None) -> None:
@@ -202,22 +204,37 @@ class VlaPolicy:
         key = (text, None if goal_tokens is None else id(goal_tokens))
         if key != self._key:
             self._queue.clear()
+            self._plans.clear()
+            self._t = 0
             self._key = key
         batch = self._batch(obs, text, goal_tokens)
         replanned = not self._queue
         if replanned:
             chunk, logit = self.model.sample_actions(batch, generator=self.generator)
-            actions = self.normalizer.unnormalize("action", chunk[0]).numpy()
-            self._queue.extend(np.clip(actions[: self.cfg.n_action_steps], -1.0, 1.0))
+            actions = np.clip(self.normalizer.unnormalize("action", chunk[0]).numpy(), -1.0, 1.0)
+            self._queue.extend(actions[: self.cfg.n_action_steps])
+            if self.cfg.temporal_ensemble is not None:
+                self._plans.append((self._t, actions))
         else:
             logit = self.model.completion_logit(batch)
         action = self._queue.popleft().astype(np.float32)
+        if self.cfg.temporal_ensemble is not None:
+            action = self._ensembled_action()
+        self._t += 1
         if self.cfg.command_input:  # the caller executes this action: the command moves by env.step's rule
             from hwm.sim.env import advance_command
 
             q = np.asarray(obs["observation.state"], dtype=np.float64)
             self._command = advance_command(q[:4] if self._command is None else self._command, q, action)
         return StepOutput(action, float(torch.sigmoid(logit[0])), replanned)
+
+    def _ensembled_action(self) -> np.ndarray:
+        """The weighted mean of what each live chunk planned for this step (oldest first, ACT's weights)."""
+        while self._plans and self._plans[0][0] + len(self._plans[0][1]) <= self._t:
+            self._plans.popleft()  # planned no further than the previous step
+        planned = np.stack([acts[self._t - start] for start, acts in self._plans])
+        w = np.exp(-self.cfg.temporal_ensemble * np.arange(len(planned)))
+        return (w[:, None] * planned).sum(0).astype(np.float32) / np.float32(w.sum())
 
     def select_action(self, obs: dict, logic_action: str, goal_tokens: torch.Tensor | None = None,
                       instruction: str = "") -> np.ndarray:
