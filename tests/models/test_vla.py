@@ -486,13 +486,17 @@ def test_grounding_probe_reads_the_head_on_and_off_the_demonstrations_path(tmp_p
 
     torch.manual_seed(0)
     save_policy(tmp_path / "p", GuidedVLA(preset("micro", variant="logic", vocab=VOCAB)).eval(), _unit_normalizer())
-    probe = probe_grounding(VlaPolicy.load(tmp_path / "p"), layouts=1, samples=3, max_offset=0.1)
+    probe = probe_grounding(VlaPolicy.load(tmp_path / "p"), layouts=1, samples=3, max_offset=0.1, near_samples=2)
+    near = probe["near_grasp"]
+    assert set(near) == {"pick table", "take-out basket_1"}
+    for rows in near.values():
+        assert [r["height_cm"] for r in rows] == [1, 3, 6] and all(r["n"] == 2 and r["chance_cm"] < 3 for r in rows)
     assert sum(b["n"] for b in probe["off_path"]) == 3  # every teleport lands in a band (all < 10 cm)
     assert sum(b["n"] for b in probe["on_path"]) > 10  # the expert's frames above 10 cm
     for b in probe["off_path"] + probe["on_path"]:
         assert b["band_cm"][0] <= b["chance_cm"] < b["band_cm"][1] and np.isfinite(b["gain"])
     assert set(probe["keypoint_median_px"]) == {"observation.images.agentview", "observation.images.wrist"}
-    assert "| off path |" in format_probe("p", probe)
+    assert "| off path |" in format_probe("p", probe) and "| take-out basket_1 | +6 |" in format_probe("p", probe)
     save_policy(tmp_path / "q", GuidedVLA(preset("micro", variant="logic", vocab=VOCAB, grounding_weight=0.0)).eval(),
                 _unit_normalizer())
     with pytest.raises(HwmError, match="no grounding head"):

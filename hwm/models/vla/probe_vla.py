@@ -8,6 +8,11 @@ truth; and, on the same layouts, along the expert's own pick (on the path). Per 
 reports the *gain* (least-squares slope of estimate on truth: 1 = sees the offset, 0 = believes it is
 there) and the mean error; keypoint 0 of each camera against the target's true image position says
 whether the image tokenizer found the object at all.
+
+*Near the grasp* (session 16): the last centimetres, where a grasp is won or lost. The gripper is teleported
+0-3 cm beside the grasp point at a few heights just above the expert's grasp height, in held-out pick and
+take-out layouts; per (primitive, height) the gain. Demonstrations come down centred, so a head that
+learned "low means there" reads gain 0 here however well it does higher up.
 """
 
 from __future__ import annotations
@@ -22,31 +27,36 @@ BANDS_CM: tuple[tuple[float, float], ...] = ((0, 2), (2, 5), (5, 8), (8, 14))
 HEIGHTS = (0.15, 0.25)  # TCP heights (m) of the teleported gripper: above every object, below the home pose
 SEED_OFFSET = 80_000  # EVAL seeds used here: EVAL.start + SEED_OFFSET + layout index
 HOLD_STEPS = 3  # control steps after a teleport, so the fingers settle at the commanded opening
+NEAR_HEIGHTS = (0.01, 0.03, 0.06)  # m above the expert's grasp height (TCP) for the near-grasp probe
+NEAR_MAX_OFFSET = 0.03
+NEAR_PRIMITIVES = ("pick table", "take-out basket_1")
 
 
 def _bands(rows: list[tuple[np.ndarray, np.ndarray]]) -> list[dict]:
     out = []
     for lo, hi in BANDS_CM:
         sel = [(t, e) for t, e in rows if lo <= np.linalg.norm(t) * 100 < hi]
-        if not sel:
-            continue
-        t = np.array([s[0] for s in sel])
-        e = np.array([s[1] for s in sel])
-        out.append({"band_cm": [lo, hi], "n": len(sel),
-                    "gain": float((e * t).sum() / max(float((t * t).sum()), 1e-12)),
-                    "error_cm": float(np.linalg.norm(e - t, axis=1).mean() * 100),
-                    "chance_cm": float(np.linalg.norm(t, axis=1).mean() * 100)})  # always answering "here"
+        if sel:
+            out.append({"band_cm": [lo, hi], **_gain(sel)})  # chance: always answering "here"
     return out
 
 
+def _gain(rows: list[tuple[np.ndarray, np.ndarray]]) -> dict:
+    t = np.array([r[0] for r in rows])
+    e = np.array([r[1] for r in rows])
+    return {"n": len(rows), "gain": float((e * t).sum() / max(float((t * t).sum()), 1e-12)),
+            "error_cm": float(np.linalg.norm(e - t, axis=1).mean() * 100),
+            "chance_cm": float(np.linalg.norm(t, axis=1).mean() * 100)}
+
+
 def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: float = 0.14,
-                    seed: int = 0) -> dict:
+                    seed: int = 0, near_samples: int = 4) -> dict:
     """Off-path and on-path grounding of a loaded :class:`VlaPolicy` on ``layouts`` held-out pick layouts."""
     import gymnasium as gym
 
     import hwm.sim  # noqa: F401  (registers the env)
     from hwm.logic.codec import format_action
-    from hwm.models.vla.eval_vla import CASES
+    from hwm.models.vla.eval_vla import CASES, restore, snapshot
     from hwm.sim.env import camera_projector, command_leads
     from hwm.sim.expert import Expert, grip_command, run_expert
 
@@ -109,9 +119,38 @@ def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: flo
                     kp = tok.last_keypoints[0, 0].numpy()  # from the read() just above
                     kp_err[c].append(float(np.linalg.norm(kp - px) * net.cfg.image_size / 2))
         env.close()
+    near = {}
+    for prim in NEAR_PRIMITIVES if near_samples > 0 else ():
+        rows: dict[float, list] = {h: [] for h in NEAR_HEIGHTS}
+        for k in range(layouts):
+            task, step = CASES[prim][k % len(CASES[prim])]
+            env = gym.make("hwm/Tabletop-v0", task=task, image_size=128, terminate_on_success=False)
+            u = env.unwrapped
+            env.reset(seed=seeds.check_range(seeds.EVAL.start + SEED_OFFSET + k, "eval"))
+            action = u.reference_plan[step]
+            if step:  # bring the layout to this step (e.g. the object put in the basket first)
+                run_expert(env, list(u.reference_plan[:step]), reset=False)
+            obj, text = action.args[0], policy.text_for(format_action(action))
+            expert = Expert(u)
+            gx, gy, gyaw, opening, _ = expert.plan_grasp(u.scene.objects[obj])
+            gz = expert.grasp_height(u.scene.objects[obj])
+            hold = np.array([0, 0, 0, 0, grip_command(opening)], dtype=np.float32)
+            snap = snapshot(u)
+            for h in NEAR_HEIGHTS:
+                for _ in range(near_samples):
+                    r, a = rng.uniform(0, NEAR_MAX_OFFSET), rng.uniform(0, 2 * np.pi)
+                    restore(u, snap)
+                    u.set_gripper(gx + r * np.cos(a), gy + r * np.sin(a), gz + h, gyaw, opening)
+                    for _ in range(HOLD_STEPS):
+                        obs, *_ = env.step(hold)
+                    q = obs["observation.state"]
+                    rows[h].append((u.entity_position(obj)[:2] - q[:2], read(obs, text, u.target)))
+            env.close()
+        near[prim] = [{"height_cm": round(h * 100, 1), **_gain(rs)} for h, rs in rows.items()]
     return {"layouts": layouts, "samples_per_layout": samples, "max_offset_m": max_offset, "heights_m": HEIGHTS,
             "off_path": _bands(off_path), "on_path": _bands(on_path),
-            "keypoint_median_px": {c: float(np.median(v)) if v else None for c, v in kp_err.items()}}
+            "keypoint_median_px": {c: float(np.median(v)) if v else None for c, v in kp_err.items()},
+            "near_grasp": near}
 
 
 def format_probe(name: str, probe: dict) -> str:
@@ -126,6 +165,13 @@ def format_probe(name: str, probe: dict) -> str:
             lo, hi = b["band_cm"]
             lines.append(f"| {where.replace('_', ' ')} | {lo:g}-{hi:g} | {b['n']} | {b['gain']:.2f} | "
                          f"{b['error_cm']:.1f} | {b['chance_cm']:.1f} |")
+    if probe.get("near_grasp"):
+        lines += ["", f"near the grasp: gripper teleported 0-{NEAR_MAX_OFFSET * 100:.0f} cm beside the grasp point, "
+                  "this far above the expert's grasp height", "",
+                  "| primitive | height (cm) | n | gain | error (cm) | chance (cm) |", "|---|---|---|---|---|---|"]
+        for prim, rows in probe["near_grasp"].items():
+            lines += [f"| {prim} | +{r['height_cm']:.0f} | {r['n']} | {r['gain']:.2f} | {r['error_cm']:.1f} | "
+                      f"{r['chance_cm']:.1f} |" for r in rows]
     kp = {c.removeprefix("observation.images."): v for c, v in probe["keypoint_median_px"].items() if v is not None}
     if kp:
         lines += ["", "keypoint 0 off the path, median error in pixels of the policy's image: "
