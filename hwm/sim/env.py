@@ -26,7 +26,7 @@ Reward is 1.0 on a step where the goal holds, else 0.0; the episode terminates o
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -331,3 +331,29 @@ def camera_projector(task: str, camera: str) -> Callable[[np.ndarray, np.ndarray
         return out
 
     return moving
+
+
+def camera_geometry(task: str, cameras: Sequence[str]) -> dict:
+    """Pinhole models of ``cameras`` in ``task``'s scene, JSON-able, for policies that reason about rays
+    (the VLA's ``triangulate_target``): per camera its vertical field of view (degrees), whether it is
+    mounted on the gripper, and its position and rotation (row-major 3x3, columns = the camera's x, y, z
+    axes): in the world for a static camera; for a gripper camera relative to the TCP at yaw 0 (it turns
+    with the gripper's yaw about the world z axis, see ``base.xml``)."""
+    env = TabletopEnv(task, cameras=())
+    env.reset(seed=0)
+    model, data = env.model, env.data
+    g = env.scene.gripper_qpos
+    data.qpos[list(g[:4])] = 0.0  # TCP at the origin, yaw 0
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_camlight(model, data)
+    out = {}
+    for cam_name in cameras:
+        name = cam_name.removeprefix("observation.images.")
+        cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+        if cam < 0:
+            raise SimError(f"the scene of {task!r} has no camera {name!r}")
+        out[cam_name] = {"fovy": float(model.cam_fovy[cam]), "gripper": bool(model.cam_bodyid[cam] != 0),
+                         "pos": [float(v) for v in data.cam_xpos[cam]],
+                         "rot": [float(v) for v in data.cam_xmat[cam]]}
+    env.close()
+    return out

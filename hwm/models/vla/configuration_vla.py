@@ -60,6 +60,12 @@ class VlaConfig:
     # the lag closes the rest; a policy that arrives slowly stops there too and grasps beside it). Replayed
     # from the recorded actions in training, tracked by the policy from its own actions at run time.
     command_input: bool = False
+    # Also feed where keypoint 0 of the two cameras puts the target in metres: their rays through the
+    # cameras' pinhole models (camera_geometry, set from the simulator at training time), closest point
+    # minus the TCP, and the gap between the rays (models/vla/geometry_vla.py; session 16). Needs the conv
+    # tokenizer and the grounding loss (which trains keypoint 0 onto the named object).
+    triangulate_target: bool = False
+    camera_geometry: dict | None = None
     max_text_tokens: int = 24
     vocab: list[str] = field(default_factory=list)  # word-level vocabulary, set from the data
     # Goal expert input: phi tokens of the subgoal image (hwm variant only); set from the encoder.
@@ -150,6 +156,10 @@ class VlaConfig:
                            f"{self.cameras}")
         if any(not isinstance(v, int) or v < 0 for v in self.camera_shifts):
             raise HwmError(f"shift_pixels must be non-negative integers, got {self.shift_pixels}")
+        if self.triangulate_target and (self.image_tokenizer != "conv" or len(self.cameras) != 2
+                                        or self.grounding_weight <= 0):
+            raise HwmError("triangulate_target needs image_tokenizer='conv', two cameras and grounding_weight > 0 "
+                           "(the grounding loss puts keypoint 0 on the target)")
         if not 1 <= self.n_action_steps <= self.chunk_size:
             raise HwmError(f"n_action_steps must be in [1, chunk_size={self.chunk_size}], got {self.n_action_steps}")
 
@@ -163,7 +173,9 @@ class VlaConfig:
     @property
     def state_input_dim(self) -> int:
         """Width of the state vector the understanding expert reads (q, and the command's lead)."""
-        return self.state_dim + (4 if self.command_input else 0)
+        from hwm.models.vla.geometry_vla import FEATURES
+
+        return self.state_dim + (4 if self.command_input else 0) + (FEATURES if self.triangulate_target else 0)
 
     @property
     def uses_goal(self) -> bool:

@@ -365,6 +365,9 @@ class BatchSampler:
                "done": torch.from_numpy(d.done[idx]).float()}
         if d.target is not None:
             out["target"] = torch.from_numpy(d.target[idx])
+        if cfg.triangulate_target:  # the raw TCP pose (geometry_vla): the normalized q, unnormalized
+            q = d.normalizer.unnormalize("observation.state", d.state[f][:, : cfg.state_dim])
+            out["pose"] = torch.as_tensor(np.asarray(q, dtype=np.float32)[:, :4])
         if cfg.image_tokenizer == "conv":
             images = torch.from_numpy(d.images[f]).float().div_(255.0)
             moved = torch.zeros(len(idx), images.shape[1], 2)

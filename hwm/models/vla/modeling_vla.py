@@ -235,6 +235,19 @@ class GuidedVLA(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
     # ------------------------------------------------------------------ embeddings
+    def _target_geometry(self, batch: dict) -> torch.Tensor:
+        """The triangulated target (geometry_vla) from the keypoints the image tokenizers just computed."""
+        from hwm.models.vla.geometry_vla import target_features
+
+        if self.cfg.camera_geometry is None:
+            raise HwmError("triangulate_target needs camera_geometry in the config (set when training starts)")
+        if "pose" not in batch:
+            raise HwmError("triangulate_target needs the raw TCP pose (x, y, z, yaw) in the batch as 'pose'")
+        # Detached: keypoint 0 stays what the grounding loss makes it, the object's image position.
+        kps = torch.stack([tok.last_keypoints[:, 0] for tok in self.image_tok], 1).detach()
+        return target_features(self.cfg.camera_geometry, list(self.cfg.cameras), kps, batch["pose"].float(),
+                               self.cfg.grounding_scale)
+
     def embed_understanding(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """[CLS] + image tokens per camera + q + text -> (tokens [B, Tu, Wu], pad [B, Tu])."""
         cfg = self.cfg
@@ -255,7 +268,10 @@ class GuidedVLA(nn.Module):
             toks = batch["image_tokens"]  # [B, C, N, D]
             parts += [self.image_proj[i](pool_tokens(toks[:, i], cfg.goal_pool)) + self.image_pos[i]
                       for i in range(len(cfg.cameras))]
-        parts.append(self.state_proj(batch["state"])[:, None])
+        state = batch["state"]
+        if cfg.triangulate_target:
+            state = torch.cat([state, self._target_geometry(batch)], -1)
+        parts.append(self.state_proj(state)[:, None])
         parts.append(emb)
         tokens = torch.cat(parts, 1)
         pad = torch.ones(tokens.shape[:2], dtype=torch.bool, device=tokens.device)

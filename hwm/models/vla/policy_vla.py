@@ -168,7 +168,7 @@ class VlaPolicy:
         state = np.asarray(self.normalizer.normalize("observation.state", q), dtype=np.float32)
         if cfg.command_input:
             state = np.concatenate([state, self._command_lead(q)])
-        batch = {"state": torch.as_tensor(state)[None]}
+        batch = {"state": torch.as_tensor(state)[None], "pose": torch.as_tensor(q[:4])[None]}
         imgs = torch.stack([torch.from_numpy(np.ascontiguousarray(obs[c])).permute(2, 0, 1) for c in cfg.cameras])
         if cfg.image_tokenizer == "conv":
             x = imgs.float().div_(255.0)

@@ -182,6 +182,11 @@ def train_vla(cfg: VlaConfig, dataset: str | Path | list, out: str | Path, val_d
 
         cfg.vocab = build_vocab(suite_texts() + [e["tasks"][0] for d in datasets
                                                  for e in DatasetReader(d).episodes])
+    if cfg.triangulate_target and not cfg.camera_geometry:  # the cameras of base.xml: the same in every scene
+        from hwm.data.lerobot_format import DatasetReader
+        from hwm.sim.env import camera_geometry
+
+        cfg.camera_geometry = camera_geometry(DatasetReader(datasets[0]).episodes[0]["hwm"]["task"], cfg.cameras)
     encoder, enc_fp = None, ""
     if cfg.uses_goal or cfg.image_tokenizer == "phi":
         if not cfg.encoder_path:
