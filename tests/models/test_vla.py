@@ -491,6 +491,7 @@ def test_grounding_probe_reads_the_head_on_and_off_the_demonstrations_path(tmp_p
     assert set(near) == {"pick table", "take-out basket_1"}
     for rows in near.values():
         assert [r["height_cm"] for r in rows] == [1, 3, 6] and all(r["n"] == 2 and r["chance_cm"] < 3 for r in rows)
+        assert all(r["triangulated"]["n"] == 2 and np.isfinite(r["triangulated"]["gain"]) for r in rows)
     assert sum(b["n"] for b in probe["off_path"]) == 3  # every teleport lands in a band (all < 10 cm)
     assert sum(b["n"] for b in probe["on_path"]) > 10  # the expert's frames above 10 cm
     for b in probe["off_path"] + probe["on_path"]:

@@ -120,6 +120,12 @@ def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: flo
                     kp_err[c].append(float(np.linalg.norm(kp - px) * net.cfg.image_size / 2))
         env.close()
     near = {}
+    geometry = None
+    if conv and len(cams) == 2:
+        from hwm.models.vla.geometry_vla import target_features
+        from hwm.sim.env import camera_geometry
+
+        geometry = net.cfg.camera_geometry or camera_geometry(CASES[NEAR_PRIMITIVES[0]][0][0], cams)
     for prim in NEAR_PRIMITIVES if near_samples > 0 else ():
         rows: dict[float, list] = {h: [] for h in NEAR_HEIGHTS}
         for k in range(layouts):
@@ -144,9 +150,17 @@ def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: flo
                     for _ in range(HOLD_STEPS):
                         obs, *_ = env.step(hold)
                     q = obs["observation.state"]
-                    rows[h].append((u.entity_position(obj)[:2] - q[:2], read(obs, text, u.target)))
+                    true, est = u.entity_position(obj)[:2] - q[:2], read(obs, text, u.target)
+                    tri = None
+                    if geometry is not None:  # what keypoint 0 of the two cameras says, through their rays
+                        kps = torch.stack([tok.last_keypoints[:, 0] for tok in net.image_tok], 1)
+                        pose = torch.as_tensor(np.asarray(q[:4], dtype=np.float32))[None]
+                        tri = target_features(geometry, cams, kps, pose, 1.0)[0, :2].numpy()
+                    rows[h].append((true, est, tri))
             env.close()
-        near[prim] = [{"height_cm": round(h * 100, 1), **_gain(rs)} for h, rs in rows.items()]
+        near[prim] = [{"height_cm": round(h * 100, 1), **_gain([(t, e) for t, e, _ in rs]),
+                       **({"triangulated": _gain([(t, g) for t, _, g in rs])} if geometry is not None else {})}
+                      for h, rs in rows.items()]
     return {"layouts": layouts, "samples_per_layout": samples, "max_offset_m": max_offset, "heights_m": HEIGHTS,
             "off_path": _bands(off_path), "on_path": _bands(on_path),
             "keypoint_median_px": {c: float(np.median(v)) if v else None for c, v in kp_err.items()},
@@ -167,11 +181,16 @@ def format_probe(name: str, probe: dict) -> str:
                          f"{b['error_cm']:.1f} | {b['chance_cm']:.1f} |")
     if probe.get("near_grasp"):
         lines += ["", f"near the grasp: gripper teleported 0-{NEAR_MAX_OFFSET * 100:.0f} cm beside the grasp point, "
-                  "this far above the expert's grasp height", "",
-                  "| primitive | height (cm) | n | gain | error (cm) | chance (cm) |", "|---|---|---|---|---|---|"]
+                  "this far above the expert's grasp height; triangulated = keypoint 0 of the two cameras through "
+                  "their pinhole models (what the image tokenizer knows)", "",
+                  "| primitive | height (cm) | n | gain | error (cm) | chance (cm) | triangulated: gain | error (cm) |",
+                  "|---|---|---|---|---|---|---|---|"]
         for prim, rows in probe["near_grasp"].items():
-            lines += [f"| {prim} | +{r['height_cm']:.0f} | {r['n']} | {r['gain']:.2f} | {r['error_cm']:.1f} | "
-                      f"{r['chance_cm']:.1f} |" for r in rows]
+            for r in rows:
+                tri = r.get("triangulated")
+                lines.append(f"| {prim} | +{r['height_cm']:.0f} | {r['n']} | {r['gain']:.2f} | {r['error_cm']:.1f} | "
+                             f"{r['chance_cm']:.1f} | " + (f"{tri['gain']:.2f} | {tri['error_cm']:.1f} |" if tri
+                                                          else "- | - |"))
     kp = {c.removeprefix("observation.images."): v for c, v in probe["keypoint_median_px"].items() if v is not None}
     if kp:
         lines += ["", "keypoint 0 off the path, median error in pixels of the policy's image: "
