@@ -450,6 +450,13 @@ def test_frames_of_a_deliberate_mistake_can_be_left_out(tmp_path):
     assert (data.sample_weights(True) > 0).all()  # off by default: the old behaviour
     both = concat_data([data, data])
     assert both.injected.sum() == 12 and len(both.injected) == 2 * data.n_frames
+    fixing = data.correction_mask(3)  # the 3 frames after each mistake, in its own episode
+    assert np.flatnonzero(fixing).tolist() == [5, 6, 7, 21, 22, 23]
+    base = data.sample_weights(True, skip_injected=True)
+    more = data.sample_weights(True, skip_injected=True, correction_weight=4.0, correction_frames=3)
+    rows = fixing[data.frames_of(np.arange(len(data)))]
+    ratio = more[rows] / base[rows] / (more[~rows & (base > 0)] / base[~rows & (base > 0)]).mean()
+    np.testing.assert_allclose(ratio, 4.0, rtol=1e-6)  # those frames are drawn 4x as often as the rest, relatively
 
 
 def test_lead_in_rows_start_a_subtask_from_the_previous_ones_retreat(micro_data):

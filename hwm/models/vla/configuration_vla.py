@@ -119,6 +119,10 @@ class VlaConfig:
     # Never sample a frame where the expert acts out a deliberate mistake (column logic.injected: a
     # missed grasp, an off-target descent); its correction afterwards is still learned.
     skip_injected: bool = False
+    # The first correction_frames frames after such a mistake (the expert correcting a near miss, the
+    # frames where the action depends on a small offset) are drawn correction_weight times as often.
+    correction_weight: float = 1.0
+    correction_frames: int = 20
     # Lead-in: a subtask segment also starts from up to this many of the previous subtask's last frames
     # after its effect holds (its retreat), conditioned on the new subtask, as extra rows with the
     # recorded actions. The runtime hands over when the completion head fires, partway through that
@@ -149,6 +153,9 @@ class VlaConfig:
             raise HwmError("grounding_weight must be >= 0 and grounding_scale > 0")
         if self.max_segment_frames is not None and self.max_segment_frames < 1:
             raise HwmError(f"max_segment_frames must be >= 1 or None, got {self.max_segment_frames}")
+        if self.correction_weight <= 0 or self.correction_frames < 0:
+            raise HwmError(f"correction_weight must be > 0 and correction_frames >= 0, got {self.correction_weight}, "
+                           f"{self.correction_frames}")
         if self.primitive_weights and any(not w > 0 for w in self.primitive_weights.values()):
             raise HwmError(f"primitive_weights must be positive, got {self.primitive_weights}")
         if isinstance(self.shift_pixels, list) and len(self.shift_pixels) != len(self.cameras):

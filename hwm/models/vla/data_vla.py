@@ -80,12 +80,28 @@ class VlaData:
     def frames_of(self, rows: np.ndarray) -> np.ndarray:
         return rows if self.row_frame is None else self.row_frame[rows]
 
+    def correction_mask(self, frames: int) -> np.ndarray:
+        """[F] bool per frame: one of the first ``frames`` frames after a stretch of a deliberate mistake
+        (logic.injected) ends in the same episode, i.e. the expert correcting it."""
+        out = np.zeros(self.n_frames, dtype=bool)
+        if self.injected is None or frames < 1:
+            return out
+        inj = self.injected
+        ends = np.flatnonzero(inj[:-1] & ~inj[1:] & (self.episode[:-1] == self.episode[1:])) + 1
+        for f in ends:
+            span = np.arange(f, min(f + frames, self.n_frames))
+            span = span[(self.episode[span] == self.episode[f]) & ~inj[span]]
+            out[span] = True
+        return out
+
     def sample_weights(self, balance: bool, primitive_weights: dict[str, float] | None = None,
-                       max_segment_frames: int | None = None, skip_injected: bool = False) -> np.ndarray:
+                       max_segment_frames: int | None = None, skip_injected: bool = False,
+                       correction_weight: float = 1.0, correction_frames: int = 20) -> np.ndarray:
         """Per-frame sampling probabilities: a type's mass ~ sqrt(its frames) when balancing, times its
         ``primitive_weights`` entry (a name that matches no frame is an error, not a silent no-op);
         frames of subtask segments longer than ``max_segment_frames`` get none, and with
-        ``skip_injected`` neither do frames of the expert's deliberate mistakes."""
+        ``skip_injected`` neither do frames of the expert's deliberate mistakes; the first
+        ``correction_frames`` after such a mistake weigh ``correction_weight`` times more."""
         keep = np.ones(len(self), dtype=bool)
         if max_segment_frames is not None:
             seg_len = np.bincount(self.goal_index)[self.goal_index]  # one goal row per subtask segment
@@ -103,6 +119,9 @@ class VlaData:
             if unknown:
                 raise HwmError(f"primitive_weights names {unknown}, not in the data (it has {sorted(names)})")
             w = w * np.array([primitive_weights.get(n, 1.0) for n in names])[inv]
+        if correction_weight != 1.0:
+            w = w * np.where(self.correction_mask(correction_frames)[self.frames_of(np.arange(len(self)))],
+                             correction_weight, 1.0)
         w = w * keep
         if not w.any():
             raise HwmError("no frame can be sampled: primitive_weights / max_segment_frames exclude them all")
@@ -347,7 +366,7 @@ class BatchSampler:
         self.rng = np.random.default_rng(seed)
         self.gen = torch.Generator().manual_seed(seed)
         self.weights = data.sample_weights(cfg.balance_primitives, cfg.primitive_weights, cfg.max_segment_frames,
-                                           cfg.skip_injected)
+                                           cfg.skip_injected, cfg.correction_weight, cfg.correction_frames)
         self.tokenizer = WordTokenizer(cfg.vocab, cfg.max_text_tokens)
         if cfg.uses_goal and goal_tokens is None:
             raise HwmError("the hwm variant trains on goal tokens: pass the phi features of the keyframes")
