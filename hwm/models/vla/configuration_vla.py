@@ -179,7 +179,8 @@ class VlaConfig:
 
     @property
     def state_input_dim(self) -> int:
-        """Width of the state vector the understanding expert reads (q, and the command's lead)."""
+        """Width of the state vector the understanding expert reads (q, the command's lead, the triangulated
+        target)."""
         from hwm.models.vla.geometry_vla import FEATURES
 
         return self.state_dim + (4 if self.command_input else 0) + (FEATURES if self.triangulate_target else 0)
