@@ -244,9 +244,12 @@ class GuidedVLA(nn.Module):
         if "pose" not in batch:
             raise HwmError("triangulate_target needs the raw TCP pose (x, y, z, yaw) in the batch as 'pose'")
         # Detached: keypoint 0 stays what the grounding loss makes it, the object's image position.
-        kps = torch.stack([tok.last_keypoints[:, 0] for tok in self.image_tok], 1).detach()
-        return target_features(self.cfg.camera_geometry, list(self.cfg.cameras), kps, batch["pose"].float(),
-                               self.cfg.grounding_scale)
+        return target_features(self.cfg.camera_geometry, list(self.cfg.cameras), self.target_keypoints().detach(),
+                               batch["pose"].float(), self.cfg.grounding_scale)
+
+    def target_keypoints(self) -> torch.Tensor:
+        """Keypoint 0 of each camera's tokenizer from its last forward pass, [B, C, 2] in [-1, 1]."""
+        return torch.stack([tok.last_keypoints[:, 0] for tok in self.image_tok], 1)
 
     def embed_understanding(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """[CLS] + image tokens per camera + q + text -> (tokens [B, Tu, Wu], pad [B, Tu])."""

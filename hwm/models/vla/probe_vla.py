@@ -78,13 +78,25 @@ def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: flo
         with torch.no_grad():
             return net.locate_target(policy._batch(obs, text, None))[0, :2].numpy()
 
+    def layout(task: str, k: int):
+        """Held-out layout k of ``task``, freshly reset."""
+        env = gym.make("hwm/Tabletop-v0", task=task, image_size=128, terminate_on_success=False)
+        env.reset(seed=seeds.check_range(seeds.EVAL.start + SEED_OFFSET + k, "eval"))
+        return env, env.unwrapped
+
+    def teleport(env, xyz: tuple[float, float, float], yaw: float, opening: float) -> dict:
+        """Put the gripper there and let the fingers settle at ``opening``; the observation after."""
+        env.unwrapped.set_gripper(*xyz, yaw, opening)
+        hold = np.array([0, 0, 0, 0, grip_command(opening)], dtype=np.float32)
+        for _ in range(HOLD_STEPS):
+            obs, *_ = env.step(hold)
+        return obs
+
     cases = CASES["pick table"]
     projectors_by_task: dict[str, list] = {}
     for k in range(layouts):
         task = cases[k % len(cases)][0]
-        env = gym.make("hwm/Tabletop-v0", task=task, image_size=128, terminate_on_success=False)
-        u = env.unwrapped
-        env.reset(seed=seeds.check_range(seeds.EVAL.start + SEED_OFFSET + k, "eval"))
+        env, u = layout(task, k)
         action = u.reference_plan[0]
         obj, text = action.args[0], policy.text_for(format_action(action))
         policy.reset(seed=k)
@@ -99,15 +111,12 @@ def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: flo
                 on_path.append((np.asarray(rec.target_position)[:2] - q[:2], read(rec.observation, text, cmd)))
         env.reset(seed=seeds.check_range(seeds.EVAL.start + SEED_OFFSET + k, "eval"))  # the same layout, untouched
         gx, gy, gyaw, opening, _ = Expert(u).plan_grasp(u.scene.objects[obj])
-        hold = np.array([0, 0, 0, 0, grip_command(opening)], dtype=np.float32)
         if conv and task not in projectors_by_task:  # camera_projector builds a scene: once per task
             projectors_by_task[task] = [camera_projector(task, c) for c in cams]
         projectors = projectors_by_task.get(task, [])
         for _ in range(samples):
             r, a = rng.uniform(0, max_offset), rng.uniform(0, 2 * np.pi)
-            u.set_gripper(gx + r * np.cos(a), gy + r * np.sin(a), float(rng.choice(HEIGHTS)), gyaw, opening)
-            for _ in range(HOLD_STEPS):
-                obs, *_ = env.step(hold)
+            obs = teleport(env, (gx + r * np.cos(a), gy + r * np.sin(a), float(rng.choice(HEIGHTS))), gyaw, opening)
             q = obs["observation.state"]
             world = u.entity_position(obj)
             off_path.append((world[:2] - q[:2], read(obs, text, u.target)))
@@ -130,9 +139,7 @@ def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: flo
         rows: dict[float, list] = {h: [] for h in NEAR_HEIGHTS}
         for k in range(layouts):
             task, step = CASES[prim][k % len(CASES[prim])]
-            env = gym.make("hwm/Tabletop-v0", task=task, image_size=128, terminate_on_success=False)
-            u = env.unwrapped
-            env.reset(seed=seeds.check_range(seeds.EVAL.start + SEED_OFFSET + k, "eval"))
+            env, u = layout(task, k)
             action = u.reference_plan[step]
             if step:  # bring the layout to this step (e.g. the object put in the basket first)
                 run_expert(env, list(u.reference_plan[:step]), reset=False)
@@ -140,20 +147,17 @@ def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: flo
             expert = Expert(u)
             gx, gy, gyaw, opening, _ = expert.plan_grasp(u.scene.objects[obj])
             gz = expert.grasp_height(u.scene.objects[obj])
-            hold = np.array([0, 0, 0, 0, grip_command(opening)], dtype=np.float32)
             snap = snapshot(u)
             for h in NEAR_HEIGHTS:
                 for _ in range(near_samples):
                     r, a = rng.uniform(0, NEAR_MAX_OFFSET), rng.uniform(0, 2 * np.pi)
                     restore(u, snap)
-                    u.set_gripper(gx + r * np.cos(a), gy + r * np.sin(a), gz + h, gyaw, opening)
-                    for _ in range(HOLD_STEPS):
-                        obs, *_ = env.step(hold)
+                    obs = teleport(env, (gx + r * np.cos(a), gy + r * np.sin(a), gz + h), gyaw, opening)
                     q = obs["observation.state"]
                     true, est = u.entity_position(obj)[:2] - q[:2], read(obs, text, u.target)
                     tri = None
                     if geometry is not None:  # what keypoint 0 of the two cameras says, through their rays
-                        kps = torch.stack([tok.last_keypoints[:, 0] for tok in net.image_tok], 1)
+                        kps = net.target_keypoints()
                         pose = torch.as_tensor(np.asarray(q[:4], dtype=np.float32))[None]
                         tri = target_features(geometry, cams, kps, pose, 1.0)[0, :2].numpy()
                     rows[h].append((true, est, tri))
