@@ -59,6 +59,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--seed-offset", type=int, default=0,
                    help="first layout seed = the split's first seed + this (more data without repeating a "
                    "dataset's layouts: e.g. 200 after a 200-episode set)")
+    g.add_argument("--plan-order", choices=("reference", "random"), default="reference",
+                   help="reference: the expert follows each task's reference plan; random: a shortest plan "
+                   "drawn per episode (every order a planner may choose, e.g. the bowl on the cabinet "
+                   "first or last)")
     g.add_argument("--workers", type=int, default=2)
     g.set_defaults(func=cmd_generate)
 
@@ -150,7 +154,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
                                                    args.split),
                       image_size=args.image_size, imperfect=args.imperfect,
                       aim_error=args.aim_error, aim_offset=tuple(args.aim_offset),
-                      aim_height=tuple(args.aim_height))
+                      aim_height=tuple(args.aim_height), plan_order=args.plan_order)
     info = generate(job, workers=args.workers)
     gen = info["generation"]
     print(f"{info['total_episodes']} episodes, {info['total_frames']} frames in {args.out}; this run: "

@@ -16,7 +16,7 @@ import json
 import os
 import random
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +34,7 @@ from hwm.errors import HwmError
 from hwm.parallel import parallel_map
 
 FPS = 20
+PLAN_ORDERS = ("reference", "random")
 
 
 @dataclass
@@ -48,6 +49,11 @@ class GenerateJob:
     aim_error: float = 0.0  # per pick/take-out: probability of coming down beside the object, then correcting
     aim_offset: tuple[float, float] = (0.015, 0.045)  # how far beside it (m, min/max)
     aim_height: tuple[float, float] = (0.0, 0.0)  # where that descent stops (0 = low, 1 = transfer height)
+    plan_order: str = "reference"  # "reference": the task's plan; "random": a random shortest plan per episode
+
+    def __post_init__(self) -> None:
+        if self.plan_order not in PLAN_ORDERS:
+            raise HwmError(f"plan_order must be one of {PLAN_ORDERS}, not {self.plan_order!r}")
 
     def task_and_seed(self, i: int) -> tuple[str, int]:
         return self.tasks[i % len(self.tasks)], self.seed_start + i
@@ -103,11 +109,17 @@ def record_episode(job: GenerateJob, index: int) -> Episode:
     # The expert draws a mistake only where its probability is above 0: zeros behave as no imperfections.
     imp = Imperfections(missed_grasp=float(imperfect), aim_error=job.aim_error,
                         aim_offset=tuple(job.aim_offset), aim_height=tuple(job.aim_height), seed=seed)
+    plan = list(env.reference_plan)
+    if job.plan_order == "random":
+        from hwm.logic.planner import random_optimal_plan
+
+        # Its own stream, so that the layout and the imperfections of a seed do not change with the order.
+        plan = list(random_optimal_plan(env.task.problem(), random.Random(f"plan-order {seed}")))
     ep = Episode(task, env.task.instruction)
-    result = run_expert(env, seed=seed, on_step=frame_recorder(ep, job.cameras, env.task.problem()),
+    result = run_expert(env, plan, seed=seed, on_step=frame_recorder(ep, job.cameras, env.task.problem()),
                         imperfections=imp)
     ep.meta = {"seed": seed, "task": task, "success": bool(result.success), "q_score": float(result.q_score),
-               "imperfect": imperfect, "plan": format_plan(env.reference_plan),
+               "imperfect": imperfect, "plan": format_plan(plan),
                "failed_step": result.failed_step, "reason": result.reason,
                "attempts": [s.attempts for s in result.steps]}
     return ep
@@ -119,6 +131,12 @@ def _work(args: tuple[GenerateJob, int]) -> tuple[int, bool, float]:
     ep = job.record(index)
     stage_episode(Path(job.out) / "staging", index, ep, FPS)
     return index, bool(ep.meta["success"]), time.time() - t0
+
+
+def _saved_job(path: Path, job) -> dict:
+    """The settings a folder was generated with; settings added since then read as their defaults."""
+    defaults = {f.name: f.default for f in fields(job) if f.default is not MISSING}
+    return json.loads(json.dumps(defaults)) | json.loads(path.read_text())
 
 
 def _init_worker() -> None:
@@ -136,7 +154,7 @@ def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False) -> 
     out = Path(job.out)
     out.mkdir(parents=True, exist_ok=True)
     job_file = out / "job.json"
-    if job_file.exists() and json.loads(job_file.read_text()) != json.loads(json.dumps(asdict(job))):
+    if job_file.exists() and _saved_job(job_file, job) != json.loads(json.dumps(asdict(job))):
         raise HwmError(f"{out} was generated with other settings ({job_file}); use another --out")
     job_file.write_text(json.dumps(asdict(job), indent=1))
     info_file = out / "meta/info.json"

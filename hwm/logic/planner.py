@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import random
 import time
 from collections import deque
 from collections.abc import Callable
@@ -281,6 +282,39 @@ def plan(
             parent[t] = (s, i)
             heapq.heappush(frontier, (*key(ng, ht), next(counter), ng, t))
     raise PlanningFailed(f"{problem.name}: the goal is unreachable (search space exhausted)")
+
+
+def random_optimal_plan(
+    problem: Problem, rng: random.Random, init: frozenset[Atom] | None = None
+) -> tuple[GroundAction, ...]:
+    """A shortest plan in a random order: from each state, one of the actions that begin a shortest plan.
+
+    A task's reference plan is one order among several equally short ones (put the bowl on the cabinet
+    first or last); a planner may choose any of them, so demonstrations should cover them all. Each
+    step draws uniformly among the applicable actions whose successor is one step closer to the goal
+    (distances from A* + LM-cut, which is optimal). Raises :class:`PlanningFailed` if there is no plan.
+    """
+    distances: dict[frozenset[Atom], int] = {}
+
+    def distance(state: frozenset[Atom]) -> int | None:
+        if state not in distances:
+            try:
+                distances[state] = len(plan(problem, init=state))
+            except PlanningFailed:
+                distances[state] = -1
+        return None if distances[state] < 0 else distances[state]
+
+    state = problem.init if init is None else init
+    left = distance(state)
+    if left is None:
+        raise PlanningFailed(f"{problem.name}: the goal is unreachable from the given state")
+    chosen: list[GroundAction] = []
+    while left > 0:
+        closer = [a for a in problem.applicable(state) if distance(a.apply(state)) == left - 1]
+        action = rng.choice(closer)  # never empty: the first action of a shortest plan is one of them
+        chosen.append(action)
+        state, left = action.apply(state), left - 1
+    return tuple(chosen)
 
 
 def _result(task, parent, s, start_atoms, expansions, t0, admissible) -> PlanResult:

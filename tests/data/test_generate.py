@@ -45,6 +45,35 @@ def test_generation_resumes_and_refuses_other_settings(dataset):
         generate(GenerateJob(**{**job.__dict__, "episodes": 3}), workers=1)
 
 
+def test_settings_added_later_read_as_defaults_and_bad_ones_fail(dataset):
+    root, job = dataset
+    saved = json.loads((root / "job.json").read_text())
+    (root / "job.json").write_text(json.dumps({k: v for k, v in saved.items() if k != "plan_order"}))
+    try:  # a folder from before plan_order existed resumes as the reference order
+        assert generate(job, workers=1)["generation"]["episodes_this_run"] == 0
+    finally:
+        (root / "job.json").write_text(json.dumps(saved))
+    with pytest.raises(HwmError, match="plan_order"):
+        GenerateJob(out=str(root), tasks=job.tasks, episodes=1, seed_start=0, plan_order="shuffled")
+
+
+def test_random_plan_order_records_the_drawn_plan(tmp_path):
+    import random
+
+    from hwm.data.generate import record_episode
+    from hwm.logic.codec import format_plan
+    from hwm.logic.planner import random_optimal_plan
+    from hwm.tasks import load_task
+
+    job = GenerateJob(out=str(tmp_path / "ds"), tasks=["loho/t1"], episodes=1, seed_start=9_000_100,
+                      image_size=16, cameras=["agentview"], imperfect=0.0, plan_order="random")
+    episode = record_episode(job, 0)
+    drawn = random_optimal_plan(load_task("loho/t1").problem(), random.Random("plan-order 9000100"))
+    assert episode.meta["success"] and episode.meta["plan"] == format_plan(drawn)
+    steps = list(dict.fromkeys(episode.frames["logic.action"]))  # the subtasks in the order they ran
+    assert steps == [str(a) for a in drawn]
+
+
 def test_replay_annotation_reproduces_labels_and_fills_missing_ones(dataset, tmp_path):
     root, _ = dataset
     report = annotate(root)

@@ -75,3 +75,22 @@ def test_expansion_limit_is_reported():
 def test_unknown_method():
     with pytest.raises(ValueError, match="unknown search method"):
         plan(load_task("loho/t1").problem(), method="dfs")
+
+
+def test_random_optimal_plans_are_shortest_valid_and_cover_the_orders():
+    import random
+
+    from hwm.logic.planner import random_optimal_plan
+
+    problem = load_task("loho/t5").problem()
+    shortest = len(plan(problem))
+    orders = set()
+    for seed in range(30):
+        drawn = random_optimal_plan(problem, random.Random(seed))
+        assert len(drawn) == shortest and check_plan(problem, drawn).ok
+        orders.add(tuple(str(a) for a in drawn))
+    # The bowl can go on the cabinet first, between the drawer steps, or last: several orders, not one.
+    assert len(orders) >= 4
+    assert random_optimal_plan(problem, random.Random(3)) == random_optimal_plan(problem, random.Random(3))
+    with pytest.raises(PlanningFailed):
+        random_optimal_plan(problem, random.Random(0), init=frozenset())
