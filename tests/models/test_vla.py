@@ -459,6 +459,25 @@ def test_frames_of_a_deliberate_mistake_can_be_left_out(tmp_path):
     np.testing.assert_allclose(ratio, 4.0, rtol=1e-6)  # those frames are drawn 4x as often as the rest, relatively
 
 
+def test_stacked_datasets_read_their_frames_from_the_parts_without_copying_them(tmp_path):
+    from hwm.models.vla.data_vla import FrameStack
+
+    rng = np.random.default_rng(0)
+    parts = [rng.integers(0, 255, (n, 2, 3, 4, 4), dtype=np.uint8) for n in (5, 1, 7)]
+    np.save(tmp_path / "part.npy", parts[2])
+    parts[2] = np.load(tmp_path / "part.npy", mmap_mode="r")  # a cache stays on disk
+    stack = FrameStack([FrameStack(parts[:2]), parts[2]])
+    whole = np.concatenate(parts)
+    assert len(stack) == 13 and stack.shape == whole.shape and len(stack.parts) == 3
+    rows = rng.integers(-13, 13, (4, 6))
+    assert np.array_equal(stack[rows], whole[rows]) and np.array_equal(stack[3:9], whole[3:9])
+    assert np.array_equal(stack[np.int64(12)], whole[12])
+    with pytest.raises(IndexError, match="13 frames"):
+        stack[np.array([13])]
+    with pytest.raises(HwmError, match="same frame shape"):
+        FrameStack([parts[0], np.zeros((2, 1, 3, 4, 4), np.uint8)])
+
+
 def test_lead_in_rows_start_a_subtask_from_the_previous_ones_retreat(micro_data):
     """A segment also starts from the previous subtask's frames after its effect (its retreat), with the
     next subtask's text, target and segment end: the runtime hands over partway through that retreat."""

@@ -46,9 +46,44 @@ def resize_frames(frames: np.ndarray, size: int) -> np.ndarray:
     return x.round().clamp(0, 255).to(torch.uint8).numpy()
 
 
+class FrameStack:
+    """Several frame arrays (each [F_i, C, 3, S, S], usually memory-mapped caches) read as one.
+
+    Stacking them with ``np.concatenate`` would copy every frame into memory: 14 datasets of 64 px frames
+    from two cameras are 24 GiB, more than this machine has. A batch reads its rows from the parts.
+    """
+
+    def __init__(self, parts: list) -> None:
+        self.parts = [q for p in parts for q in (p.parts if isinstance(p, FrameStack) else [p])]
+        if not self.parts or len({p.shape[1:] for p in self.parts}) != 1:
+            raise HwmError("FrameStack needs one or more frame arrays of the same frame shape")
+        self.starts = np.cumsum([0] + [len(p) for p in self.parts])
+        self.shape = (int(self.starts[-1]), *self.parts[0].shape[1:])
+        self.dtype = self.parts[0].dtype
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, index) -> np.ndarray:
+        if isinstance(index, slice):
+            index = np.arange(len(self))[index]
+        rows = np.asarray(index)
+        if rows.dtype == bool or not np.issubdtype(rows.dtype, np.integer):
+            raise TypeError("FrameStack takes integer rows or a slice")
+        flat = np.where(rows < 0, rows + len(self), rows).reshape(-1)
+        if flat.size and (flat.min() < 0 or flat.max() >= len(self)):
+            raise IndexError(f"row out of range for {len(self)} frames")
+        out = np.empty((flat.size, *self.shape[1:]), dtype=self.dtype)
+        part = np.searchsorted(self.starts, flat, side="right") - 1
+        for k in np.unique(part):
+            sel = part == k
+            out[sel] = self.parts[k][flat[sel] - self.starts[k]]
+        return out.reshape(*rows.shape, *self.shape[1:])
+
+
 @dataclass
 class VlaData:
-    images: np.ndarray  # [F, C, 3, S, S] uint8
+    images: np.ndarray | FrameStack  # [F, C, 3, S, S] uint8
     state: np.ndarray  # [F, 5] normalized
     action: np.ndarray  # [F, 5] normalized
     done: np.ndarray  # [F] bool
@@ -301,7 +336,7 @@ def concat_data(parts: list[VlaData]) -> VlaData:
     with_target = all(p.target is not None for p in parts)
     with_px = with_target and all(p.target_px is not None for p in parts)
     return VlaData(
-        images=np.concatenate([p.images for p in parts]), state=np.concatenate([p.state for p in parts]),
+        images=FrameStack([p.images for p in parts]), state=np.concatenate([p.state for p in parts]),
         action=np.concatenate([p.action for p in parts]), done=np.concatenate([p.done for p in parts]),
         subtask_done=np.concatenate([p.subtask_done for p in parts]),
         episode=np.concatenate([p.episode + e for p, e in zip(parts, episodes, strict=True)]),
