@@ -133,10 +133,18 @@ def run_benchmark(cfg: BenchmarkConfig, out: str | Path) -> dict[str, Any]:
 
 def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, first_seed: int,
               split: str = "eval") -> dict[str, Any]:
-    from hwm.evaluation.report import subtask_outcomes, write_chart, write_subtask_table, write_table
+    from hwm.evaluation.report import (
+        first_failures,
+        subtask_outcomes,
+        write_chart,
+        write_first_failure_table,
+        write_subtask_table,
+        write_table,
+    )
 
     rows: dict[str, Any] = {}
     subtasks: dict[str, Any] = {}
+    failures: dict[str, dict[str, int]] = {}
     for m in methods:
         per_task = {}
         traces = []
@@ -165,11 +173,12 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
                        "success": sum(v["success"] for v in per_task.values()) / n,
                        "q_score": sum(v["q_score"] for v in per_task.values()) / n}
             subtasks[m] = subtask_outcomes(traces)
+            failures[m] = first_failures(traces)
     results = {"methods": rows, "tasks": tasks, "episodes": episodes, "first_seed": first_seed, "split": split,
-               "subtasks": subtasks}
+               "subtasks": subtasks, "first_failures": failures}
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "table.md").write_text(write_table(results))
-    (out / "subtasks.md").write_text(write_subtask_table(subtasks))
+    (out / "subtasks.md").write_text(write_subtask_table(subtasks) + "\n" + write_first_failure_table(failures))
     if rows:
         write_chart(results, out / "chart.png")
     return results

@@ -1,5 +1,6 @@
 """Table 1 of the paper as Markdown (Q-Score / Success per task and on average, best in bold), a
-bar chart of the averages, and where the episodes fail: every subtask's outcome per primitive type."""
+bar chart of the averages, and where the episodes fail: every subtask's outcome per primitive type, and
+the step at which each failed episode first went wrong."""
 
 from __future__ import annotations
 
@@ -105,6 +106,36 @@ def subtask_outcomes(traces: Iterable[Path]) -> dict[str, dict[str, Any]]:
             c["step_limit"] += not event["fired"]
             prev_ok = ok
     return {k: {"n": c["n"], **{o: c[o] / c["n"] for o in OUTCOMES}} for k, c in sorted(counts.items())}
+
+
+def first_failures(traces: Iterable[Path]) -> dict[str, int]:
+    """Per episode trace, the first subtask whose effect did not hold, keyed by its primitive type, the step
+    before it and how it ended (e.g. 'pick table after put-in drawer_1: step limit'), most frequent first.
+    Later failures often only follow from the first one, so this is where to look."""
+    counts: dict[str, int] = {}
+    for path in traces:
+        before = "the start"
+        for line in Path(path).read_text().splitlines():
+            event = json.loads(line)
+            if event.get("event") != "subtask":
+                continue
+            if not event["effect_holds"]:
+                how = "head fired, effect missing" if event["fired"] else "step limit"
+                key = f"{_primitive(event)} after {before}: {how}"
+                counts[key] = counts.get(key, 0) + 1
+                break
+            before = _primitive(event)
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
+def write_first_failure_table(per_method: dict[str, dict[str, int]]) -> str:
+    lines = ["| Method | First failed subtask, the step before it, how it ended | episodes |", "|---|---|---|"]
+    for method, rows in per_method.items():
+        lines.extend(f"| {method} | {key} | {n} |" for key, n in rows.items())
+    lines.append("")
+    lines.append("For each episode with a failed subtask, the first one (replans included): later failures often "
+                 "follow from it.")
+    return "\n".join(lines) + "\n"
 
 
 def write_subtask_table(per_method: dict[str, dict[str, dict[str, Any]]]) -> str:

@@ -88,3 +88,27 @@ def test_subtask_outcomes_split_by_the_step_before(tmp_path):
                                                        "step_limit": 1.0}
     assert out["(no logical action)"]["n"] == 1
     assert "| m | put-in drawer_1 | 1 | 0% | 100% | 0% |" in write_subtask_table({"m": out})
+
+
+def test_first_failures_name_the_step_before_and_how_it_ended(tmp_path):
+    from hwm.evaluation.report import first_failures, write_first_failure_table
+
+    def sub(action, fired, ok):
+        return json.dumps({"event": "subtask", "text": action, "action": action, "fired": fired, "steps": 9,
+                           "effect_holds": ok})
+
+    traces = []
+    for i, steps in enumerate([
+        [sub("(pick butter_1 table)", True, True), sub("(put-in butter_1 drawer_1)", True, False),
+         sub("(pick chocolate_pudding_1 table)", False, False)],  # only the first failure counts
+        [sub("(pick butter_1 table)", False, False)],
+        [sub("(pick butter_1 table)", True, True), sub("(put-in butter_1 drawer_1)", True, False)],
+        [sub("(pick butter_1 table)", True, True)],  # no failure
+    ]):
+        traces.append(tmp_path / f"{i}.jsonl")
+        traces[-1].write_text("\n".join([json.dumps({"event": "plan", "texts": []}), *steps]) + "\n")
+    out = first_failures(traces)
+    assert out == {"put-in drawer_1 after pick table: head fired, effect missing": 2,
+                   "pick table after the start: step limit": 1}
+    assert next(iter(out)).startswith("put-in")  # most frequent first
+    assert "| m | pick table after the start: step limit | 1 |" in write_first_failure_table({"m": out})
