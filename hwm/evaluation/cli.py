@@ -13,6 +13,7 @@ EXAMPLE = """examples:
   hwm eval --methods expert --suite short --episodes 5 --out runs/eval/expert
   hwm eval --methods hwm --suite loho --set state=true      # plan from the true state
   hwm eval --list                                            # the methods and what they run
+  hwm eval --methods hwm,logic-guided --out runs/eval/x --report-only   # the table so far
 """
 
 
@@ -33,6 +34,9 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="method option, e.g. state=true, replan=true, beam_width=2 (repeatable)")
     p.add_argument("--list", action="store_true", help="list the methods and exit")
+    p.add_argument("--report-only", action="store_true",
+                   help="run nothing: write the table, chart and results.json from the episodes already in --out "
+                   "(an interrupted or still running evaluation; the caption gives the episodes per cell)")
 
 
 
@@ -58,12 +62,21 @@ def run_benchmark_cli(args: argparse.Namespace) -> int:
 
     for t in tasks:
         load_task(t)  # a clear error for an unknown task before any worker starts
+    first_seed = args.first_seed or RANGES[args.split].start
+    if args.report_only:
+        from hwm.evaluation.harness import aggregate
+
+        if not any((args.out / "episodes").glob("*/*/*.json")):
+            raise HwmError(f"--report-only: no finished episodes under {args.out / 'episodes'}")
+        aggregate(args.out, methods, tasks, args.episodes, first_seed, args.split)
+        print((args.out / "table.md").read_text())
+        return 0
     options = parse_overrides(args.set)
     from hwm.runtime.methods import build_method
 
     for m in methods:  # fail fast (a missing component, a bad option) before any worker starts
         build_method(m, args.checkpoints, **options)
-    cfg = BenchmarkConfig(methods, tasks, args.episodes, args.first_seed or RANGES[args.split].start,
+    cfg = BenchmarkConfig(methods, tasks, args.episodes, first_seed,
                           args.workers, args.videos, args.checkpoints, options, split=args.split)
     results = run_benchmark(cfg, args.out)
     print((args.out / "table.md").read_text())

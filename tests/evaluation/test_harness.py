@@ -42,6 +42,24 @@ def test_an_interrupted_benchmark_resumes_and_writes_table_chart_and_results(tmp
     assert again["control_steps"] == first["control_steps"] and again["success"] == first["success"]
 
 
+def test_report_only_tabulates_the_episodes_so_far_without_running(tmp_path, monkeypatch, capsys):
+    import argparse
+
+    from hwm.evaluation.cli import add_benchmark_arguments, run_benchmark_cli
+
+    p = argparse.ArgumentParser()
+    add_benchmark_arguments(p)
+    args = p.parse_args(["--methods", "expert", "--suite", TASK, "--episodes", "4", "--out", str(tmp_path),
+                         "--report-only"])
+    with pytest.raises(HwmError, match="no finished episodes"):
+        run_benchmark_cli(args)
+    run_benchmark(BenchmarkConfig(["expert"], [TASK], episodes=1, workers=1, videos=0), tmp_path)
+    monkeypatch.setattr(harness, "run_job", lambda job: pytest.fail("--report-only ran an episode"))
+    assert run_benchmark_cli(args) == 0
+    assert "1 episodes per cell" in capsys.readouterr().out  # the caption says how many there are
+    assert json.loads((tmp_path / "results.json").read_text())["methods"]["expert"]["tasks"][TASK]["episodes"] == 1
+
+
 def test_seeds_outside_the_eval_range_are_refused(tmp_path):
     with pytest.raises(HwmError, match=r"eval seeds must lie in \[2000000"):
         BenchmarkConfig(["expert"], [TASK], episodes=2, first_seed=5).jobs(tmp_path)
