@@ -1,6 +1,6 @@
 #!/bin/bash
 # VLA round 18 (session 18): rebuild its data from seeds, fine-tune the r11 policies (logic-guided, then H-WM)
-# on it, and evaluate both on 50 held-out layouts per primitive. About 80 min on 2 cores. Resumable: finished
+# on it, and evaluate both on 50 held-out layouts per primitive. About 70 min on 2 cores (session 18). Resumable: finished
 # datasets are skipped and training resumes from its checkpoints.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,7 +19,7 @@ gen order_aim_loho300t --tasks loho --episodes 300 --seed-offset 390000 --aim-er
 gen aim800t --tasks short --episodes 800 --seed-offset 300000 --aim-error 0.7
 gen aimn600t --tasks short --episodes 600 --seed-offset 360000 --aim-error 0.8 --aim-offset 0.008 0.03 --aim-height 0 0.25
 gen short400t --tasks short --episodes 400
-if [ ! -f runs/data/valid60t/DONE ]; then hwm data generate --out runs/data/valid60t --tasks short --episodes 60 --split valid --workers 2 > $L/gen_valid60t.log 2>&1; touch runs/data/valid60t/DONE; fi
+gen valid60t --tasks short --episodes 60 --split valid  # the later --split wins
 DATA="runs/data/order_loho400t runs/data/order_aim_loho300t runs/data/aim800t runs/data/aimn600t runs/data/short400t"
 OPTS="steps=4000 batch_size=32 warmup_steps=50 lr=2e-4 lead_in_frames=30 shift_pixels=[4,0] skip_injected=true command_input=true triangulate_target=true correction_weight=4 correction_frames=20"
 echo "$(date +%T) train logic r18"

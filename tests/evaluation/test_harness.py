@@ -10,6 +10,12 @@ from hwm.evaluation.report import write_table
 TASK = "short/alphabet_soup_in_basket"
 
 
+def _subtask(action: str, fired: bool, ok: bool) -> str:
+    """One subtask line of a runtime trace."""
+    return json.dumps({"event": "subtask", "text": action, "action": action, "fired": fired, "steps": 9,
+                       "effect_holds": ok})
+
+
 def test_an_interrupted_benchmark_resumes_and_writes_table_chart_and_results(tmp_path, monkeypatch):
     cfg = BenchmarkConfig(["expert"], [TASK], episodes=3, workers=1, videos=0)
     ran = []
@@ -84,18 +90,14 @@ def test_table_marks_the_best_cell_in_bold():
 def test_subtask_outcomes_split_by_the_step_before(tmp_path):
     from hwm.evaluation.report import subtask_outcomes, write_subtask_table
 
-    def sub(action, fired, ok):
-        return json.dumps({"event": "subtask", "text": action, "action": action, "fired": fired, "steps": 9,
-                           "effect_holds": ok})
-
     trace = tmp_path / "a.jsonl"
     trace.write_text("\n".join([
         json.dumps({"event": "plan", "texts": []}),
-        sub("(pick butter_1 table)", True, True),
-        sub("(put-in butter_1 drawer_1)", True, False),  # the head fired, the object is not in
-        sub("(pick chocolate_pudding_1 table)", False, False),  # after a failed step; step limit
+        _subtask("(pick butter_1 table)", True, True),
+        _subtask("(put-in butter_1 drawer_1)", True, False),  # the head fired, the object is not in
+        _subtask("(pick chocolate_pudding_1 table)", False, False),  # after a failed step; step limit
         json.dumps({"event": "plan", "texts": []}),  # a replan: the next step counts as a fresh start
-        sub("(pick chocolate_pudding_1 table)", True, True),
+        _subtask("(pick chocolate_pudding_1 table)", True, True),
         json.dumps({"event": "subtask", "text": "dance", "action": None, "fired": False, "steps": 3,
                     "effect_holds": False}),
     ]) + "\n")
@@ -111,17 +113,13 @@ def test_subtask_outcomes_split_by_the_step_before(tmp_path):
 def test_first_failures_name_the_step_before_and_how_it_ended(tmp_path):
     from hwm.evaluation.report import first_failures, write_first_failure_table
 
-    def sub(action, fired, ok):
-        return json.dumps({"event": "subtask", "text": action, "action": action, "fired": fired, "steps": 9,
-                           "effect_holds": ok})
-
     traces = []
     for i, steps in enumerate([
-        [sub("(pick butter_1 table)", True, True), sub("(put-in butter_1 drawer_1)", True, False),
-         sub("(pick chocolate_pudding_1 table)", False, False)],  # only the first failure counts
-        [sub("(pick butter_1 table)", False, False)],
-        [sub("(pick butter_1 table)", True, True), sub("(put-in butter_1 drawer_1)", True, False)],
-        [sub("(pick butter_1 table)", True, True)],  # no failure
+        [_subtask("(pick butter_1 table)", True, True), _subtask("(put-in butter_1 drawer_1)", True, False),
+         _subtask("(pick chocolate_pudding_1 table)", False, False)],  # only the first failure counts
+        [_subtask("(pick butter_1 table)", False, False)],
+        [_subtask("(pick butter_1 table)", True, True), _subtask("(put-in butter_1 drawer_1)", True, False)],
+        [_subtask("(pick butter_1 table)", True, True)],  # no failure
     ]):
         traces.append(tmp_path / f"{i}.jsonl")
         traces[-1].write_text("\n".join([json.dumps({"event": "plan", "texts": []}), *steps]) + "\n")
