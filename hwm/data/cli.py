@@ -70,7 +70,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "recover", help="DAgger-style recovery demonstrations for the grasp steps",
         description="Run a trained logic-guided policy on pick/take-out steps from TRAIN-seed layouts; where it "
         "closes on nothing, runs out of steps, or (rewound) mid-approach, the scripted expert takes over and only "
-        "the expert's part is recorded, in the same format as `hwm data generate`. Train on it together with the "
+        "the expert's part is recorded, in the same format as `hwm data generate`. With --cases on place/put-in "
+        "steps, a release where the effect does not hold is rewound to shortly before it, the object still held. "
+        "Train on it together with the "
         "demonstrations: `hwm train vla --data DEMOS RECOVERY`. Resumable.",
     )
     r.add_argument("--policy", type=Path, required=True, help="logic-guided policy folder (RUN/model)")

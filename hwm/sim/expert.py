@@ -48,7 +48,7 @@ from hwm.sim.geometry import (
     rotate,
 )
 from hwm.sim.layout import DRAWER_OPEN
-from hwm.sim.predicates import lowest_point, surface_top
+from hwm.sim.predicates import grasped_objects, lowest_point, surface_top
 from hwm.sim.scene import FINGER_LENGTH, MAX_FINGER_OPENING, ObjectInfo, RegionInfo
 
 Action = np.ndarray
@@ -58,6 +58,7 @@ CLEAR_MARGIN = 0.035  # m above the highest obstacle on the way (fingertips / he
 CORRIDOR = 0.085  # m either side of the path within which obstacles count for the height
 PRE_GRASP_EXTRA = 0.03  # m wider than the object when descending around it
 RELEASE_EXTRA = 0.02  # m wider than the grasp when releasing
+GRIP_CLOSED = 1.0  # the grip command of a grasp: close fully, squeezing what is between the fingers
 RELEASE_GAP = 0.006  # m between the held object's bottom and the surface when releasing
 HANDLE_OPENING = 0.04  # m finger opening that straddles a drawer handle bar
 PLACE_CAP = {True: 0.05, False: 0.02}  # clearance beyond which spots are equal (table / other)
@@ -131,7 +132,10 @@ class Expert:
         self.imperfections = imperfections or Imperfections()
         # Mistakes are drawn from (imperfections.seed, episode seed): reproducible per episode.
         self._rng = np.random.default_rng([self.imperfections.seed, 0 if seed is None else seed])
-        self.grip = grip_command(env.measured_pose()[4])
+        # Holding an object already (a takeover from a policy mid-step): keep squeezing it as our own
+        # grasps do; commanding the current opening would hold it with no force and drop it.
+        held = grasped_objects(self.scene, self.data)
+        self.grip = GRIP_CLOSED if held else grip_command(env.measured_pose()[4])
         self.injected = False  # True while executing a deliberate mistake
 
     # ------------------------------------------------------------------ entry point
@@ -302,7 +306,7 @@ class Expert:
         self.grip = grip_command(opening)
         yield from self._move((x, y, self.env.target[2]), yaw, settle=6)
         yield from self._descend(tcp_z)
-        yield from self._set_grip(1.0, min_steps=4)
+        yield from self._set_grip(GRIP_CLOSED, min_steps=4)
         yield from self._wait(2)
         lift = max(self._path_height(np.array([x, y]), np.array([x, y]), name),
                    self._pose()[2] + 0.05)
@@ -402,7 +406,7 @@ class Expert:
         handle = data.site_xpos[region.handle_site].copy()
         yield from self._move((handle[0], handle[1], self.env.target[2]), yaw, settle=6)
         yield from self._descend(handle[2] - 0.02)
-        yield from self._set_grip(1.0, min_steps=4)
+        yield from self._set_grip(GRIP_CLOSED, min_steps=4)
         opening = float(data.qpos[region.joint_qpos])
         push = (target - opening) + (0.006 if target > opening else -0.006)
         goal = self.env.target[:3] + jnt_axis * push

@@ -114,3 +114,41 @@ def test_a_close_drawer_case_is_never_a_missed_grasp(tmp_path):
     reader = DatasetReader(job.out)
     assert set(reader.column(0, "logic.action")) == {"(close-drawer drawer_1)"}
     assert reader.episodes[0]["hwm"]["success"]
+
+
+class _LetGoPolicy:
+    """Holds still for ``hold`` steps, then opens the fingers: a place released wherever it happens to be."""
+
+    def __init__(self, hold: int):
+        self.hold, self.t = hold, 0
+
+    def reset(self, seed=None):
+        self.t = 0
+
+    def set_command(self, target):
+        pass
+
+    def step(self, obs, text, goal, instruction=None):
+        from types import SimpleNamespace
+
+        self.t += 1
+        grip = 1.0 if self.t <= self.hold else -1.0
+        return SimpleNamespace(action=np.array([0, 0, 0, 0, grip], np.float32), done_prob=0.0)
+
+
+def test_a_place_released_off_target_is_rewound_to_before_the_release(tmp_path, monkeypatch):
+    """The policy drops the tray object above the table: the expert restarts from a moment the object was still
+    held, before the release, and carries it onto the tray (the expert keeps squeezing what it takes over)."""
+    from hwm.models.vla import recovery_vla
+    from hwm.models.vla.recovery_vla import RecoveryJob, record_recovery
+
+    policy_dir = _policy(tmp_path / "p")
+    monkeypatch.setitem(recovery_vla._POLICIES, policy_dir, _LetGoPolicy(hold=12))
+    job = RecoveryJob(out=str(tmp_path / "rec"), policy=policy_dir, episodes=1, seed_start=TEST.start,
+                      cases=[["short/cream_cheese_on_tray", 1]], policy_steps=60, release_rewind=[5, 6],
+                      image_size=32)
+    ep = record_recovery(job, 0)
+    rec = ep.meta["recovery"]
+    assert rec["kind"] == "drop" and rec["prefix"] == "expert"
+    assert rec["takeover_step"] <= 12 - 5 and rec["takeover_step"] % 5 == 0  # a held moment before the release
+    assert ep.meta["success"], ep.meta["reason"]

@@ -153,3 +153,12 @@ def test_pick_without_precondition_check_drops_the_wrong_object_first():
     state = env.logical_state
     held = {a.args[0] for a in state if a.predicate == "grasped"}
     assert held == {"cream_cheese_1"}, format_action(other)
+
+
+def test_a_new_expert_keeps_hold_of_the_object_it_takes_over():
+    """A place run by a fresh expert (as after a takeover from a policy mid-step) carries the held object there."""
+    env = TabletopEnv("short/cream_cheese_on_tray", cameras=())
+    pick, place = env.reference_plan
+    assert run_expert(env, [pick], seed=SEED).failed_step is None
+    result = run_expert(env, [place], seed=SEED, reset=False)
+    assert result.failed_step is None, result.summary()

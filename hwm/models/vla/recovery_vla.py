@@ -10,7 +10,10 @@ as in HG-DAgger) from a state the *policy* produced:
   step's effect does not hold): the expert reopens, rises, re-aims and grasps;
 - ``stuck``: the policy's step budget ran out without the effect;
 - ``mid``: the policy succeeded; the simulator is rewound to a random earlier moment of its approach
-  and the expert finishes from there (corrections on the policy's own state distribution).
+  and the expert finishes from there (corrections on the policy's own state distribution);
+- ``drop`` (place / put-in): the policy let go of the object where the step's effect does not hold (on
+  another object, over a rim, beside the region); the simulator is rewound to a moment shortly before
+  the release, still holding it above the wrong spot, and the expert carries it to a free one.
 
 With ``policy_prefix`` the step *before* the grasp is also run by the policy, the way the runtime runs
 it (until the completion head has fired ``COMPLETION_STEPS`` steps in a row): in the hierarchical
@@ -23,8 +26,8 @@ same LeRobot format as ``hwm data generate``: its frames before the grasp are ne
 completion head, which is what the head lacks in rollouts. Episodes start mid-task, so ``hwm data
 annotate`` cannot replay them (their metadata says ``recovery``).
 
-Other steps can be given as cases (``--cases loho/t1:4``: its close-drawer after the policy's own put-in);
-there a takeover is ``stuck`` or ``mid`` only.
+Other steps can be given as cases (``--cases loho/t1:4``: its close-drawer after the policy's own put-in,
+``loho/t3:3``: a tray place); there a takeover is ``stuck``, ``mid`` or (place / put-in) ``drop``.
 """
 
 from __future__ import annotations
@@ -34,11 +37,15 @@ from dataclasses import dataclass, field
 
 from hwm.data.lerobot_format import Episode
 from hwm.errors import HwmError
+from hwm.logic.core import Atom
 
 EMPTY_OPENING = 0.004  # m: fingers this close hold nothing (the thinnest grasp is wider)
 EMPTY_STEPS = 3  # consecutive control steps with empty closed fingers = a missed grasp
 GRASP_ACTIONS = ("pick", "take-out")
+RELEASE_ACTIONS = ("place", "put-in")
 STABLE_STEPS = 3  # consecutive steps with the effect holding = the policy succeeded
+SETTLE_STEPS = 15  # control steps after a release for the effect to hold before it counts as a drop
+HELD_SNAPSHOT_EVERY = 5  # control steps between saved states while the policy holds the object
 # (task, step) of grasp steps; short-suite scenes and the cluttered LoHo scenes (steps after a first
 # put-in/place included), so the data covers the states the hierarchical runtime meets.
 DEFAULT_CASES: tuple[tuple[str, int], ...] = (
@@ -81,6 +88,8 @@ class RecoveryJob:
     policy_steps: int = 160  # control steps the policy gets before the expert takes over anyway
     # control steps into the policy's run to rewind to for a "mid" takeover
     rewind_range: list[int] = field(default_factory=lambda: [5, 60])
+    # control steps before a wrong release to rewind to for a "drop" takeover
+    release_rewind: list[int] = field(default_factory=lambda: [5, 25])
     image_size: int = 128
     cameras: list[str] = field(default_factory=lambda: ["agentview", "wrist"])
     policy_prefix: bool = False  # the step before the grasp is run by the policy, as the runtime runs it
@@ -126,12 +135,19 @@ def run_policy_until_takeover(env, policy, action, text: str, job: RecoveryJob, 
     policy.set_command(u.target)
     empty = stable = 0
     grasp = action.name in GRASP_ACTIONS  # closed empty fingers mean a missed grasp only on a grasp step
+    held_atom = Atom("grasped", (action.args[0],)) if action.name in RELEASE_ACTIONS else None
+    held_snaps: list[tuple[int, dict]] = []  # (step, state) while the object to put down is held
+    released_at: int | None = None
+    state = u.logical_state
     for t in range(job.policy_steps):
         if t == rewind_at:
             saved = snapshot(u)
+        if held_atom is not None and held_atom in state and t % HELD_SNAPSHOT_EVERY == 0:
+            held_snaps.append((t, snapshot(u)))
         out = policy.step(obs, text, None, instruction=u.task.instruction)
         obs, _, _, _, info = env.step(out.action)
-        holds = bool(action.effect_holds(info["logic.state"]))
+        state = info["logic.state"]
+        holds = bool(action.effect_holds(state))
         stable = stable + 1 if holds else 0
         empty = empty + 1 if (grasp and not holds and u.measured_pose()[4] < EMPTY_OPENING) else 0
         if empty >= EMPTY_STEPS:
@@ -141,6 +157,13 @@ def run_policy_until_takeover(env, policy, action, text: str, job: RecoveryJob, 
                 return "start", 0
             restore(u, saved)
             return "mid", rewind_at
+        if held_atom is not None:
+            released_at = None if held_atom in state else (t if released_at is None else released_at)
+            if released_at is not None and t - released_at >= SETTLE_STEPS and held_snaps:
+                before = released_at - rng.randint(job.release_rewind[0], job.release_rewind[1])
+                at, snap = next(((a, s) for a, s in reversed(held_snaps) if a <= before), held_snaps[0])
+                restore(u, snap)
+                return "drop", at
     return "stuck", job.policy_steps
 
 
