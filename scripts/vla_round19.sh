@@ -41,7 +41,7 @@ hwm train vla --variant logic --data $DATA --val-data runs/data/valid60t --threa
 test -f runs/vla/logic_r19/model/config.json
 echo "$(date +%T) train hwm r19"
 hwm train vla --variant hwm --encoder checkpoints/tiny/encoder --data $DATA --val-data runs/data/valid60t --threads 2 --set $OPTS \
-  'primitive_weights={"close-drawer drawer_1": 1.5}' init_from=runs/r18/vla-hwm+runs/vla/logic_r19/model \
+  'primitive_weights={"close-drawer drawer_1": 1.5}' init_from=runs/r18/vla-hwm \
   --max-minutes 15 --checkpoint-every 500 --out runs/vla/hwm_r19 > $L/train_hwm_r19.log 2>&1
 test -f runs/vla/hwm_r19/model/config.json
 for v in logic hwm; do
