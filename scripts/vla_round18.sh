@@ -2,15 +2,9 @@
 # VLA round 18 (session 18): rebuild its data from seeds, fine-tune the r11 policies (logic-guided, then H-WM)
 # on it, and evaluate both on 50 held-out layouts per primitive. About 70 min on 2 cores (session 18). Resumable: finished
 # datasets are skipped and training resumes from its checkpoints.
-set -euo pipefail
-cd "$(dirname "$0")/.."
-source .venv/bin/activate
-export MUJOCO_GL=egl
-L=runs/logs; mkdir -p $L
+source "$(dirname "$0")/vla_common.sh"
 # The r11 policies it starts from: checkpoints/tiny before round 18 shipped (commit 45273f4).
-for c in vla-logic vla-hwm; do mkdir -p runs/r11/$c
-  for f in config.json model.safetensors normalization.json; do
-    [ -f runs/r11/$c/$f ] || git show 45273f4:checkpoints/tiny/$c/$f > runs/r11/$c/$f; done; done
+restore_policies 45273f4 runs/r11
 gen() { local out=$1; shift; if [ -f runs/data/$out/DONE ]; then echo "have $out"; return; fi
   echo "$(date +%T) generate $out"; hwm data generate --out runs/data/$out --split train --workers 2 "$@" > $L/gen_$out.log 2>&1
   touch runs/data/$out/DONE; echo "$(date +%T) done $out"; }
@@ -32,9 +26,5 @@ hwm train vla --variant hwm --encoder checkpoints/tiny/encoder --data $DATA --va
   'primitive_weights={"close-drawer drawer_1": 1.5}' init_from=runs/r11/vla-hwm+runs/vla/logic_r18/model \
   --max-minutes 17 --checkpoint-every 500 --out runs/vla/hwm_r18 > $L/train_hwm_r18.log 2>&1
 test -f runs/vla/hwm_r18/model/config.json
-for v in logic hwm; do
-  echo "$(date +%T) eval vla $v"
-  hwm eval vla --model runs/vla/${v}_r18/model --layouts 50 --primitive "pick table" --primitive "take-out basket_1" \
-    --primitive "close-drawer drawer_1" --set n_action_steps=2 --workers 2 --out runs/vla/${v}_r18/eval_n2 > $L/evalvla_$v.log 2>&1
-done
+eval_primitives r18
 echo "$(date +%T) done"

@@ -4,15 +4,9 @@
 # take-outs), then the round-18 policies fine-tuned on round 18's
 # mix plus that recovery data (listed 3 times: oversampled x3), and both evaluated on 50 held-out layouts per
 # primitive. Needs round 18's datasets (scripts/vla_round18.sh builds them from seeds). Resumable.
-set -euo pipefail
-cd "$(dirname "$0")/.."
-source .venv/bin/activate
-export MUJOCO_GL=egl
-L=runs/logs; mkdir -p $L
+source "$(dirname "$0")/vla_common.sh"
 # The r18 policies it starts from: checkpoints/tiny as round 18 shipped them (commit 6675a4b).
-for c in vla-logic vla-hwm; do mkdir -p runs/r18/$c
-  for f in config.json model.safetensors normalization.json; do
-    [ -f runs/r18/$c/$f ] || git show 6675a4b:checkpoints/tiny/$c/$f > runs/r18/$c/$f; done; done
+restore_policies 6675a4b runs/r18
 for d in order_loho400t order_aim_loho300t aim800t aimn600t short400t valid60t; do
   test -f runs/data/$d/DONE || { echo "runs/data/$d missing: run scripts/vla_round18.sh first"; exit 1; }; done
 CASES="loho/t1:2 loho/t2:2 loho/t2:4 loho/t3:2 loho/t3:4 loho/t4:2 loho/t4:4 loho/t5:2 loho/t5:5
@@ -44,9 +38,5 @@ hwm train vla --variant hwm --encoder checkpoints/tiny/encoder --data $DATA --va
   'primitive_weights={"close-drawer drawer_1": 1.5}' init_from=runs/r18/vla-hwm \
   --max-minutes 15 --checkpoint-every 500 --out runs/vla/hwm_r19 > $L/train_hwm_r19.log 2>&1
 test -f runs/vla/hwm_r19/model/config.json
-for v in logic hwm; do
-  echo "$(date +%T) eval vla $v"
-  hwm eval vla --model runs/vla/${v}_r19/model --layouts 50 --primitive "pick table" --primitive "take-out basket_1" \
-    --primitive "close-drawer drawer_1" --set n_action_steps=2 --workers 2 --out runs/vla/${v}_r19/eval_n2 > $L/evalvla_${v}_r19.log 2>&1
-done
+eval_primitives r19
 echo "$(date +%T) done"
