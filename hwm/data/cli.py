@@ -68,14 +68,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     r = dsub.add_parser(
         "recover", help="DAgger-style recovery demonstrations for the grasp steps",
-        description="Run a trained logic-guided policy on pick/take-out steps from TRAIN-seed layouts; where it "
+        description="Run a trained guided policy (logic-guided, or H-WM with the true f_goal) on pick/take-out "
+        "steps from TRAIN-seed layouts; where it "
         "closes on nothing, runs out of steps, or (rewound) mid-approach, the scripted expert takes over and only "
         "the expert's part is recorded, in the same format as `hwm data generate`. With --cases on place/put-in "
         "steps, a release where the effect does not hold is rewound to shortly before it, the object still held. "
         "Train on it together with the "
         "demonstrations: `hwm train vla --data DEMOS RECOVERY`. Resumable.",
     )
-    r.add_argument("--policy", type=Path, required=True, help="logic-guided policy folder (RUN/model)")
+    r.add_argument("--policy", type=Path, required=True,
+                   help="guided policy folder (RUN/model): logic-guided, or H-WM, run with f_goal = phi of the "
+                   "expert's result of the step (as `hwm eval vla` runs it)")
+    r.add_argument("--encoder", default=None,
+                   help="frozen phi folder for an H-WM policy (default: the encoder_path in its config)")
     r.add_argument("--out", type=Path, default=Path("runs/data/recovery"))
     r.add_argument("--episodes", type=int, default=400)
     r.add_argument("--seed-offset", type=int, default=500_000,
@@ -176,7 +181,7 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
     job = RecoveryJob(out=str(args.out), policy=str(args.policy), episodes=args.episodes,
                       seed_start=seeds.check_range(seeds.TRAIN.start + args.seed_offset, "train"),
-                      policy_steps=args.policy_steps, policy_prefix=args.policy_prefix)
+                      policy_steps=args.policy_steps, policy_prefix=args.policy_prefix, encoder=args.encoder)
     if args.cases:
         job.cases = [list(c) for c in parse_cases(args.cases)]
     elif args.policy_prefix:

@@ -20,7 +20,7 @@ NORM = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
 
 def _policy(folder, variant="logic"):
     torch.manual_seed(0)
-    kw = {"goal_dim": 24, "goal_tokens": 16} if variant == "hwm" else {}
+    kw = {"goal_dim": 32, "goal_tokens": 16} if variant == "hwm" else {}  # the micro encoder's
     save_policy(folder, GuidedVLA(preset("micro", variant=variant, vocab=build_vocab(suite_texts()), **kw)).eval(),
                 NORM)
     return str(folder)
@@ -48,23 +48,60 @@ def test_recovery_dataset_from_an_untrained_policy(tmp_path):
     assert annotate(job.out)["skipped_recovery_episodes"] == [0, 1]  # not replayable from a reset
 
 
-def test_recovery_refuses_a_goal_conditioned_policy(tmp_path):
+def test_a_goal_conditioned_policy_needs_its_encoder(tmp_path):
     from hwm.models.vla.recovery_vla import check_policy
 
-    with pytest.raises(HwmError, match="goal expert"):
+    with pytest.raises(HwmError, match="pass the frozen encoder"):
         check_policy(_policy(tmp_path / "h", "hwm"))
+    with pytest.raises(HwmError, match="not a folder"):
+        check_policy(_policy(tmp_path / "h", "hwm"), encoder=str(tmp_path / "nowhere"))
 
 
-def test_training_data_from_two_datasets_keeps_segments_apart(tmp_path):
+def test_an_hwm_policy_runs_with_the_true_goal_of_the_step(tmp_path, monkeypatch):
+    """The H-WM policy gets f_goal = phi(the expert's result of the step from the same state), and the
+    expert's look-ahead leaves the simulator where it was."""
+    from hwm.models.encoder import VisionEncoder
+    from hwm.models.encoder import preset as enc_preset
+    from hwm.models.vla import recovery_vla
+    from hwm.models.vla.recovery_vla import RecoveryJob, generate_recovery
+
+    VisionEncoder(enc_preset("micro")).save(tmp_path / "enc")
+    goals, starts = [], []
+    real_true_goal = recovery_vla.true_goal
+
+    def spy(env, policy, action):
+        before = env.unwrapped.data.qpos.copy()
+        goal = real_true_goal(env, policy, action)
+        np.testing.assert_array_equal(env.unwrapped.data.qpos, before)  # restored after the look-ahead
+        goals.append(goal), starts.append(env.unwrapped.observation()["observation.images.agentview"])
+        return goal
+
+    monkeypatch.setattr(recovery_vla, "true_goal", spy)
+    job = RecoveryJob(out=str(tmp_path / "rec"), policy=_policy(tmp_path / "h", "hwm"), episodes=1,
+                      seed_start=TEST.start, cases=[["short/pick_tomato_sauce", 0]], policy_steps=4,
+                      rewind_range=[1, 2], image_size=32, encoder=str(tmp_path / "enc"))
+    assert generate_recovery(job, workers=1)["total_episodes"] == 1
+    policy = recovery_vla._policy(job.policy, job.encoder)
+    assert len(goals) == 1 and goals[0].shape == (16, 32)
+    # the goal is the step's result, not the image it starts from
+    assert not torch.allclose(goals[0], policy.goal_from_image(starts[0]))
+
+
+def _two_datasets(tmp_path) -> None:
     from test_vla import _episode  # the micro episodes of the VLA tests (same folder)
 
     from hwm.data.lerobot_format import finalize, stage_episode
-    from hwm.models.vla.data_vla import build_data, build_datasets
 
     for name, n in (("a", 2), ("b", 3)):
         for i in range(n):
             stage_episode(tmp_path / name / "staging", i, _episode(i), fps=20)
         finalize(tmp_path / name / "ds", tmp_path / name / "staging", fps=20)
+
+
+def test_training_data_from_two_datasets_keeps_segments_apart(tmp_path):
+    from hwm.models.vla.data_vla import build_data, build_datasets
+
+    _two_datasets(tmp_path)
     cfg = preset("micro", variant="logic", vocab=build_vocab(suite_texts()))
     a = build_data(tmp_path / "a" / "ds", cfg, cache_dir=tmp_path / "cache")
     both = build_datasets([tmp_path / "a" / "ds", tmp_path / "b" / "ds"], cfg, cache_dir=tmp_path / "cache")
@@ -74,6 +111,30 @@ def test_training_data_from_two_datasets_keeps_segments_apart(tmp_path):
     assert len(set(both.episode[:n].tolist()) & set(both.episode[n:].tolist())) == 0
     assert both.normalizer.fingerprint() == a.normalizer.fingerprint()  # the first dataset's statistics
     np.testing.assert_array_equal(both.state[:n], a.state)
+
+
+def test_a_dataset_weight_samples_it_like_listing_it_that_many_times(tmp_path):
+    from hwm.models.vla.data_vla import build_datasets
+
+    _two_datasets(tmp_path)
+    a, b = tmp_path / "a" / "ds", tmp_path / "b" / "ds"
+    vocab = build_vocab(suite_texts())
+
+    def weights(roots, data_weights=None, balance=True):
+        cfg = preset("micro", variant="logic", vocab=vocab, data_weights=data_weights)
+        return build_datasets(roots, cfg, cache_dir=tmp_path / "cache").sample_weights(balance, correction_weight=2.0)
+
+    n_b = len(weights([b]))
+    for balance in (True, False):
+        weighted, listed = weights([a, b], [1.0, 3.0], balance), weights([a, b, b, b], None, balance)
+        n_a = len(weighted) - n_b
+        np.testing.assert_allclose(weighted[:n_a], listed[:n_a])
+        np.testing.assert_allclose(weighted[n_a:], listed[n_a:].reshape(3, n_b).sum(0))
+        assert weighted[n_a:].sum() > weights([a, b], None, balance)[n_a:].sum() + 0.05  # the weight does something
+    with pytest.raises(HwmError, match="2 values for 3 datasets"):
+        weights([a, b, b], [1.0, 2.0])
+    with pytest.raises(HwmError, match="data_weights must be positive"):
+        preset("micro", variant="logic", data_weights=[1.0, 0.0])
 
 
 def test_policy_prefix_falls_back_to_the_expert_when_the_policy_fails_the_step_before(tmp_path):
@@ -120,7 +181,10 @@ class _LetGoPolicy:
     """Holds still for ``hold`` steps, then opens the fingers: a place released wherever it happens to be."""
 
     def __init__(self, hold: int):
+        from types import SimpleNamespace
+
         self.hold, self.t = hold, 0
+        self.cfg = SimpleNamespace(uses_goal=False)
 
     def reset(self, seed=None):
         self.t = 0

@@ -21,6 +21,9 @@ def register_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", type=Path, nargs="+", default=[Path("runs/data/short800")],
                    help="one or more datasets (e.g. demonstrations + `hwm data recover` output); the first one's "
                    "statistics normalize all of them")
+    p.add_argument("--data-weights", type=float, nargs="+", default=None, metavar="W",
+                   help="sampling weight of each --data dataset, in order (default 1 each): 3 draws a dataset's "
+                   "frames as often as listing it three times, loading it once")
     p.add_argument("--val-data", type=Path, default=None, help="held-out dataset for validation metrics")
     p.add_argument("--out", type=Path, default=None, help="run folder (default runs/vla/VARIANT)")
     p.add_argument("--encoder", default=None, help="frozen phi folder (hwm variant), e.g. runs/encoder/tiny")
@@ -38,6 +41,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     overrides["variant"] = args.variant
     if args.encoder:
         overrides["encoder_path"] = args.encoder
+    if args.data_weights is not None:
+        overrides["data_weights"] = args.data_weights
     cfg = preset(args.preset, **overrides)
     out = args.out or Path("runs/vla") / args.variant
     path = train_vla(cfg, args.data, out, args.val_data, resume=not args.no_resume, max_minutes=args.max_minutes,

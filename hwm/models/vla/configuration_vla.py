@@ -112,6 +112,9 @@ class VlaConfig:
     # Extra sampling mass per primitive type (primitive_type names, e.g. {"take-out basket_1": 2.0}), on top
     # of the balancing: the primitives that fail most in `hwm eval vla` can be shown more often.
     primitive_weights: dict[str, float] | None = None
+    # Sampling weight of each training dataset (`--data` order; None = 1 each): weight 3 draws a dataset's
+    # frames as often as listing it three times would, without loading it three times.
+    data_weights: list[float] | None = None
     # Subtask segments longer than this are never sampled: an expert that needs them is flailing in a
     # jammed state (demonstrations take at most ~100 frames; some recovery takeovers from a policy's odd
     # state took thousands). None keeps every segment.
@@ -156,6 +159,8 @@ class VlaConfig:
         if self.correction_weight <= 0 or self.correction_frames < 0:
             raise HwmError(f"correction_weight must be > 0 and correction_frames >= 0, got {self.correction_weight}, "
                            f"{self.correction_frames}")
+        if self.data_weights is not None and (not self.data_weights or any(not w > 0 for w in self.data_weights)):
+            raise HwmError(f"data_weights must be positive numbers, one per dataset, got {self.data_weights}")
         if self.primitive_weights and any(not w > 0 for w in self.primitive_weights.values()):
             raise HwmError(f"primitive_weights must be positive, got {self.primitive_weights}")
         if isinstance(self.shift_pixels, list) and len(self.shift_pixels) != len(self.cameras):

@@ -103,6 +103,7 @@ class VlaData:
     # rows). Per-row fields: done, subtask_done, seg_end, text, logic_action, goal_index, target, target_px.
     row_frame: np.ndarray | None = None
     injected: np.ndarray | None = None  # [F] bool: the expert was acting out a deliberate mistake (None: no column)
+    row_weight: np.ndarray | None = None  # [rows] sampling weight of the row's dataset (None: 1 each)
 
     def __len__(self) -> int:
         """Sample rows (= frames unless there are lead-in rows)."""
@@ -147,8 +148,10 @@ class VlaData:
             keep = keep & ~self.injected[self.frames_of(np.arange(len(self)))]
         types = np.array([primitive_type(a) for a in self.logic_action])
         names, inv = np.unique(types, return_inverse=True)
-        kept = np.bincount(inv, weights=keep, minlength=len(names))  # a type's frames that can be drawn
-        w = np.maximum(kept[inv], 1.0) ** -0.5 if balance else np.ones(len(self))
+        # A dataset of weight k counts as k copies of itself, in the balancing too.
+        rw = np.ones(len(self)) if self.row_weight is None else self.row_weight
+        kept = np.bincount(inv, weights=keep * rw, minlength=len(names))  # a type's frames that can be drawn
+        w = rw * (np.maximum(kept[inv], 1e-12) ** -0.5 if balance else 1.0)
         if primitive_weights:
             unknown = sorted(set(primitive_weights) - set(names))
             if unknown:
@@ -313,16 +316,22 @@ def build_datasets(roots: str | Path | list, cfg: VlaConfig, normalizer: Normali
     """One dataset or several (e.g. demonstrations + `hwm data recover` episodes) as one :class:`VlaData`.
 
     Every part is normalized with the first one's statistics (or ``normalizer``), the one stored with
-    the policy; ``max_episodes`` applies to each part.
+    the policy; ``max_episodes`` applies to each part; ``cfg.data_weights`` weighs each part's rows.
     """
     roots = [roots] if isinstance(roots, str | Path) else list(roots)
     if not roots:
         raise HwmError("no dataset given")
+    if cfg.data_weights is not None and len(cfg.data_weights) != len(roots):
+        raise HwmError(f"data_weights has {len(cfg.data_weights)} values for {len(roots)} datasets "
+                       f"({', '.join(str(r) for r in roots)})")
     if len(roots) > 1 and cfg.image_tokenizer == "phi":
         raise HwmError("image_tokenizer='phi' reads one dataset's feature cache: train on a single dataset")
     first = build_data(roots[0], cfg, normalizer, cache_dir, max_episodes)
     parts = [first] + [build_data(r, cfg, first.normalizer, cache_dir, max_episodes) for r in roots[1:]]
-    return concat_data(parts) if len(parts) > 1 else first
+    data = concat_data(parts) if len(parts) > 1 else first
+    if cfg.data_weights is not None:  # rows are stacked part by part (concat_data)
+        data.row_weight = np.repeat(np.asarray(cfg.data_weights, dtype=float), [len(p) for p in parts])
+    return data
 
 
 def concat_data(parts: list[VlaData]) -> VlaData:

@@ -26,6 +26,10 @@ same LeRobot format as ``hwm data generate``: its frames before the grasp are ne
 completion head, which is what the head lacks in rollouts. Episodes start mid-task, so ``hwm data
 annotate`` cannot replay them (their metadata says ``recovery``).
 
+A goal-conditioned (H-WM) policy is run with the true f_goal, as ``hwm eval vla`` runs it: φ of the
+agent view at the end of the expert's execution of the step from the same state (a snapshot, restored
+after), so the recorded states are the ones that policy reaches itself.
+
 Other steps can be given as cases (``--cases loho/t1:4``: its close-drawer after the policy's own put-in,
 ``loho/t3:3``: a tray place); there a takeover is ``stuck``, ``mid`` or (place / put-in) ``drop``.
 """
@@ -81,7 +85,7 @@ def parse_cases(specs: list[str]) -> list[tuple[str, int]]:
 @dataclass
 class RecoveryJob:
     out: str
-    policy: str  # a guided policy folder without a goal expert (RUN/model of the logic variant)
+    policy: str  # a guided policy folder (RUN/model of the logic or hwm variant)
     episodes: int
     seed_start: int
     cases: list[tuple[str, int]] = field(default_factory=lambda: [list(c) for c in DEFAULT_CASES])
@@ -94,6 +98,7 @@ class RecoveryJob:
     cameras: list[str] = field(default_factory=lambda: ["agentview", "wrist"])
     policy_prefix: bool = False  # the step before the grasp is run by the policy, as the runtime runs it
     prefix_steps: int = 250  # its step limit (the runtime's subtask_steps)
+    encoder: str | None = None  # frozen φ for a goal-conditioned policy (default: the policy's encoder_path)
 
     def record(self, index: int) -> Episode:
         return record_recovery(self, index)
@@ -102,22 +107,47 @@ class RecoveryJob:
 _POLICIES: dict = {}  # one loaded policy per worker process (the generator's workers use one thread)
 
 
-def _policy(path: str):
+def _policy(path: str, encoder: str | None = None):
     if path not in _POLICIES:
         from hwm.models.vla.policy_vla import VlaPolicy
 
-        _POLICIES[path] = VlaPolicy.load(path)
+        policy = VlaPolicy.load(path)
+        if policy.cfg.uses_goal:
+            from hwm.models.encoder.modeling_encoder import load_frozen_encoder
+
+            policy.attach_encoder(load_frozen_encoder(encoder or policy.cfg.encoder_path))
+        _POLICIES[path] = policy
     return _POLICIES[path]
 
 
-def check_policy(path: str) -> None:
+def true_goal(env, policy, action):
+    """The H-WM policy's f_goal for ``action`` from the current state: φ(agent view after the expert's
+    execution of it), the simulator restored afterwards; None for a policy without a goal expert."""
+    if not policy.cfg.uses_goal:
+        return None
+    from hwm.models.vla.eval_vla import restore, snapshot
+    from hwm.sim.expert import run_expert
+
+    u = env.unwrapped
+    saved = snapshot(u)
+    result = run_expert(env, [action], reset=False, check_preconditions=False)
+    image = (result.final_observation or u.observation())["observation.images.agentview"]
+    restore(u, saved)
+    return policy.goal_from_image(image)
+
+
+def check_policy(path: str, encoder: str | None = None) -> None:
     """Fail before starting workers if the policy cannot drive this generator."""
+    from pathlib import Path
+
     from hwm.models.vla.policy_vla import load_policy_parts
 
     cfg = load_policy_parts(path)[0].cfg
-    if cfg.uses_goal:
-        raise HwmError(f"{path} is a {cfg.variant} policy with a goal expert; recovery data needs one without "
-                       "(use the logic-guided policy: the data then serves every variant)")
+    if cfg.uses_goal and not (encoder or cfg.encoder_path):
+        raise HwmError(f"{path} is a {cfg.variant} policy with a goal expert: pass the frozen encoder (--encoder) "
+                       "for its f_goal")
+    if cfg.uses_goal and not Path(encoder or cfg.encoder_path).is_dir():
+        raise HwmError(f"the encoder {encoder or cfg.encoder_path} of {path} is not a folder (pass --encoder)")
     if not cfg.trains_on_segments:
         raise HwmError(f"{path} is an unguided policy; recovery data is per subtask (use the logic variant)")
 
@@ -131,6 +161,7 @@ def run_policy_until_takeover(env, policy, action, text: str, job: RecoveryJob, 
     rewind_at = rng.randint(job.rewind_range[0], job.rewind_range[1])
     saved = None
     obs = u.observation()
+    goal = true_goal(env, policy, action)
     policy.reset(seed=rng.randrange(2**31))
     policy.set_command(u.target)
     empty = stable = 0
@@ -144,7 +175,7 @@ def run_policy_until_takeover(env, policy, action, text: str, job: RecoveryJob, 
             saved = snapshot(u)
         if held_atom is not None and held_atom in state and t % HELD_SNAPSHOT_EVERY == 0:
             held_snaps.append((t, snapshot(u)))
-        out = policy.step(obs, text, None, instruction=u.task.instruction)
+        out = policy.step(obs, text, goal, instruction=u.task.instruction)
         obs, _, _, _, info = env.step(out.action)
         state = info["logic.state"]
         holds = bool(action.effect_holds(state))
@@ -173,12 +204,13 @@ def run_step_like_runtime(env, policy, action, text: str, job: RecoveryJob, rng:
     from hwm.runtime.controller import COMPLETION_STEPS
 
     u = env.unwrapped
+    goal = true_goal(env, policy, action)
     obs = u.observation()
     policy.reset(seed=rng.randrange(2**31))
     policy.set_command(u.target)
     above = 0
     for _ in range(job.prefix_steps):
-        out = policy.step(obs, text, None, instruction=u.task.instruction)
+        out = policy.step(obs, text, goal, instruction=u.task.instruction)
         obs, _, _, _, _ = env.step(out.action)
         above = above + 1 if out.done_prob > 0.5 else 0
         if above >= COMPLETION_STEPS:
@@ -198,7 +230,7 @@ def _prefix(env, job: RecoveryJob, plan: list, step: int, seed: int, rng: random
     if job.policy_prefix:
         if step == 1 or run_expert(env, plan[: step - 1], seed=seed, reset=False).failed_step is None:
             prev = plan[step - 1]
-            if run_step_like_runtime(env, _policy(job.policy), prev, format_action(prev), job, rng):
+            if run_step_like_runtime(env, _policy(job.policy, job.encoder), prev, format_action(prev), job, rng):
                 return "policy"
         env.reset(seed=seed)  # the policy's step failed: fall back to the expert's prefix
     return "expert" if run_expert(env, plan[:step], seed=seed, reset=False).failed_step is None else "failed"
@@ -220,8 +252,8 @@ def record_recovery(job: RecoveryJob, index: int) -> Episode:
     prefix = _prefix(env, job, plan, step, seed, rng)
     kind, takeover_t = "prefix-failed", 0
     if prefix != "failed":  # (a failed prefix leaves a state the expert's step may not apply to: the fallback below)
-        kind, takeover_t = run_policy_until_takeover(env, _policy(job.policy), action, format_action(action),
-                                                     job, rng)
+        kind, takeover_t = run_policy_until_takeover(env, _policy(job.policy, job.encoder), action,
+                                                     format_action(action), job, rng)
 
     def expert_step(check_preconditions: bool):
         ep = Episode(task, env.task.instruction)
@@ -253,7 +285,7 @@ def generate_recovery(job: RecoveryJob, workers: int = 2) -> dict:
     """Record ``job.episodes`` recovery episodes with the demonstrations' generator (staged, resumable)."""
     from hwm.data.generate import generate
 
-    check_policy(job.policy)
+    check_policy(job.policy, job.encoder)
     return generate(job, workers=workers)
 
 
