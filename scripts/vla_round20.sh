@@ -1,7 +1,7 @@
 #!/bin/bash
 # VLA round 20 (session 20): DAgger recovery on the shipped round-19 H-WM policy's own states (it runs with
 # the true f_goal), on the LoHo steps where its session-19 LoHo episodes failed first (the second picks of
-# loho/t1 and loho/t5, the first pick of loho/t2 and the third tray place of loho/t4 twice), then the r19
+# loho/t1 and loho/t5, the first pick of loho/t2 and the second tray place of loho/t4 twice), then the r19
 # H-WM policy fine-tuned on round 19's data plus that set (sampling weights instead of repeated --data), and
 # evaluated on 50 held-out layouts per primitive. Needs round 18's and 19's datasets
 # (scripts/vla_round18.sh, scripts/vla_round19.sh). Resumable.
