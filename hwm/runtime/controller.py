@@ -26,6 +26,7 @@ from hwm.logic.codec import format_action, format_state
 from hwm.runtime.components import Planner, PlanOutput, StateEstimator, SubgoalModel, SubtaskPolicy
 
 COMPLETION_STEPS = 10  # see Method.completion_steps
+SUBTASK_STEPS = 400  # see Method.subtask_steps
 REPLAN_ON = ("step-limit", "any")
 
 
@@ -52,7 +53,11 @@ class Method:
     # "any". In session-13 LoHo traces with "any", 61 of 125 replans followed a subtask that had succeeded and
     # that the head had ended; in 51 the object was barely lifted and the state estimator still saw it on the table.
     replan_on: str = "step-limit"
-    subtask_steps: int = 250  # control steps a subtask may take before the runtime moves on
+    # Control steps a subtask may take before the runtime moves on; the episode's own limit (250 x the
+    # reference plan's length) still bounds the whole, so a slow step spends time the fast ones saved.
+    # 400 was chosen on VALID seeds (session 20, shipped checkpoints, 50 LoHo episodes: Q-Score / success
+    # 82.8 / 48.0% against 71.1 / 36.0% with 250): the struggling picks often grasp on a second approach.
+    subtask_steps: int = SUBTASK_STEPS
 
     def __post_init__(self) -> None:
         if self.replan_on not in REPLAN_ON:
