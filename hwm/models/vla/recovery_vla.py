@@ -143,11 +143,12 @@ def check_policy(path: str, encoder: str | None = None) -> None:
     from hwm.models.vla.policy_vla import load_policy_parts
 
     cfg = load_policy_parts(path)[0].cfg
-    if cfg.uses_goal and not (encoder or cfg.encoder_path):
+    encoder = encoder or cfg.encoder_path
+    if cfg.uses_goal and not encoder:
         raise HwmError(f"{path} is a {cfg.variant} policy with a goal expert: pass the frozen encoder (--encoder) "
                        "for its f_goal")
-    if cfg.uses_goal and not Path(encoder or cfg.encoder_path).is_dir():
-        raise HwmError(f"the encoder {encoder or cfg.encoder_path} of {path} is not a folder (pass --encoder)")
+    if cfg.uses_goal and not Path(encoder).is_dir():
+        raise HwmError(f"the encoder {encoder} of {path} is not a folder (pass --encoder)")
     if not cfg.trains_on_segments:
         raise HwmError(f"{path} is an unguided policy; recovery data is per subtask (use the logic variant)")
 
