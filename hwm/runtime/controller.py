@@ -4,7 +4,8 @@ Once per task: estimate the logical state from the image and plan (logical world
 subtask: ask the visual world model for the latent subgoal f_pred^{m+1} and condition the policy.
 Every control step: run the policy and ask its completion head whether a_{m+1} is done; advance when
 it fires or when the subtask's step limit runs out. Optionally (not in the paper) re-estimate the
-state after a subtask that the completion head did not end (``replan_on="any"``: after every subtask) and
+state after a subtask that the completion head did not end (``replan_on="hand-empty"``: also after every
+subtask that should leave the gripper empty; ``"any"``: after every subtask) and
 replan when it disagrees with the plan's prediction (after the last subtask: when the goal does not hold in it).
 
 Every decision goes to a JSON-lines trace: the estimated vs true state, the plan with its predicted
@@ -27,7 +28,7 @@ from hwm.runtime.components import Planner, PlanOutput, StateEstimator, SubgoalM
 
 COMPLETION_STEPS = 10  # see Method.completion_steps
 SUBTASK_STEPS = 400  # see Method.subtask_steps
-REPLAN_ON = ("step-limit", "any")
+REPLAN_ON = ("step-limit", "hand-empty", "any")
 
 
 @dataclass
@@ -49,9 +50,11 @@ class Method:
     completion_steps: int = COMPLETION_STEPS
     replan: bool = False
     max_replans: int = 3
-    # Which subtask ends may trigger a replan: "step-limit" (only those the completion head did not end) or
-    # "any". In session-13 LoHo traces with "any", 61 of 125 replans followed a subtask that had succeeded and
-    # that the head had ended; in 51 the object was barely lifted and the state estimator still saw it on the table.
+    # Which subtask ends may trigger a replan: "step-limit" (only those the completion head did not end),
+    # "hand-empty" (those too, and every subtask that should leave the gripper empty: a place, put-in, open or
+    # close, whose scene is at rest when the head fires) or "any". In session-13 LoHo traces with "any", 61 of
+    # 125 replans followed a subtask that had succeeded and that the head had ended; in 51 the object was barely
+    # lifted and the state estimator still saw it on the table: "hand-empty" leaves exactly those (picks) out.
     replan_on: str = "step-limit"
     # Control steps a subtask may take before the runtime moves on; the episode's own limit (250 x the
     # reference plan's length) still bounds the whole, so a slow step spends time the fast ones saved.
@@ -193,7 +196,8 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
             how = "done (completion head)" if done else ("episode ended" if ended else "step limit")
             report(f"  {m + 1}/{len(plan.texts)} {text}: {how}; effect {'holds' if effect else 'missing'}")
         m += 1
-        may_replan = method.replan_on == "any" or not done
+        may_replan = (method.replan_on == "any" or not done
+                      or (method.replan_on == "hand-empty" and action is not None and _hand_empty_after(action)))
         if method.replan and may_replan and not ended and replans < method.max_replans:
             est = timed("estimate", method.estimator.estimate, obs, problem, env)
             # Mid-plan: the estimate disagrees with the predicted state. After the last subtask: the goal
@@ -215,6 +219,11 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
     log("result", **result.to_json())
     log.close()
     return result
+
+
+def _hand_empty_after(action: Any) -> bool:
+    """True when ``action`` leaves nothing in the gripper (its effect grasps nothing)."""
+    return not any(atom.predicate == "grasped" for atom in action.add)
 
 
 def _plan(method: Method, problem: Any, init: Any, timed: Any, instruction: str) -> PlanOutput:

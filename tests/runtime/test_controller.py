@@ -153,3 +153,17 @@ def test_a_subtask_the_head_ended_is_trusted_unless_replan_on_any(env):
     assert r.success and r.replans == 1
     with pytest.raises(HwmError, match="replan_on"):
         _method(ExpertPolicy(), replan_on="sometimes")
+
+
+def test_replan_on_hand_empty_checks_a_put_in_the_head_ended_but_not_a_pick(env, tmp_path):
+    # A put-in whose head fired without its effect: the scene is at rest, so the estimate is checked.
+    r = run_episode(env, _method(_FailsFirstTry({"put-in"}, fire=True), replan=True, replan_on="hand-empty"),
+                    seed=9_000_005)
+    assert r.success and r.replans == 1
+    # A pick whose head fired without its effect is trusted (the estimator is least reliable mid-grasp): the
+    # check comes after the put-in that follows (which fails for want of the object), not after the pick.
+    r = run_episode(env, _method(_FailsFirstTry({"pick"}, fire=True), replan=True, replan_on="hand-empty"),
+                    seed=9_000_005, trace=tmp_path / "t.jsonl")
+    subtasks = [e["action"] for e in _events(tmp_path / "t.jsonl") if e["event"] == "subtask"]
+    assert r.success and r.replans == 1
+    assert subtasks == ["(pick alphabet_soup_1 table)", "(put-in alphabet_soup_1 basket_1)"] * 2
