@@ -24,11 +24,13 @@ import numpy as np
 
 from hwm.errors import HwmError
 from hwm.logic.codec import format_action, format_state
+from hwm.logic.core import Atom
 from hwm.runtime.components import Planner, PlanOutput, StateEstimator, SubgoalModel, SubtaskPolicy
 
 COMPLETION_STEPS = 10  # see Method.completion_steps
 SUBTASK_STEPS = 400  # see Method.subtask_steps
 REPLAN_ON = ("step-limit", "hand-empty", "any")
+REPLAN_FROM = ("estimate", "step")
 
 
 @dataclass
@@ -56,6 +58,12 @@ class Method:
     # 125 replans followed a subtask that had succeeded and that the head had ended; in 51 the object was barely
     # lifted and the state estimator still saw it on the table: "hand-empty" leaves exactly those (picks) out.
     replan_on: str = "step-limit"
+    # What a replan starts from: "estimate" (the state estimate, whole) or "step" (the plan's predicted state
+    # with the estimate's atoms about the subtask's own object, e.g. the pick's object or the opened drawer).
+    # Right after a subtask the gripper still hides part of the scene: in session-21 LoHo traces 14 of 17
+    # mismatches after a successful place / put-in were misreadings of another object or of the gripper, and a
+    # replan from such a state re-picks an object already in place or stops at a goal that does not hold.
+    replan_from: str = "estimate"
     # Control steps a subtask may take before the runtime moves on; the episode's own limit (250 x the
     # reference plan's length) still bounds the whole, so a slow step spends time the fast ones saved.
     # 400 was chosen on VALID seeds (session 20, shipped checkpoints, 50 LoHo episodes: Q-Score / success
@@ -65,6 +73,8 @@ class Method:
     def __post_init__(self) -> None:
         if self.replan_on not in REPLAN_ON:
             raise HwmError(f"replan_on must be one of {REPLAN_ON}, got {self.replan_on!r}")
+        if self.replan_from not in REPLAN_FROM:
+            raise HwmError(f"replan_from must be one of {REPLAN_FROM}, got {self.replan_from!r}")
 
 
 @dataclass
@@ -200,6 +210,8 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
                       or (method.replan_on == "hand-empty" and action is not None and _hand_empty_after(action)))
         if method.replan and may_replan and not ended and replans < method.max_replans:
             est = timed("estimate", method.estimator.estimate, obs, problem, env)
+            if method.replan_from == "step" and nxt is not None and action is not None:
+                est = _believe_step(nxt, est, action)
             # Mid-plan: the estimate disagrees with the predicted state. After the last subtask: the goal
             # does not hold in the estimate (a failed last step, e.g. a close-drawer, gets a retry too).
             off_plan = (nxt is not None and est != nxt) if m < len(plan.texts) else not problem.goal <= est
@@ -219,6 +231,23 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
     log("result", **result.to_json())
     log.close()
     return result
+
+
+def _believe_step(predicted: frozenset, estimate: frozenset, action: Any) -> frozenset:
+    """``predicted`` with the atoms about ``action``'s first argument taken from ``estimate``.
+
+    The gripper follows: empty unless the result grasps something. When the estimate says nothing about the
+    object, the prediction stands.
+    """
+    def own(atom: Any) -> bool:
+        return atom.args[:1] == action.args[:1]
+
+    seen = frozenset(a for a in estimate if own(a))
+    if not seen:
+        return predicted
+    belief = frozenset(a for a in predicted if not own(a) and a.predicate != "handempty") | seen
+    holding = any(a.predicate == "grasped" for a in belief)
+    return belief if holding else belief | {Atom("handempty")}
 
 
 def _hand_empty_after(action: Any) -> bool:

@@ -55,7 +55,8 @@ def _search_options(opts: dict[str, Any]) -> dict[str, Any]:
 
 
 def _method_options(opts: dict[str, Any]) -> dict[str, Any]:
-    keys = ("replan", "replan_on", "completion_threshold", "completion_steps", "subtask_steps", "max_replans")
+    keys = ("replan", "replan_on", "replan_from", "completion_threshold", "completion_steps", "subtask_steps",
+            "max_replans")
     return {k: opts[k] for k in keys if k in opts}
 
 

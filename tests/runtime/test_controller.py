@@ -5,7 +5,7 @@ import pytest
 
 import hwm.sim  # noqa: F401
 from hwm.errors import HwmError
-from hwm.logic.core import Problem
+from hwm.logic.core import Atom, Problem
 from hwm.runtime import ClassicalPlanner, ExpertPolicy, GroundTruthState, Method, PlanOutput, run_episode
 from hwm.runtime.planners import split_subtasks
 
@@ -167,3 +167,35 @@ def test_replan_on_hand_empty_checks_a_put_in_the_head_ended_but_not_a_pick(env,
     subtasks = [e["action"] for e in _events(tmp_path / "t.jsonl") if e["event"] == "subtask"]
     assert r.success and r.replans == 1
     assert subtasks == ["(pick alphabet_soup_1 table)", "(put-in alphabet_soup_1 basket_1)"] * 2
+
+
+class _MisreadsButter(GroundTruthState):
+    """The true state, except that butter_1 (not part of the task) is seen in the basket while the gripper
+    holds something (the arm hides part of the scene)."""
+
+    def estimate(self, obs, problem, env):
+        true = env.unwrapped.logical_state
+        if Atom("handempty") in true:
+            return true
+        return (true - {Atom("on", ("butter_1", "table"))}) | {Atom("in", ("butter_1", "basket_1"))}
+
+
+def test_replan_from_step_takes_only_the_subtasks_own_object_from_the_estimate(env, tmp_path):
+    def run(policy, **kw):
+        method = Method("m", _MisreadsButter(), ClassicalPlanner(), None, policy, subtask_steps=120, replan=True, **kw)
+        r = run_episode(env, method, seed=9_000_005, trace=tmp_path / "t.jsonl")
+        return r, [e for e in _events(tmp_path / "t.jsonl") if e["event"] == "plan"]
+
+    # After a good pick the whole estimate disagrees with the plan (the misread butter): a needless replan,
+    # from a state with the butter in the basket; the subtask's own atoms agree, so "step" goes on.
+    r, plans = run(ExpertPolicy(), replan_on="any")
+    assert r.success and r.replans == 1 and "(in butter_1 basket_1)" in plans[1]["states"][0]
+    r, plans = run(ExpertPolicy(), replan_on="any", replan_from="step")
+    assert r.success and r.replans == 0
+    # A failed pick: "step" replans from the prediction with the estimate's soup (on the table) and an empty hand.
+    r, plans = run(_FailsFirstTry({"pick"}), replan_from="step")
+    assert r.success and r.replans == 1
+    start = plans[1]["states"][0]
+    assert "(on alphabet_soup_1 table)" in start and "(handempty)" in start and "(grasped" not in start
+    with pytest.raises(HwmError, match="replan_from"):
+        _method(ExpertPolicy(), replan_from="guess")
