@@ -86,6 +86,25 @@ def test_sampling_shapes_and_cache(variant):
     assert torch.allclose(model.completion_logit(b), l1, atol=1e-5)
 
 
+def test_several_action_samples_give_the_mean_of_the_single_draws():
+    torch.manual_seed(0)
+    cfg = _cfg("hwm")
+    model = GuidedVLA(cfg).eval()
+    b = _batch(cfg)  # 3 rows
+    noise = torch.randn(3 * 4, cfg.chunk_size, 5)  # row-major: 4 draws for row 0, then row 1, ...
+    mean, logit = model.sample_actions(b, noise=noise, samples=4)
+    assert mean.shape == (3, cfg.chunk_size, 5) and logit.shape == (3,)
+    singles = torch.stack([model.sample_actions(b, noise=noise[j::4])[0] for j in range(4)], 1)  # [3, 4, k, A]
+    assert torch.allclose(mean, singles.mean(1), atol=1e-5)
+    assert not torch.allclose(mean, singles[:, 0], atol=1e-3)  # a real average, not one draw
+    uncached, logit2 = model.sample_actions(b, noise=noise, samples=4, use_cache=False)
+    assert torch.allclose(mean, uncached, atol=1e-4) and torch.allclose(logit, logit2, atol=1e-5)
+    with pytest.raises(HwmError, match="noise must be"):
+        model.sample_actions(b, noise=noise[:3], samples=4)
+    with pytest.raises(HwmError, match="action_samples"):
+        _cfg("hwm", action_samples=0)
+
+
 def test_hwm_variant_needs_goal():
     with pytest.raises(HwmError, match="goal_dim"):
         GuidedVLA(preset("micro", vocab=VOCAB))

@@ -62,6 +62,9 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", type=Path, required=True, help="policy folder (RUN/model)")
     p.add_argument("--out", type=Path, default=None, help="default: the run folder's eval/")
     p.add_argument("--layouts", type=int, default=50, help="held-out layouts per primitive")
+    p.add_argument("--split", choices=("eval", "valid"), default="eval",
+                   help="layout seeds: eval (held out, for reported figures) or valid (for choosing inference "
+                        "settings such as action_samples without looking at the eval layouts)")
     p.add_argument("--primitive", action="append", default=None, help="only these (e.g. 'pick table')")
     p.add_argument("--max-steps", type=int, default=250)
     p.add_argument("--encoder", default=None, help="frozen phi for f_goal (default: the policy's encoder_path)")
@@ -75,7 +78,7 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="overrides",
                    help="inference-only policy settings, e.g. n_action_steps=2 (actions executed per chunk) "
-                        "num_denoise_steps=5")
+                        "num_denoise_steps=5 action_samples=4 (mean of 4 sampled chunks)")
     p.set_defaults(func=cmd_eval)
 
 
@@ -92,9 +95,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.layouts > 0:
         summary = evaluate(args.model, out, layouts=args.layouts, max_steps=args.max_steps, workers=args.workers,
                            encoder_path=args.encoder, primitives=args.primitive, video_dir=args.video_dir,
-                           vwm_path=args.vwm, overrides=parse_overrides(args.overrides))
+                           vwm_path=args.vwm, overrides=parse_overrides(args.overrides), split=args.split)
         goal = f", f_pred from {args.vwm}" if args.vwm else ""
-        report.append(format_report(f"{args.model} ({args.layouts} held-out layouts per primitive{goal})", summary))
+        which = "held-out" if args.split == "eval" else "VALID"
+        report.append(format_report(f"{args.model} ({args.layouts} {which} layouts per primitive{goal})", summary))
     text = "\n\n".join(report)
     out.mkdir(parents=True, exist_ok=True)
     (out / ("vla_eval_fpred.md" if args.vwm else "vla_eval.md")).write_text(text + "\n")

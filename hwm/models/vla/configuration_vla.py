@@ -84,6 +84,9 @@ class VlaConfig:
     # steps, so the cost does not change. Off by default: session 16 measured no clear gain (README).
     temporal_ensemble: float | None = None
     num_denoise_steps: int = 10
+    # Action chunks drawn per replan (one batch through the action expert, the prefix cached once); the
+    # executed chunk is their mean, an estimate of the conditional mean action in place of one draw.
+    action_samples: int = 1
     # Time conditioning of the action expert: "concat" = pi0-style MLP over [action emb, sincos(t)]
     # per action token (the only mode implemented; adaRMSNorm would need a patched Gemma norm).
     time_conditioning: str = "concat"
@@ -172,6 +175,8 @@ class VlaConfig:
                                         or self.grounding_weight <= 0):
             raise HwmError("triangulate_target needs image_tokenizer='conv', two cameras and grounding_weight > 0 "
                            "(the grounding loss puts keypoint 0 on the target)")
+        if not isinstance(self.action_samples, int) or self.action_samples < 1:
+            raise HwmError(f"action_samples must be a positive integer, got {self.action_samples!r}")
         if not 1 <= self.n_action_steps <= self.chunk_size:
             raise HwmError(f"n_action_steps must be in [1, chunk_size={self.chunk_size}], got {self.n_action_steps}")
 

@@ -65,7 +65,7 @@ _VWM = None
 
 
 # VlaConfig fields that only change how a trained policy acts (``hwm eval vla --set``), not its weights.
-INFERENCE_FIELDS = ("n_action_steps", "num_denoise_steps", "temporal_ensemble")
+INFERENCE_FIELDS = ("n_action_steps", "num_denoise_steps", "temporal_ensemble", "action_samples")
 
 
 def inference_config(cfg, overrides: dict | None):
@@ -219,15 +219,15 @@ def _predict_goal(u, obs: dict, action):
     return _VWM.query(toks, obs["observation.state"], format_action(action), format_state(nxt))
 
 
-def make_jobs(layouts: int, max_steps: int, primitives: list[str] | None = None, goal_source: str = "true"
-              ) -> list[Job]:
+def make_jobs(layouts: int, max_steps: int, primitives: list[str] | None = None, goal_source: str = "true",
+              split: str = "eval") -> list[Job]:
     jobs = []
     for prim, cases in CASES.items():
         if primitives and prim not in primitives:
             continue
         for j in range(layouts):
             task, step = cases[j % len(cases)]
-            jobs.append(Job(prim, task, step, seeds.check_range(seeds.EVAL.start + SEED_OFFSET + j, "eval"),
+            jobs.append(Job(prim, task, step, seeds.check_range(seeds.RANGES[split].start + SEED_OFFSET + j, split),
                             max_steps, goal_source=goal_source))
     return jobs
 
@@ -275,8 +275,9 @@ def format_report(name: str, summary: dict) -> str:
 def evaluate(model: str | Path, out: str | Path, layouts: int = 50, max_steps: int = 250, workers: int = 2,
              encoder_path: str | None = None, primitives: list[str] | None = None,
              video_dir: str | Path | None = None, vwm_path: str | None = None,
-             overrides: dict | None = None) -> dict:
-    """``overrides``: inference-only VlaConfig fields (INFERENCE_FIELDS), e.g. {"n_action_steps": 2}."""
+             overrides: dict | None = None, split: str = "eval") -> dict:
+    """``overrides``: inference-only VlaConfig fields (INFERENCE_FIELDS), e.g. {"n_action_steps": 2}.
+    ``split``: the layout seeds, "eval" (reported figures) or "valid" (choosing settings)."""
     from hwm.models.vla.policy_vla import load_policy_parts
     from hwm.parallel import parallel_map
 
@@ -286,7 +287,9 @@ def evaluate(model: str | Path, out: str | Path, layouts: int = 50, max_steps: i
     encoder_path = encoder_path or model_cfg.encoder_path
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = make_jobs(layouts, max_steps, primitives, "vwm" if vwm_path else "true")
+    if split not in ("eval", "valid"):
+        raise ValueError(f"split must be 'eval' or 'valid', got {split!r}")
+    jobs = make_jobs(layouts, max_steps, primitives, "vwm" if vwm_path else "true", split)
     if video_dir:
         seen = set()
         for j in jobs:

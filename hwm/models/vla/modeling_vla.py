@@ -20,6 +20,7 @@ the gripper; it forces the understanding expert to find the named object in the 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -443,28 +444,39 @@ class GuidedVLA(nn.Module):
 
     @torch.no_grad()
     def sample_actions(self, batch: dict, noise: torch.Tensor | None = None, steps: int | None = None,
-                       use_cache: bool = True, generator: torch.Generator | None = None
+                       use_cache: bool = True, generator: torch.Generator | None = None, samples: int = 1
                        ) -> tuple[torch.Tensor, torch.Tensor]:
         """Euler-integrate the flow from noise (t=1) to actions (t=0): (chunk [B, k, A], completion logit [B]).
-        With ``use_cache`` the prefix runs once; otherwise every step recomputes it (for the benchmark)."""
+        With ``use_cache`` the prefix runs once; otherwise every step recomputes it (for the benchmark).
+        ``samples`` > 1 integrates that many draws per row (noise [B * samples, k, A], row-major) from one
+        prefix and returns their mean."""
         cfg = self.cfg
         b = batch["state"].shape[0]
+        n = b * samples
         steps = steps or cfg.num_denoise_steps
-        x = noise if noise is not None else torch.randn(b, cfg.chunk_size, cfg.action_dim, generator=generator,
+        x = noise if noise is not None else torch.randn(n, cfg.chunk_size, cfg.action_dim, generator=generator,
                                                         device=batch["state"].device)
+        if x.shape != (n, cfg.chunk_size, cfg.action_dim):
+            raise HwmError(f"noise must be [{n}, {cfg.chunk_size}, {cfg.action_dim}], got {list(x.shape)}")
         dt = -1.0 / steps
         if use_cache:
             cache = self.encode_prefix(batch)
             logit = cache.completion_logit
+            if samples > 1:
+                rep = functools.partial(torch.repeat_interleave, repeats=samples, dim=0)
+                cache = PrefixCache([(rep(k), rep(v)) for k, v in cache.kv], rep(cache.pad), rep(cache.ar), logit)
             for s in range(steps):
-                t = torch.full((b,), 1.0 + s * dt, device=x.device)
+                t = torch.full((n,), 1.0 + s * dt, device=x.device)
                 x = x + dt * self.velocity_cached(cache, x, t)
         else:
+            if samples > 1:
+                batch = {k: torch.repeat_interleave(v, samples, 0) for k, v in batch.items()}
             for s in range(steps):
-                t = torch.full((b,), 1.0 + s * dt, device=x.device)
+                t = torch.full((n,), 1.0 + s * dt, device=x.device)
                 v, logit, _ = self.forward_all(batch, x, t)
                 x = x + dt * v
-        return x, logit
+            logit = logit[::samples]
+        return x.view(b, samples, *x.shape[1:]).mean(1), logit
 
     @torch.no_grad()
     def locate_target(self, batch: dict) -> torch.Tensor:

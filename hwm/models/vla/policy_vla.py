@@ -210,7 +210,8 @@ class VlaPolicy:
         batch = self._batch(obs, text, goal_tokens)
         replanned = not self._queue
         if replanned:
-            chunk, logit = self.model.sample_actions(batch, generator=self.generator)
+            chunk, logit = self.model.sample_actions(batch, generator=self.generator,
+                                                     samples=self.cfg.action_samples)
             actions = np.clip(self.normalizer.unnormalize("action", chunk[0]).numpy(), -1.0, 1.0)
             self._queue.extend(actions[: self.cfg.n_action_steps])
             if self.cfg.temporal_ensemble is not None:
