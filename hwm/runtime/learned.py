@@ -141,10 +141,16 @@ class PixelSubgoal:
 class VlaSubtaskPolicy:
     """The guided VLA (any variant) behind the runtime's policy protocol."""
 
-    def __init__(self, folder: str | Path, encoder: str | Path | None = None, seed: int = 0):
+    def __init__(self, folder: str | Path, encoder: str | Path | None = None, seed: int = 0,
+                 inference: dict[str, Any] | None = None):
+        """``inference``: settings of how the trained policy acts (eval_vla.INFERENCE_FIELDS), e.g.
+        {"action_samples": 4}."""
+        from hwm.models.vla.eval_vla import inference_config
         from hwm.models.vla.policy_vla import VlaPolicy
 
         self.policy = VlaPolicy.load(folder, seed=seed)
+        if inference:
+            self.policy.cfg = self.policy.model.cfg = inference_config(self.policy.cfg, inference)
         if encoder is not None:
             from hwm.models.encoder import load_frozen_encoder
 

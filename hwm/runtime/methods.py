@@ -49,15 +49,21 @@ RUNTIME_BEST_OF = 3
 RUNTIME_PROPOSALS = 8  # = SearchConfig().proposals (a test checks; importing it here costs 4 s of imports)
 
 
+SEARCH_KEYS = ("beam_width", "proposals", "temperature", "verifier", "use_judge", "seed", "restarts", "best_of")
+METHOD_KEYS = ("replan", "replan_on", "replan_from", "completion_threshold", "completion_steps", "subtask_steps",
+               "max_replans")
+# How every guided VLA of the method acts (= hwm.models.vla.eval_vla.INFERENCE_FIELDS; a test checks).
+POLICY_KEYS = ("n_action_steps", "num_denoise_steps", "temporal_ensemble", "action_samples")
+OPTION_KEYS = ("state", *SEARCH_KEYS, *METHOD_KEYS, *POLICY_KEYS)
+
+
 def _search_options(opts: dict[str, Any]) -> dict[str, Any]:
-    keys = ("beam_width", "proposals", "temperature", "verifier", "use_judge", "seed", "restarts", "best_of")
-    return {"best_of": RUNTIME_BEST_OF, "proposals": RUNTIME_PROPOSALS, **{k: opts[k] for k in keys if k in opts}}
+    return {"best_of": RUNTIME_BEST_OF, "proposals": RUNTIME_PROPOSALS,
+            **{k: opts[k] for k in SEARCH_KEYS if k in opts}}
 
 
 def _method_options(opts: dict[str, Any]) -> dict[str, Any]:
-    keys = ("replan", "replan_on", "replan_from", "completion_threshold", "completion_steps", "subtask_steps",
-            "max_replans")
-    return {k: opts[k] for k in keys if k in opts}
+    return {k: opts[k] for k in METHOD_KEYS if k in opts}
 
 
 @register("expert", "classical planner on the true state + the scripted expert (upper bound)")
@@ -71,11 +77,12 @@ def _lwm_expert(root: str | Path, **opts: Any) -> Method:
                   **_method_options(opts))
 
 
-def _policy(root: str | Path, name: str) -> Any:
+def _policy(root: str | Path, name: str, opts: dict[str, Any]) -> Any:
     from hwm.runtime.learned import VlaSubtaskPolicy
 
     enc = Path(root) / "encoder"
-    return VlaSubtaskPolicy(component(root, name), enc if (enc / "config.json").is_file() else None)
+    return VlaSubtaskPolicy(component(root, name), enc if (enc / "config.json").is_file() else None,
+                            inference={k: opts[k] for k in POLICY_KEYS if k in opts})
 
 
 def _lwm(root: str | Path, opts: dict[str, Any]) -> Any:
@@ -92,7 +99,8 @@ def _vwm(root: str | Path) -> Any:
 
 @register("vla", "unguided VLA conditioned on the whole instruction (the paper's pi0.5 row)")
 def _vla(root: str | Path, **opts: Any) -> Method:
-    return Method("vla", GroundTruthState(), None, None, _policy(root, "vla-unguided"), **_method_options(opts))
+    return Method("vla", GroundTruthState(), None, None, _policy(root, "vla-unguided", opts),
+                  **_method_options(opts))
 
 
 @register("llm-guided", "language-decomposition planner + language-guided VLA")
@@ -100,18 +108,18 @@ def _llm_guided(root: str | Path, **opts: Any) -> Method:
     from hwm.runtime.planners import LanguagePlanner
 
     return Method("llm-guided", _estimator(root, opts), LanguagePlanner(component(root, "lwm-language")), None,
-                  _policy(root, "vla-language"), **_method_options(opts))
+                  _policy(root, "vla-language", opts), **_method_options(opts))
 
 
 @register("logic-guided", "logical world model + logic-guided VLA (no visual world model)")
 def _logic_guided(root: str | Path, **opts: Any) -> Method:
-    return Method("logic-guided", _estimator(root, opts), _lwm(root, opts), None, _policy(root, "vla-logic"),
+    return Method("logic-guided", _estimator(root, opts), _lwm(root, opts), None, _policy(root, "vla-logic", opts),
                   **_method_options(opts))
 
 
 @register("hwm", "H-WM: logical world model + visual world model + H-WM VLA")
 def _hwm(root: str | Path, **opts: Any) -> Method:
-    return Method("hwm", _estimator(root, opts), _lwm(root, opts), _vwm(root), _policy(root, "vla-hwm"),
+    return Method("hwm", _estimator(root, opts), _lwm(root, opts), _vwm(root), _policy(root, "vla-hwm", opts),
                   **_method_options(opts))
 
 
@@ -128,13 +136,13 @@ def _hwm_pixel(root: str | Path, **opts: Any) -> Method:
     from hwm.runtime.learned import PixelSubgoal
 
     return Method("hwm-pixel", _estimator(root, opts), _lwm(root, opts),
-                  PixelSubgoal(component(root, "vwm-pixel"), component(root, "encoder")), _policy(root, "vla-hwm"),
-                  **_method_options(opts))
+                  PixelSubgoal(component(root, "vwm-pixel"), component(root, "encoder")),
+                  _policy(root, "vla-hwm", opts), **_method_options(opts))
 
 
 @register("oracle-plan", "classical plan on the true state + visual world model + H-WM VLA")
 def _oracle_plan(root: str | Path, **opts: Any) -> Method:
-    return Method("oracle-plan", GroundTruthState(), ClassicalPlanner(), _vwm(root), _policy(root, "vla-hwm"),
+    return Method("oracle-plan", GroundTruthState(), ClassicalPlanner(), _vwm(root), _policy(root, "vla-hwm", opts),
                   **_method_options(opts))
 
 
@@ -143,12 +151,12 @@ def _oracle_plan_goal(root: str | Path, **opts: Any) -> Method:
     from hwm.runtime.learned import TrueSubgoal
 
     return Method("oracle-plan-goal", GroundTruthState(), ClassicalPlanner(), TrueSubgoal(component(root, "encoder")),
-                  _policy(root, "vla-hwm"), **_method_options(opts))
+                  _policy(root, "vla-hwm", opts), **_method_options(opts))
 
 
 @register("oracle-plan-logic", "classical plan on the true state + logic-guided VLA")
 def _oracle_plan_logic(root: str | Path, **opts: Any) -> Method:
-    return Method("oracle-plan-logic", GroundTruthState(), ClassicalPlanner(), None, _policy(root, "vla-logic"),
+    return Method("oracle-plan-logic", GroundTruthState(), ClassicalPlanner(), None, _policy(root, "vla-logic", opts),
                   **_method_options(opts))
 
 
@@ -164,6 +172,9 @@ def _estimator(root: str | Path, opts: dict[str, Any]) -> Any:
 def build_method(name: str, checkpoints: str | Path = "checkpoints/tiny", **opts: Any) -> Method:
     if name not in METHODS:
         raise HwmError(f"unknown method {name!r}; choose from {sorted(METHODS)}")
+    unknown = sorted(set(opts) - set(OPTION_KEYS))
+    if unknown:
+        raise HwmError(f"unknown method option(s) {unknown}; known: {list(OPTION_KEYS)}")
     if (Path(checkpoints) / "manifest.json").is_file():
         from hwm.runtime.checkpoints import verify
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from hwm.data.normalize import Normalizer, compute_stats
+from hwm.errors import HwmError
 from hwm.evaluation.harness import BenchmarkConfig, run_benchmark
 
 TASK = "short/alphabet_soup_in_basket"  # two steps
@@ -103,3 +104,16 @@ def test_the_lwm_planner_draws_each_episode_from_its_own_seed(micro_checkpoints)
     assert planner.cfg.seed == first == planner.base.seed + 5
     assert build_method("hwm", str(micro_checkpoints), best_of=1).planner.cfg.best_of == 1
     assert build_method("hwm", str(micro_checkpoints), proposals=4).planner.cfg.proposals == 4
+
+
+def test_method_options_reach_the_policy_and_unknown_ones_are_refused(micro_checkpoints):
+    from hwm.models.vla.eval_vla import INFERENCE_FIELDS
+    from hwm.runtime.methods import POLICY_KEYS, build_method
+
+    assert set(POLICY_KEYS) == set(INFERENCE_FIELDS)
+    policy = build_method("oracle-plan", str(micro_checkpoints), action_samples=3).policy.policy
+    assert policy.cfg.action_samples == 3 and policy.model.cfg.action_samples == 3
+    with pytest.raises(HwmError, match="unknown method option"):
+        build_method("hwm", str(micro_checkpoints), subtask_step=300)  # a typo is an error, not ignored
+    with pytest.raises(HwmError, match="action_samples must be"):
+        build_method("oracle-plan", str(micro_checkpoints), action_samples=0)
