@@ -60,7 +60,7 @@ class Method:
     replan_on: str = "step-limit"
     # What a replan starts from: "estimate" (the state estimate, whole) or "step" (the plan's predicted state
     # with the estimate's atoms about the subtask's own object, e.g. the pick's object or the opened drawer).
-    # Right after a subtask the gripper still hides part of the scene: in session-21 LoHo traces 14 of 17
+    # Right after a subtask the gripper still hides part of the scene: in session-21 LoHo traces 15 of 18
     # mismatches after a successful place / put-in were misreadings of another object or of the gripper, and a
     # replan from such a state re-picks an object already in place or stops at a goal that does not hold.
     replan_from: str = "estimate"
