@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from hwm.errors import HwmError
+from hwm.models.vla.configuration_vla import INFERENCE_FIELDS
 from hwm.runtime.components import ClassicalPlanner, ExpertPolicy, GroundTruthState
 from hwm.runtime.controller import Method
 
@@ -52,8 +53,7 @@ RUNTIME_PROPOSALS = 8  # = SearchConfig().proposals (a test checks; importing it
 SEARCH_KEYS = ("beam_width", "proposals", "temperature", "verifier", "use_judge", "seed", "restarts", "best_of")
 METHOD_KEYS = ("replan", "replan_on", "replan_from", "completion_threshold", "completion_steps", "subtask_steps",
                "max_replans")
-# How every guided VLA of the method acts (= hwm.models.vla.eval_vla.INFERENCE_FIELDS; a test checks).
-POLICY_KEYS = ("n_action_steps", "num_denoise_steps", "temporal_ensemble", "action_samples")
+POLICY_KEYS = INFERENCE_FIELDS  # how every guided VLA of the method acts
 OPTION_KEYS = ("state", *SEARCH_KEYS, *METHOD_KEYS, *POLICY_KEYS)
 
 

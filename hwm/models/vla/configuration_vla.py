@@ -20,6 +20,11 @@ VARIANTS = ("unguided", "language", "logic", "hwm")
 IMAGE_TOKENIZERS = ("conv", "phi")
 
 
+# VlaConfig fields that only change how a trained policy acts (``hwm eval vla --set``, ``hwm eval --set``),
+# not its weights.
+INFERENCE_FIELDS = ("n_action_steps", "num_denoise_steps", "temporal_ensemble", "action_samples")
+
+
 @dataclass
 class VlaConfig:
     type: ClassVar[str] = "vla"

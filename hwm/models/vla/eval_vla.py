@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from hwm import seeds
+from hwm.models.vla.configuration_vla import INFERENCE_FIELDS
 from hwm.runtime.controller import COMPLETION_STEPS
 
 # Primitive type -> (task, step index) cases; layouts rotate over the cases.
@@ -64,8 +65,6 @@ _ENCODER = None
 _VWM = None
 
 
-# VlaConfig fields that only change how a trained policy acts (``hwm eval vla --set``), not its weights.
-INFERENCE_FIELDS = ("n_action_steps", "num_denoise_steps", "temporal_ensemble", "action_samples")
 
 
 def inference_config(cfg, overrides: dict | None):
