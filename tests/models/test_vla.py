@@ -637,3 +637,45 @@ def test_temporal_ensembling_executes_the_weighted_mean_of_every_live_chunks_pla
     assert len(chunks) == 2 * k // n and overlap == k // n  # one chunk per n steps, k / n plans per step
     first = policy.step(obs, ACTIONS[1]).action  # new conditioning: the old plans no longer count
     np.testing.assert_allclose(first, chunks[-1][0], rtol=1e-5, atol=1e-6)
+
+
+def test_fixed_noise_reuses_one_draw_per_subtask_and_scale_zero_is_deterministic(tmp_path):
+    import dataclasses
+
+    torch.manual_seed(0)
+    save_policy(tmp_path / "p", GuidedVLA(preset("micro", variant="logic", vocab=VOCAB)).eval(), _unit_normalizer())
+    policy = VlaPolicy.load(tmp_path / "p")
+    noises = []
+    sample = policy.model.sample_actions
+
+    def recording(batch, noise=None, **kw):
+        noises.append(noise.clone())
+        return sample(batch, noise=noise, **kw)
+
+    policy.model.sample_actions = recording
+    obs = {c: np.zeros((16, 16, 3), np.uint8) for c in policy.cfg.cameras} | {"observation.state": np.zeros(5)}
+
+    def run(actions: list[str], **settings) -> list[np.ndarray]:
+        policy.cfg = policy.model.cfg = dataclasses.replace(policy.cfg, n_action_steps=1, **settings)
+        policy.reset(seed=3)
+        noises.clear()
+        return [policy.step(obs, a).action for a in actions]
+
+    default = run([ACTIONS[0]] * 3)
+    assert not torch.equal(noises[0], noises[1])  # a fresh draw per chunk
+    first_draws = [n.clone() for n in noises]
+    run([ACTIONS[0]] * 3 + [ACTIONS[1]] * 2, fixed_noise=True)
+    assert torch.equal(noises[0], first_draws[0])  # the same generator stream starts it
+    assert all(torch.equal(n, noises[0]) for n in noises[1:3])  # kept within the subtask
+    assert not torch.equal(noises[3], noises[0]) and torch.equal(noises[4], noises[3])  # redrawn for the next
+    half = run([ACTIONS[0]], fixed_noise=False, noise_scale=0.5)
+    assert torch.allclose(noises[0], 0.5 * first_draws[0])
+    assert not np.allclose(half[0], default[0])
+    zero_a = run([ACTIONS[0]] * 2, noise_scale=0.0)
+    zero_b = run([ACTIONS[0]] * 2, noise_scale=0.0)
+    assert not noises[0].any()
+    np.testing.assert_array_equal(zero_a[0], zero_b[0])
+    with pytest.raises(HwmError, match="noise_scale"):
+        _cfg("hwm", noise_scale=-1.0)
+    with pytest.raises(HwmError, match="fixed_noise"):
+        _cfg("hwm", fixed_noise="yes")

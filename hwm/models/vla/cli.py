@@ -78,7 +78,8 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="overrides",
                    help="inference-only policy settings, e.g. n_action_steps=2 (actions executed per chunk) "
-                        "num_denoise_steps=5 action_samples=4 (mean of 4 sampled chunks)")
+                        "num_denoise_steps=5 action_samples=4 (mean of 4 sampled chunks) fixed_noise=true (one noise "
+                        "draw per subtask) noise_scale=0.5 (the flow's starting noise scaled; 0 = deterministic)")
     p.set_defaults(func=cmd_eval)
 
 

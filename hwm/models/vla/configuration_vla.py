@@ -22,7 +22,8 @@ IMAGE_TOKENIZERS = ("conv", "phi")
 
 # VlaConfig fields that only change how a trained policy acts (``hwm eval vla --set``, ``hwm eval --set``),
 # not its weights.
-INFERENCE_FIELDS = ("n_action_steps", "num_denoise_steps", "temporal_ensemble", "action_samples")
+INFERENCE_FIELDS = ("n_action_steps", "num_denoise_steps", "temporal_ensemble", "action_samples", "noise_scale",
+                    "fixed_noise")
 
 
 @dataclass
@@ -92,6 +93,12 @@ class VlaConfig:
     # Action chunks drawn per replan (one batch through the action expert, the prefix cached once); the
     # executed chunk is their mean, an estimate of the conditional mean action in place of one draw.
     action_samples: int = 1
+    # The flow's starting noise at inference: its scale (a temperature; 0 integrates from the mean, a
+    # deterministic policy) and whether one draw is kept for the whole subtask (``fixed_noise``) instead of a
+    # fresh draw per chunk. A fresh draw every chunk can switch between modes of the action distribution every
+    # n_action_steps steps, which shows as hovering above an object; one draw per subtask keeps the mode.
+    noise_scale: float = 1.0
+    fixed_noise: bool = False
     # Time conditioning of the action expert: "concat" = pi0-style MLP over [action emb, sincos(t)]
     # per action token (the only mode implemented; adaRMSNorm would need a patched Gemma norm).
     time_conditioning: str = "concat"
@@ -182,6 +189,11 @@ class VlaConfig:
                            "(the grounding loss puts keypoint 0 on the target)")
         if not isinstance(self.action_samples, int) or self.action_samples < 1:
             raise HwmError(f"action_samples must be a positive integer, got {self.action_samples!r}")
+        if isinstance(self.noise_scale, bool) or not isinstance(self.noise_scale, (int, float)) \
+                or not self.noise_scale >= 0:
+            raise HwmError(f"noise_scale must be a number >= 0, got {self.noise_scale!r}")
+        if not isinstance(self.fixed_noise, bool):
+            raise HwmError(f"fixed_noise must be true or false, got {self.fixed_noise!r}")
         if not 1 <= self.n_action_steps <= self.chunk_size:
             raise HwmError(f"n_action_steps must be in [1, chunk_size={self.chunk_size}], got {self.n_action_steps}")
 

@@ -132,6 +132,7 @@ class VlaPolicy:
         self._plans: deque[tuple[int, np.ndarray]] = deque()  # (step sampled at, its k actions): ensembling
         self._t = 0  # control steps since the conditioning last changed
         self._key: tuple | None = None
+        self._noise: torch.Tensor | None = None  # the subtask's one draw (fixed_noise)
 
     def set_command(self, command: np.ndarray | None) -> None:
         """The environment's commanded (x, y, z, yaw), when the caller knows it (e.g. after restoring a
@@ -207,10 +208,11 @@ class VlaPolicy:
             self._plans.clear()
             self._t = 0
             self._key = key
+            self._noise = None
         batch = self._batch(obs, text, goal_tokens)
         replanned = not self._queue
         if replanned:
-            chunk, logit = self.model.sample_actions(batch, generator=self.generator,
+            chunk, logit = self.model.sample_actions(batch, noise=self._draw_noise(),
                                                      samples=self.cfg.action_samples)
             actions = np.clip(self.normalizer.unnormalize("action", chunk[0]).numpy(), -1.0, 1.0)
             self._queue.extend(actions[: self.cfg.n_action_steps])
@@ -228,6 +230,14 @@ class VlaPolicy:
             q = np.asarray(obs["observation.state"], dtype=np.float64)
             self._command = advance_command(q[:4] if self._command is None else self._command, q, action)
         return StepOutput(action, float(torch.sigmoid(logit[0])), replanned)
+
+    def _draw_noise(self) -> torch.Tensor:
+        """The flow's starting noise for the next chunk: a fresh draw from the policy's generator, or the
+        subtask's first draw again (``fixed_noise``), times ``noise_scale``."""
+        cfg = self.cfg
+        if self._noise is None or not cfg.fixed_noise:
+            self._noise = torch.randn(cfg.action_samples, cfg.chunk_size, cfg.action_dim, generator=self.generator)
+        return self._noise * cfg.noise_scale if cfg.noise_scale != 1 else self._noise
 
     def _ensembled_action(self) -> np.ndarray:
         """The weighted mean of what each live chunk planned for this step (oldest first, ACT's weights)."""
