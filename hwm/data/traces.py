@@ -124,7 +124,7 @@ def because(action: GroundAction) -> str:
 
 def search_completion(problem: Problem, action: GroundAction, next_state: frozenset[Atom]) -> str:
     # The preconditions come first: a small model then copies them from the state before it names
-    # the action, which keeps its proposals applicable (measured: see README, logical world model).
+    # the action, which keeps its proposals applicable (measured: docs/lwm.md).
     return (
         f" because: {because(action)} | action: {format_action(action)} | "
         f"add: {format_state(action.add)} | del: {format_state(action.delete)} | "

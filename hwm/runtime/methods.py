@@ -4,7 +4,7 @@ A method is built from a folder of trained components (``checkpoints/tiny`` by d
 
     lwm/               logical world model (CoT search)       hwm train lwm
     lwm-language/      the language-decomposition planner     hwm train lwm --set style=language
-    ...                the visual world model, state estimator and policies (see their README sections)
+    ...                the visual world model, state estimator and policies (see their docs/ files)
 
 Options: ``state="true"`` plans from the simulator's true state instead of the estimated one (the row
 that shows estimation errors), ``replan=True`` re-estimates and replans after each subtask.

@@ -40,7 +40,7 @@ class LwmConfig:
     # natural-language subtask lists, no states).
     style: str = "cot"
     # Leave out search records whose prompt state had atoms removed (trace --state-dropout): paired with
-    # the true step, they teach the model to ignore preconditions (measured: see README).
+    # the true step, they teach the model to ignore preconditions (measured: docs/lwm.md).
     skip_dropped_states: bool = False
     # Each step has one search record and several judge records (ok + negatives); repeating the search
     # records keeps the proposer from being starved by the judge's data.

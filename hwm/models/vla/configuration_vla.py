@@ -87,7 +87,7 @@ class VlaConfig:
     # weighted mean of what every chunk sampled so far (in this subtask) planned for t, weights
     # exp(-m * i) with i = 0 for the oldest such chunk; None executes the newest chunk's actions as they
     # are. m > 0 trusts older plans more, m < 0 newer ones. A chunk is still sampled every n_action_steps
-    # steps, so the cost does not change. Off by default: session 16 measured no clear gain (README).
+    # steps, so the cost does not change. Off by default: session 16 measured no clear gain (docs/vla.md).
     temporal_ensemble: float | None = None
     num_denoise_steps: int = 10
     # Action chunks drawn per replan (one batch through the action expert, the prefix cached once); the

@@ -215,7 +215,7 @@ class VisualWorldModel(nn.Module):
         predicted token at its patch). The paper's loss, the sliced Wasserstein distance between the predicted
         and target token sets, is applied to the one-step clean estimate x̂_0 = x_t - t·v (mapped back to
         goal tokens): it matches the *distribution* of features (sharp, not averaged), which plain MSE
-        blurs. We use both, weight 1 each (measured: README)."""
+        blurs. We use both, weight 1 each (measured: docs/vwm.md)."""
         cfg = self.cfg
         obs, goal = batch["obs"], batch["goal"]
         z_obs_goal = self.standardize(self._goal_obs(obs))

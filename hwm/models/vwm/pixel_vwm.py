@@ -6,7 +6,7 @@ feature. The generator is a U-Net (three stride-2 levels) whose blocks are FiLM-
 it outputs a change added to obs_m and trains with an L1 loss. It is a deterministic regressor, not a
 diffusion model: on these CPUs a 128 px diffusion model would not train in the budget, and a regressor is
 the stronger (sharper at the mean) choice for a one-sample comparison. Measured against the latent model
-in the README.
+in docs/vwm.md.
 """
 
 from __future__ import annotations
