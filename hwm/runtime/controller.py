@@ -178,10 +178,13 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
         method.policy.start(env, text, action, goal)
         limit = method.subtask_steps if method.planner is not None else u.max_steps
         probs: list[float] = []
+        poses: list[list[float]] = []  # the gripper (x, y, z, yaw, opening) before each step, for failure analysis
+        target_start = _object_position(u, action)
         done = False
         above = 0  # one confident frame is often a blink of the head; a run of them is not
         for _ in range(limit):
             a, p = timed("policy", method.policy.step, obs)
+            poses.append([round(float(v), 4) for v in obs["observation.state"][:5]])
             if method.planner is not None:  # the unguided policy has no subtasks to complete
                 probs.append(round(float(p), 3))
                 above = above + 1 if p > method.completion_threshold else 0
@@ -201,7 +204,8 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
         effect = bool(action is not None and action.effect_holds(u.logical_state))
         log("subtask", index=m, text=text, action=format_action(action) if action is not None else None,
             fired=done, steps=len(probs) or limit, effect_holds=effect,
-            true_state=u.logical_state, predicted_state=nxt, done_probs=probs)
+            true_state=u.logical_state, predicted_state=nxt, done_probs=probs, gripper=poses,
+            target_start=target_start, target_end=_object_position(u, action))
         if report:
             how = "done (completion head)" if done else ("episode ended" if ended else "step limit")
             report(f"  {m + 1}/{len(plan.texts)} {text}: {how}; effect {'holds' if effect else 'missing'}")
@@ -231,6 +235,14 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
     log("result", **result.to_json())
     log.close()
     return result
+
+
+def _object_position(env: Any, action: Any) -> list[float] | None:
+    """Where the action's first argument is (metres, world frame), when it is a simulated object."""
+    objects = getattr(getattr(env, "scene", None), "objects", {})
+    if action is None or not action.args or action.args[0] not in objects:
+        return None
+    return [round(float(v), 4) for v in env.data.xpos[objects[action.args[0]].body]]
 
 
 def _believe_step(predicted: frozenset, estimate: frozenset, action: Any) -> frozenset:

@@ -36,6 +36,13 @@ def test_expert_method_runs_a_two_step_task_and_logs_every_decision(env, tmp_pat
     sub = [e for e in ev if e["event"] == "subtask"]
     assert sub[0]["effect_holds"] and sub[0]["done_probs"][-1] == 1.0
     assert any("1/2" in line for line in lines)
+    # per-step gripper poses and the object's position before / after: the pick lifted the soup
+    pick, put = sub
+    assert len(pick["gripper"]) == pick["steps"] and all(len(q) == 5 for q in pick["gripper"])
+    assert pick["target_end"][2] > pick["target_start"][2] + 0.02
+    assert min(q[2] for q in pick["gripper"]) < pick["gripper"][0][2] - 0.1  # it came down to the soup (metres)
+    assert pick["gripper"][-1][4] < pick["gripper"][0][4]  # and closed on it
+    assert put["target_start"] == pick["target_end"]
 
 
 class _NoPlan:
