@@ -28,7 +28,7 @@ from hwm.logic.core import Atom
 from hwm.runtime.components import Planner, PlanOutput, StateEstimator, SubgoalModel, SubtaskPolicy
 
 COMPLETION_STEPS = 10  # see Method.completion_steps
-SUBTASK_STEPS = 400  # see Method.subtask_steps
+SUBTASK_STEPS = 600  # see Method.subtask_steps
 REPLAN_ON = ("step-limit", "hand-empty", "any")
 REPLAN_FROM = ("estimate", "step")
 
@@ -66,8 +66,9 @@ class Method:
     replan_from: str = "estimate"
     # Control steps a subtask may take before the runtime moves on; the episode's own limit (250 x the
     # reference plan's length) still bounds the whole, so a slow step spends time the fast ones saved.
-    # 400 was chosen on VALID seeds (session 20, shipped checkpoints, 50 LoHo episodes: Q-Score / success
-    # 82.8 / 48.0% against 71.1 / 36.0% with 250): the struggling picks often grasp on a second approach.
+    # Chosen on VALID seeds with the shipped checkpoints (50 LoHo episodes, Q-Score / success): 400 in session 20
+    # (82.8 / 48.0% against 71.1 / 36.0% with 250: the struggling picks often grasp on a later approach), 600 in
+    # session 22 (83.6 / 54.0% against 81.2 / 52.0% with 400 on that machine; loho/t5 71.4 / 30 -> 84.3 / 50).
     subtask_steps: int = SUBTASK_STEPS
 
     def __post_init__(self) -> None:
@@ -238,11 +239,15 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
 
 
 def _object_position(env: Any, action: Any) -> list[float] | None:
-    """Where the action's first argument is (metres, world frame), when it is a simulated object."""
+    """Where the action's first argument is, when it is a simulated object: x, y, z (metres, world frame) and
+    its yaw (radians, about z)."""
     objects = getattr(getattr(env, "scene", None), "objects", {})
     if action is None or not action.args or action.args[0] not in objects:
         return None
-    return [round(float(v), 4) for v in env.data.xpos[objects[action.args[0]].body]]
+    body = objects[action.args[0]].body
+    w, x, y, z = (float(v) for v in env.data.xquat[body])
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return [round(float(v), 4) for v in (*env.data.xpos[body], yaw)]
 
 
 def _believe_step(predicted: frozenset, estimate: frozenset, action: Any) -> frozenset:

@@ -39,7 +39,7 @@ def test_expert_method_runs_a_two_step_task_and_logs_every_decision(env, tmp_pat
     # per-step gripper poses and the object's position before / after: the pick lifted the soup
     pick, put = sub
     assert len(pick["gripper"]) == pick["steps"] and all(len(q) == 5 for q in pick["gripper"])
-    assert pick["target_end"][2] > pick["target_start"][2] + 0.02
+    assert len(pick["target_start"]) == 4 and pick["target_end"][2] > pick["target_start"][2] + 0.02
     assert min(q[2] for q in pick["gripper"]) < pick["gripper"][0][2] - 0.1  # it came down to the soup (metres)
     assert pick["gripper"][-1][4] < pick["gripper"][0][4]  # and closed on it
     assert put["target_start"] == pick["target_end"]

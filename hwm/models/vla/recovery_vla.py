@@ -97,7 +97,7 @@ class RecoveryJob:
     image_size: int = 128
     cameras: list[str] = field(default_factory=lambda: ["agentview", "wrist"])
     policy_prefix: bool = False  # the step before the grasp is run by the policy, as the runtime runs it
-    prefix_steps: int = 250  # its step limit (the runtime's subtask_steps until session 20; now 400)
+    prefix_steps: int = 250  # its step limit (the runtime's subtask_steps until session 20; since: 400, 600)
     encoder: str | None = None  # frozen φ for a goal-conditioned policy (default: the policy's encoder_path)
 
     def record(self, index: int) -> Episode:
