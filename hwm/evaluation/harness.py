@@ -135,9 +135,11 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
               split: str = "eval") -> dict[str, Any]:
     from hwm.evaluation.report import (
         first_failures,
+        grasp_endings,
         subtask_outcomes,
         write_chart,
         write_first_failure_table,
+        write_grasp_ending_table,
         write_subtask_table,
         write_table,
     )
@@ -145,6 +147,7 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
     rows: dict[str, Any] = {}
     subtasks: dict[str, Any] = {}
     failures: dict[str, dict[str, int]] = {}
+    grasps: dict[str, dict[str, int]] = {}
     for m in methods:
         per_task = {}
         traces = []
@@ -174,11 +177,13 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
                        "q_score": sum(v["q_score"] for v in per_task.values()) / n}
             subtasks[m] = subtask_outcomes(traces)
             failures[m] = first_failures(traces)
+            grasps[m] = grasp_endings(traces)
     results = {"methods": rows, "tasks": tasks, "episodes": episodes, "first_seed": first_seed, "split": split,
-               "subtasks": subtasks, "first_failures": failures}
+               "subtasks": subtasks, "first_failures": failures, "grasp_endings": grasps}
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "table.md").write_text(write_table(results))
-    (out / "subtasks.md").write_text(write_subtask_table(subtasks) + "\n" + write_first_failure_table(failures))
+    (out / "subtasks.md").write_text(write_subtask_table(subtasks) + "\n" + write_first_failure_table(failures)
+                                     + ("\n" + write_grasp_ending_table(grasps) if any(grasps.values()) else ""))
     if rows:
         write_chart(results, out / "chart.png")
     return results

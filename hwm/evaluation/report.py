@@ -128,6 +128,74 @@ def first_failures(traces: Iterable[Path]) -> dict[str, int]:
     return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
+GRASPS = ("pick", "take-out")
+NEAR = 0.03  # metres: the gripper is over the object when its xy is this close to the object's
+DOWN = 0.03  # metres: it came down to the object when it got this close above the object's centre
+GRASP_ENDINGS = ("object pushed away", "stalled away from it", "hovered above it", "came down, no hold",
+                 "never over it")
+
+
+def grasp_ending(event: dict) -> str | None:
+    """How a failed pick / take-out ended, from its per-step gripper poses (x, y, z, yaw, opening) and the
+    object's position before and after (traces since session 22; None for older traces and other steps):
+    - "object pushed away": the object moved more than NEAR in xy during the step (knocked or dragged);
+    - "stalled away from it": the gripper moved less than 1 cm in the last 100 steps, more than NEAR from it
+      (pressed against something, e.g. under the cabinet's top after a put-in);
+    - "hovered above it": over the object but higher than DOWN above its centre for half of the steps or more
+      (it did not commit to the grasp, whether or not it came down late);
+    - "came down, no hold": otherwise, it got that low over the object and still holds nothing;
+    - "never over it": none of these (the wrong object or place)."""
+    import numpy as np
+
+    from hwm.errors import CodecError
+    from hwm.logic.codec import parse_action_ref
+
+    if event.get("effect_holds") or not event.get("gripper") or not event.get("target_start"):
+        return None
+    try:
+        name, _ = parse_action_ref(event.get("action") or "")
+    except CodecError:
+        return None
+    if name not in GRASPS:
+        return None
+    q = np.asarray(event["gripper"], dtype=float)
+    start, end = np.asarray(event["target_start"][:3]), np.asarray(event["target_end"][:3])
+    if np.linalg.norm(end[:2] - start[:2]) > NEAR:
+        return "object pushed away"
+    dist = np.linalg.norm(q[:, :2] - end[:2], axis=1)
+    tail = q[-100:, :3]
+    if len(tail) > 1 and np.linalg.norm(np.diff(tail, axis=0), axis=1).sum() < 0.01 and dist[-1] > NEAR:
+        return "stalled away from it"
+    over, low = dist < NEAR, q[:, 2] - end[2] <= DOWN
+    if (over & ~low).mean() >= 0.5:
+        return "hovered above it"
+    if (over & low).any():
+        return "came down, no hold"
+    return "never over it"
+
+
+def grasp_endings(traces: Iterable[Path]) -> dict[str, int]:
+    """Per failed pick / take-out in the traces, how it ended (:func:`grasp_ending`), in GRASP_ENDINGS order."""
+    counts = dict.fromkeys(GRASP_ENDINGS, 0)
+    for path in traces:
+        for line in Path(path).read_text().splitlines():
+            event = json.loads(line)
+            if event.get("event") == "subtask" and (how := grasp_ending(event)) is not None:
+                counts[how] += 1
+    return {k: n for k, n in counts.items() if n}
+
+
+def write_grasp_ending_table(per_method: dict[str, dict[str, int]]) -> str:
+    lines = ["| Method | A failed pick / take-out ended | subtasks |", "|---|---|---|"]
+    for method, rows in per_method.items():
+        lines.extend(f"| {method} | {key} | {n} |" for key, n in rows.items())
+    lines.append("")
+    lines.append(f"From the gripper's per-step poses in the traces: over the object = within {NEAR * 100:.0f} cm "
+                 f"of it in xy; came down = within {DOWN * 100:.0f} cm above its centre "
+                 "(`hwm.evaluation.report.grasp_ending`).")
+    return "\n".join(lines) + "\n"
+
+
 def write_first_failure_table(per_method: dict[str, dict[str, int]]) -> str:
     lines = ["| Method | First failed subtask, the step before it, how it ended | episodes |", "|---|---|---|"]
     for method, rows in per_method.items():

@@ -128,3 +128,34 @@ def test_first_failures_name_the_step_before_and_how_it_ended(tmp_path):
                    "pick table after the start: step limit": 1}
     assert next(iter(out)).startswith("put-in")  # most frequent first
     assert "| m | pick table after the start: step limit | 1 |" in write_first_failure_table({"m": out})
+
+
+def test_grasp_endings_read_how_a_failed_pick_ended_from_the_gripper_poses(tmp_path):
+    from hwm.evaluation.report import grasp_ending, grasp_endings, write_grasp_ending_table
+
+    obj = [0.10, -0.30, 0.02, 0.9]
+
+    def pick(poses, end=obj, ok=False, action="(pick butter_2 table)"):
+        return {"event": "subtask", "action": action, "text": action, "fired": False, "steps": len(poses),
+                "effect_holds": ok, "gripper": poses, "target_start": obj, "target_end": end}
+
+    hover = [[0.10 + 0.01 * (i % 2), -0.30, 0.09, -0.7, 0.08] for i in range(300)]  # over it, 7 cm up
+    late = hover[:200] + [[0.10, -0.30, 0.03, -0.7, 0.05]] * 10
+    down = [[0.5 - 0.004 * i, -0.30, 0.3 - 0.0028 * i, 0.0, 0.08] for i in range(100)] + \
+        [[0.10, -0.30, 0.025, 0.0, 0.02]] * 20  # came down, closed on nothing
+    stuck = [[0.045, 0.22, 0.117, 0.6, 0.07]] * 150  # pressed against the cabinet's top
+    away = [[0.40 - 0.001 * i, 0.10, 0.3, 0.0, 0.08] for i in range(150)]
+    assert grasp_ending(pick(hover)) == "hovered above it"
+    assert grasp_ending(pick(late)) == "hovered above it"  # came down only at the end
+    assert grasp_ending(pick(down)) == "came down, no hold"
+    assert grasp_ending(pick(stuck)) == "stalled away from it"
+    assert grasp_ending(pick(away)) == "never over it"
+    assert grasp_ending(pick(down, end=[0.16, -0.30, 0.02, 2.0])) == "object pushed away"
+    assert grasp_ending(pick(hover, ok=True)) is None  # it held
+    assert grasp_ending(pick(hover, action="(place butter_2 wooden_tray_1)")) is None  # not a grasp
+    assert grasp_ending({"event": "subtask", "action": "(pick butter_2 table)", "effect_holds": False}) is None
+    trace = tmp_path / "t.jsonl"
+    trace.write_text("\n".join(json.dumps(e) for e in [pick(hover), pick(stuck), pick(hover)]) + "\n")
+    out = grasp_endings([trace])
+    assert out == {"stalled away from it": 1, "hovered above it": 2}
+    assert "| m | hovered above it | 2 |" in write_grasp_ending_table({"m": out})
