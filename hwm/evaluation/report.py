@@ -132,7 +132,7 @@ GRASPS = ("pick", "take-out")
 NEAR = 0.03  # metres: the gripper is over the object when its xy is this close to the object's
 DOWN = 0.03  # metres: it came down to the object when it got this close above the object's centre
 GRASP_ENDINGS = ("object pushed away", "stalled away from it", "hovered above it", "came down, no hold",
-                 "never over it")
+                 "never settled over it")
 
 
 def grasp_ending(event: dict) -> str | None:
@@ -144,7 +144,7 @@ def grasp_ending(event: dict) -> str | None:
     - "hovered above it": over the object but higher than DOWN above its centre for half of the steps or more
       (it did not commit to the grasp, whether or not it came down late);
     - "came down, no hold": otherwise, it got that low over the object and still holds nothing;
-    - "never over it": none of these (the wrong object or place)."""
+    - "never settled over it": none of these (it wandered beside the object, or went for another one)."""
     import numpy as np
 
     from hwm.errors import CodecError
@@ -171,7 +171,7 @@ def grasp_ending(event: dict) -> str | None:
         return "hovered above it"
     if (over & low).any():
         return "came down, no hold"
-    return "never over it"
+    return "never settled over it"
 
 
 def grasp_endings(traces: Iterable[Path]) -> dict[str, int]:

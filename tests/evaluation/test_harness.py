@@ -149,7 +149,7 @@ def test_grasp_endings_read_how_a_failed_pick_ended_from_the_gripper_poses(tmp_p
     assert grasp_ending(pick(late)) == "hovered above it"  # came down only at the end
     assert grasp_ending(pick(down)) == "came down, no hold"
     assert grasp_ending(pick(stuck)) == "stalled away from it"
-    assert grasp_ending(pick(away)) == "never over it"
+    assert grasp_ending(pick(away)) == "never settled over it"
     assert grasp_ending(pick(down, end=[0.16, -0.30, 0.02, 2.0])) == "object pushed away"
     assert grasp_ending(pick(hover, ok=True)) is None  # it held
     assert grasp_ending(pick(hover, action="(place butter_2 wooden_tray_1)")) is None  # not a grasp
