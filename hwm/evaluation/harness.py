@@ -135,6 +135,7 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
               split: str = "eval") -> dict[str, Any]:
     from hwm.evaluation.report import (
         first_failures,
+        forget_traces,
         grasp_endings,
         subtask_outcomes,
         write_chart,
@@ -178,6 +179,7 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
             subtasks[m] = subtask_outcomes(traces)
             failures[m] = first_failures(traces)
             grasps[m] = grasp_endings(traces)
+            forget_traces()
     results = {"methods": rows, "tasks": tasks, "episodes": episodes, "first_seed": first_seed, "split": split,
                "subtasks": subtasks, "first_failures": failures, "grasp_endings": grasps}
     (out / "results.json").write_text(json.dumps(results, indent=1))

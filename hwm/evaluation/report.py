@@ -4,6 +4,7 @@ the step at which each failed episode first went wrong."""
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Iterable
 from pathlib import Path
@@ -71,6 +72,23 @@ def write_chart(results: dict[str, Any], path: str | Path) -> None:
     plt.close(fig)
 
 
+def _trace_events(path: str | Path) -> list[dict]:
+    """The events of one JSON-lines trace, parsed once per file version: the report's tables all read the
+    same traces, which hold every step's gripper pose since session 22."""
+    st = Path(path).stat()
+    return _parse_trace(str(path), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=256)  # one method's traces; see forget_traces
+def _parse_trace(path: str, mtime_ns: int, size: int) -> list[dict]:
+    return [json.loads(line) for line in Path(path).read_text().splitlines()]
+
+
+def forget_traces() -> None:
+    """Drop the parsed traces (after one method's tables: the next method reads other files)."""
+    _parse_trace.cache_clear()
+
+
 def _primitive(event: dict) -> str:
     """'(put-in butter_1 drawer_1)' -> 'put-in drawer_1' (the primitive and its target region)."""
     from hwm.errors import CodecError
@@ -91,8 +109,7 @@ def subtask_outcomes(traces: Iterable[Path]) -> dict[str, dict[str, Any]]:
     counts: dict[str, dict[str, int]] = {}
     for path in traces:
         prev_ok = True
-        for line in Path(path).read_text().splitlines():
-            event = json.loads(line)
+        for event in _trace_events(path):
             if event.get("event") == "plan":
                 prev_ok = True  # a (re)plan starts from the estimated state
             if event.get("event") != "subtask":
@@ -115,8 +132,7 @@ def first_failures(traces: Iterable[Path]) -> dict[str, int]:
     counts: dict[str, int] = {}
     for path in traces:
         before = "the start"
-        for line in Path(path).read_text().splitlines():
-            event = json.loads(line)
+        for event in _trace_events(path):
             if event.get("event") != "subtask":
                 continue
             if not event["effect_holds"]:
@@ -178,8 +194,7 @@ def grasp_endings(traces: Iterable[Path]) -> dict[str, int]:
     """Per failed pick / take-out in the traces, how it ended (:func:`grasp_ending`), in GRASP_ENDINGS order."""
     counts = dict.fromkeys(GRASP_ENDINGS, 0)
     for path in traces:
-        for line in Path(path).read_text().splitlines():
-            event = json.loads(line)
+        for event in _trace_events(path):
             if event.get("event") == "subtask" and (how := grasp_ending(event)) is not None:
                 counts[how] += 1
     return {k: n for k, n in counts.items() if n}

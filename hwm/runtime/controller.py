@@ -244,10 +244,10 @@ def _object_position(env: Any, action: Any) -> list[float] | None:
     objects = getattr(getattr(env, "scene", None), "objects", {})
     if action is None or not action.args or action.args[0] not in objects:
         return None
+    from hwm.sim.scene import yaw_of
+
     body = objects[action.args[0]].body
-    w, x, y, z = (float(v) for v in env.data.xquat[body])
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return [round(float(v), 4) for v in (*env.data.xpos[body], yaw)]
+    return [round(float(v), 4) for v in (*env.data.xpos[body], yaw_of(env.data.xquat[body]))]
 
 
 def _believe_step(predicted: frozenset, estimate: frozenset, action: Any) -> frozenset:

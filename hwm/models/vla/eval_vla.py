@@ -65,8 +65,6 @@ _ENCODER = None
 _VWM = None
 
 
-
-
 def inference_config(cfg, overrides: dict | None):
     """``cfg`` with inference-only fields replaced; a clear error for any other field."""
     import dataclasses
