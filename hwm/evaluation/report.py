@@ -200,6 +200,74 @@ def grasp_endings(traces: Iterable[Path]) -> dict[str, int]:
     return {k: n for k, n in counts.items() if n}
 
 
+PLACES = ("place", "put-in")
+PLACE_ENDINGS = ("the step before failed", "still held", "on another object", "dropped on the table",
+                 "in or on another place", "resting on nothing (tilted, on a rim)")
+
+
+def place_ending(event: dict, prev_ok: bool = True) -> str | None:
+    """Where the object of a failed place / put-in ended, from the true state and the objects it touches at the
+    end of the step (traces since session 23; None for older traces and other steps):
+    - "the step before failed": the pick before it did not hold, so the place started without the object;
+    - "still held": the gripper never let it go;
+    - "on another object": it lies on (or against) another object, e.g. put down where an earlier one stands;
+    - "dropped on the table": it fell short of the place, or off it;
+    - "in or on another place": another container or surface;
+    - "resting on nothing (tilted, on a rim)": no in / on atom holds for it."""
+    from hwm.errors import CodecError
+    from hwm.logic.codec import parse_action_ref, parse_state
+
+    if event.get("effect_holds") or "target_touches" not in event:
+        return None
+    try:
+        name, args = parse_action_ref(event.get("action") or "")
+    except CodecError:
+        return None
+    if name not in PLACES or not args:
+        return None
+    if not prev_ok:
+        return "the step before failed"
+    state = parse_state(event["true_state"])
+    obj, region = args[0], args[-1]
+    where = [a for a in state if a.predicate in ("in", "on") and a.args[0] == obj]
+    if any(a.predicate == "grasped" and a.args == (obj,) for a in state):
+        return "still held"
+    if event["target_touches"]:
+        return "on another object"
+    if any(a.args[1] == "table" for a in where) and region != "table":
+        return "dropped on the table"
+    if where:
+        return "in or on another place"
+    return "resting on nothing (tilted, on a rim)"
+
+
+def place_endings(traces: Iterable[Path]) -> dict[str, int]:
+    """Per failed place / put-in in the traces, where its object ended (:func:`place_ending`), in
+    PLACE_ENDINGS order."""
+    counts = dict.fromkeys(PLACE_ENDINGS, 0)
+    for path in traces:
+        prev_ok = True
+        for event in _trace_events(path):
+            if event.get("event") == "plan":
+                prev_ok = True
+            if event.get("event") != "subtask":
+                continue
+            if (how := place_ending(event, prev_ok)) is not None:
+                counts[how] += 1
+            prev_ok = bool(event["effect_holds"])
+    return {k: n for k, n in counts.items() if n}
+
+
+def write_place_ending_table(per_method: dict[str, dict[str, int]]) -> str:
+    lines = ["| Method | A failed place / put-in left its object | subtasks |", "|---|---|---|"]
+    for method, rows in per_method.items():
+        lines.extend(f"| {method} | {key} | {n} |" for key, n in rows.items())
+    lines.append("")
+    lines.append("From the true state and the objects the placed object touches at the end of the step "
+                 "(`hwm.evaluation.report.place_ending`).")
+    return "\n".join(lines) + "\n"
+
+
 def write_grasp_ending_table(per_method: dict[str, dict[str, int]]) -> str:
     lines = ["| Method | A failed pick / take-out ended | subtasks |", "|---|---|---|"]
     for method, rows in per_method.items():

@@ -206,7 +206,7 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
         log("subtask", index=m, text=text, action=format_action(action) if action is not None else None,
             fired=done, steps=len(probs) or limit, effect_holds=effect,
             true_state=u.logical_state, predicted_state=nxt, done_probs=probs, gripper=poses,
-            target_start=target_start, target_end=_object_position(u, action))
+            target_start=target_start, target_end=_object_position(u, action), target_touches=_touching(u, action))
         if report:
             how = "done (completion head)" if done else ("episode ended" if ended else "step limit")
             report(f"  {m + 1}/{len(plan.texts)} {text}: {how}; effect {'holds' if effect else 'missing'}")
@@ -248,6 +248,17 @@ def _object_position(env: Any, action: Any) -> list[float] | None:
 
     body = objects[action.args[0]].body
     return [round(float(v), 4) for v in (*env.data.xpos[body], yaw_of(env.data.xquat[body]))]
+
+
+def _touching(env: Any, action: Any) -> list[str] | None:
+    """The other objects the action's first argument touches at the end of the step (a place that put it down
+    on another object), or None when that argument is not a simulated object."""
+    objects = getattr(getattr(env, "scene", None), "objects", {})
+    if action is None or not action.args or action.args[0] not in objects:
+        return None
+    from hwm.sim.predicates import touching_objects
+
+    return touching_objects(env.scene, env.data, action.args[0])
 
 
 def _believe_step(predicted: frozenset, estimate: frozenset, action: Any) -> frozenset:

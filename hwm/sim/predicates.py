@@ -98,6 +98,17 @@ def contacts(scene: Scene, data: mujoco.MjData) -> dict[str, tuple[bool, bool, b
     return {k: (v[0], v[1], v[2]) for k, v in out.items()}
 
 
+def touching_objects(scene: Scene, data: mujoco.MjData, name: str) -> list[str]:
+    """The other movable objects that object ``name`` is in contact with (e.g. the one it was put down on)."""
+    body_to_obj = {o.body: n for n, o in scene.objects.items()}
+    own = scene.objects[name].body
+    out: set[str] = set()
+    for b1, b2 in scene.model.geom_bodyid[data.contact.geom[:data.ncon]].tolist():
+        if own in (b1, b2) and (other := body_to_obj.get(b2 if b1 == own else b1)) is not None and other != name:
+            out.add(other)
+    return sorted(out)
+
+
 def grasped_objects(scene: Scene, data: mujoco.MjData) -> list[str]:
     return sorted(n for n, (left, right, other) in contacts(scene, data).items()
                   if left and right and not other)

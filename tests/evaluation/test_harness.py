@@ -159,3 +159,33 @@ def test_grasp_endings_read_how_a_failed_pick_ended_from_the_gripper_poses(tmp_p
     out = grasp_endings([trace])
     assert out == {"stalled away from it": 1, "hovered above it": 2}
     assert "| m | hovered above it | 2 |" in write_grasp_ending_table({"m": out})
+
+
+def test_place_endings_say_where_a_failed_place_left_its_object(tmp_path):
+    from hwm.evaluation.report import place_ending, place_endings, write_place_ending_table
+
+    def step(action, ok, state, touches=()):
+        return {"event": "subtask", "action": action, "text": action, "fired": True, "effect_holds": ok,
+                "true_state": state, "target_touches": list(touches)}
+
+    place = "(place butter_1 wooden_tray_1)"
+    stacked = step(place, False, "(handempty) (on alphabet_soup_1 wooden_tray_1)", ["alphabet_soup_1"])
+    dropped = step(place, False, "(handempty) (on butter_1 table)")
+    rim = step(place, False, "(handempty) (on alphabet_soup_1 table)")
+    held = step(place, False, "(grasped butter_1)")
+    basket = step(place, False, "(handempty) (in butter_1 basket_1)")
+    assert place_ending(stacked) == "on another object"
+    assert place_ending(dropped) == "dropped on the table"
+    assert place_ending(rim) == "resting on nothing (tilted, on a rim)"
+    assert place_ending(held) == "still held"
+    assert place_ending(basket) == "in or on another place"
+    assert place_ending(dropped, prev_ok=False) == "the step before failed"
+    assert place_ending(step(place, True, "(handempty) (on butter_1 wooden_tray_1)")) is None  # it held
+    assert place_ending(step("(pick butter_1 table)", False, "(handempty) (on butter_1 table)")) is None
+    assert place_ending({k: v for k, v in stacked.items() if k != "target_touches"}) is None  # an older trace
+    pick_failed = step("(pick butter_1 table)", False, "(handempty) (on butter_1 table)")
+    trace = tmp_path / "t.jsonl"
+    trace.write_text("\n".join(json.dumps(e) for e in [
+        {"event": "plan"}, stacked, {"event": "plan"}, pick_failed, dropped]) + "\n")
+    assert place_endings([trace]) == {"the step before failed": 1, "on another object": 1}
+    assert "| m | on another object | 1 |" in write_place_ending_table({"m": place_endings([trace])})

@@ -269,6 +269,28 @@ def test_grounding_needs_target_column(tmp_path):
     assert data.target is None
 
 
+def test_place_target_destination_locates_where_a_put_in_leaves_its_object(tmp_path):
+    from hwm.data.lerobot_format import DatasetReader
+    from hwm.models.vla.data_vla import build_data, destination_targets
+
+    world = np.arange(12, dtype=np.float32).reshape(4, 3)
+    out = destination_targets(world, np.array([0, 0, 1, 1]), ACTIONS[:1] * 2 + ACTIONS[1:] * 2)
+    assert (out[:2] == world[:2]).all() and (out[2:] == world[3]).all()  # the pick keeps the object itself
+    stage_episode(tmp_path / "staging", 0, _episode(0), fps=20)
+    finalize(tmp_path / "ds", tmp_path / "staging", fps=20)
+    q = np.asarray(DatasetReader(tmp_path / "ds").column(0, "observation.state"))[:, :3]
+    obj = build_data(tmp_path / "ds", _cfg("logic"), cache_dir=None, lead_in=False)
+    dest = build_data(tmp_path / "ds", _cfg("logic", place_target="destination"), cache_dir=None, lead_in=False)
+    scale = _cfg("logic").grounding_scale
+    assert np.allclose(dest.target[:8], obj.target[:8])
+    world_obj = obj.target * scale + q  # the held object follows the gripper
+    world_dest = dest.target * scale + q
+    assert np.allclose(world_dest[8:], world_obj[15], atol=1e-5)  # every put-in frame: where it was left
+    assert not np.allclose(world_dest[8:14], world_obj[8:14], atol=1e-3)
+    with pytest.raises(HwmError, match="place_target"):
+        _cfg("logic", place_target="somewhere")
+
+
 def test_resume_with_other_config_fails(trained):
     from hwm.models.vla.train_vla import train_vla
 

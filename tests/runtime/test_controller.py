@@ -43,6 +43,7 @@ def test_expert_method_runs_a_two_step_task_and_logs_every_decision(env, tmp_pat
     assert min(q[2] for q in pick["gripper"]) < pick["gripper"][0][2] - 0.1  # it came down to the soup (metres)
     assert pick["gripper"][-1][4] < pick["gripper"][0][4]  # and closed on it
     assert put["target_start"] == pick["target_end"]
+    assert put["target_touches"] == []  # the soup is in the basket, on no other object
 
 
 class _NoPlan:

@@ -1,7 +1,7 @@
 """Predicate classifiers on constructed simulator states."""
 
 from hwm.logic.core import Atom
-from hwm.sim.predicates import drawer_opening, lowest_point
+from hwm.sim.predicates import drawer_opening, lowest_point, touching_objects
 
 
 def _basket_centre(env):
@@ -64,6 +64,23 @@ def test_object_on_the_tray_and_on_the_cabinet_top(tray_env, cabinet_env):
     bowl = env.scene.objects["black_bowl_1"]
     env.set_object_pose("black_bowl_1", (site[0], site[1], site[2] + region.half[2] + bowl.half[2]))
     assert Atom("on", ("black_bowl_1", "cabinet_top_1")) in env.logical_state
+
+
+def test_an_object_put_down_on_another_touches_it_and_has_no_location(tray_env):
+    env = tray_env
+    _clear_gripper(env)
+    tray = env.data.site_xpos[env.scene.regions["wooden_tray_1"].site].copy()
+    top = tray[2] + env.scene.regions["wooden_tray_1"].half[2]
+    soup, butter = env.scene.objects["alphabet_soup_1"], env.scene.objects["butter_1"]
+    env.set_object_pose("alphabet_soup_1", (tray[0], tray[1], top + soup.half[2]))
+    env.set_object_pose("butter_1", (tray[0], tray[1], top + 2 * soup.half[2] + butter.half[2] - 0.001))
+    assert touching_objects(env.scene, env.data, "butter_1") == ["alphabet_soup_1"]
+    assert touching_objects(env.scene, env.data, "alphabet_soup_1") == ["butter_1"]
+    assert Atom("on", ("alphabet_soup_1", "wooden_tray_1")) in env.logical_state
+    assert not [a for a in env.logical_state if a.args[:1] == ("butter_1",)]  # stacked: neither in nor on
+    env.set_object_pose("butter_1", (tray[0] + 0.08, tray[1], top + butter.half[2]))
+    assert touching_objects(env.scene, env.data, "butter_1") == []
+    assert Atom("on", ("butter_1", "wooden_tray_1")) in env.logical_state
 
 
 def _hold(env, name, z):

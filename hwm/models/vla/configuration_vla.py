@@ -18,6 +18,7 @@ from hwm.models.common.presets import pick_preset
 
 VARIANTS = ("unguided", "language", "logic", "hwm")
 IMAGE_TOKENIZERS = ("conv", "phi")
+PLACE_TARGETS = ("object", "destination")
 
 
 # VlaConfig fields that only change how a trained policy acts (``hwm eval vla --set``, ``hwm eval --set``),
@@ -109,6 +110,12 @@ class VlaConfig:
     # 0 disables the head (policies saved before it existed load with 0).
     grounding_weight: float = 0.0
     grounding_scale: float = 0.1
+    # What the grounding head (and keypoint 0, whose triangulation feeds the policy) locates during a place or
+    # put-in: "object" (the held object, which is where the gripper already is) or "destination" (where the
+    # demonstration leaves that object: its position at the segment's last frame). In session-22 LoHo episodes
+    # 13 of 80 tray places after a successful pick put the object down on one placed before it: the policy
+    # went to the first object's spot whatever stood there; "destination" makes it find the free spot.
+    place_target: str = "object"
     # Training
     steps: int = 6000
     batch_size: int = 64
@@ -169,6 +176,8 @@ class VlaConfig:
             raise HwmError("num_heads must be a multiple of num_kv_heads")
         if self.grounding_weight < 0 or self.grounding_scale <= 0:
             raise HwmError("grounding_weight must be >= 0 and grounding_scale > 0")
+        if self.place_target not in PLACE_TARGETS:
+            raise HwmError(f"place_target must be one of {PLACE_TARGETS}, got {self.place_target!r}")
         if self.max_segment_frames is not None and self.max_segment_frames < 1:
             raise HwmError(f"max_segment_frames must be >= 1 or None, got {self.max_segment_frames}")
         if self.correction_weight <= 0 or self.correction_frames < 0:

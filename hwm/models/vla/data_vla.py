@@ -38,6 +38,17 @@ def primitive_type(logic_action: str) -> str:
     return f"{name} {args[-1]}" if args else name
 
 
+def destination_targets(world: np.ndarray, subtask_index: np.ndarray, logic_actions: list[str]) -> np.ndarray:
+    """Per-frame target positions [F, 3] with every frame of a place / put-in segment set to the segment's last
+    one: where the demonstration left the held object (VlaConfig.place_target="destination")."""
+    out = world.copy()
+    for m in np.unique(subtask_index):
+        frames = np.flatnonzero(subtask_index == m)
+        if parse_action_text(logic_actions[frames[0]])[0] in ("place", "put-in"):
+            out[frames] = world[frames[-1]]
+    return out
+
+
 def resize_frames(frames: np.ndarray, size: int) -> np.ndarray:
     """[T, H, W, 3] uint8 -> [T, 3, size, size] uint8 (antialiased bilinear)."""
     x = torch.from_numpy(frames).permute(0, 3, 1, 2).float()
@@ -242,6 +253,8 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
             state[-1] = np.concatenate([state[-1], lead_cmd.astype(np.float32)], 1)
         if has_target:  # offset from the TCP (q[:3]), so the head's answer is also the reach direction
             world = np.asarray(reader.column(ep, TARGET_KEY), dtype=np.float32)
+            if cfg.place_target == "destination":
+                world = destination_targets(world, sub, la)
             target.append((world - q[:, :3]) / cfg.grounding_scale)
             if projectors is not None:
                 target_px.append(np.stack([p(world, q) for p in projectors], 1))
