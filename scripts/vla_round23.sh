@@ -4,8 +4,9 @@
 # the policy reads) locate where the demonstration leaves the object instead of the held object. In session-22
 # LoHo episodes the second and third tray places often put the object down on the first one (the policy goes to
 # the first object's spot whatever stands there; with the true subgoal features too). Data: round 18's LoHo
-# random-order demonstrations (same seeds) and 400 short-task demonstrations, rebuilt from seeds. About 55 min
-# on 2 cores. Resumable: finished datasets are skipped and training resumes from its checkpoints.
+# random-order demonstrations (same seeds) and 400 short-task demonstrations, rebuilt from seeds. 47 min on 2 cores
+# (session 23). Resumable: finished datasets are skipped and training resumes from its checkpoints. Measured worse on
+# VALID LoHo seeds than the shipped policies and not shipped (docs/vla.md, session 23).
 source "$(dirname "$0")/vla_common.sh"
 restore_policies 5884335 runs/r22
 gen() { local out=$1; shift; if [ -f runs/data/$out/DONE ]; then echo "have $out"; return; fi

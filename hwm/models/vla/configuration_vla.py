@@ -112,9 +112,9 @@ class VlaConfig:
     grounding_scale: float = 0.1
     # What the grounding head (and keypoint 0, whose triangulation feeds the policy) locates during a place or
     # put-in: "object" (the held object, which is where the gripper already is) or "destination" (where the
-    # demonstration leaves that object: its position at the segment's last frame). In session-22 LoHo episodes
-    # 13 of 80 tray places after a successful pick put the object down on one placed before it: the policy
-    # went to the first object's spot whatever stood there; "destination" makes it find the free spot.
+    # demonstration leaves that object: its position at the segment's last frame). In the sessions 22-23 EVAL LoHo
+    # episodes 16 of 107 H-WM tray places after a successful pick put the object down on one placed before it:
+    # "destination" asks the policy to find the free spot (round 23, a short fine-tune with it: worse, not shipped).
     place_target: str = "object"
     # Training
     steps: int = 6000
