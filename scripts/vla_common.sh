@@ -5,6 +5,12 @@ source .venv/bin/activate
 export MUJOCO_GL=egl
 L=runs/logs; mkdir -p $L
 
+# gen NAME ARGS...: runs/data/NAME from `hwm data generate --split train --workers 2 ARGS` (a later --split wins);
+# skipped when it has a DONE marker, so a killed script resumes.
+gen() { local out=$1; shift; if [ -f runs/data/$out/DONE ]; then echo "have $out"; return; fi
+  echo "$(date +%T) generate $out"; hwm data generate --out runs/data/$out --split train --workers 2 "$@" > $L/gen_$out.log 2>&1
+  touch runs/data/$out/DONE; echo "$(date +%T) done $out"; }
+
 # restore_policies COMMIT DIR: checkpoints/tiny/vla-{logic,hwm} as of COMMIT into DIR (skips files already there).
 restore_policies() { local commit=$1 dir=$2 c f
   for c in vla-logic vla-hwm; do mkdir -p $dir/$c

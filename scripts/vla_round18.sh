@@ -5,9 +5,6 @@
 source "$(dirname "$0")/vla_common.sh"
 # The r11 policies it starts from: checkpoints/tiny before round 18 shipped (commit 45273f4).
 restore_policies 45273f4 runs/r11
-gen() { local out=$1; shift; if [ -f runs/data/$out/DONE ]; then echo "have $out"; return; fi
-  echo "$(date +%T) generate $out"; hwm data generate --out runs/data/$out --split train --workers 2 "$@" > $L/gen_$out.log 2>&1
-  touch runs/data/$out/DONE; echo "$(date +%T) done $out"; }
 gen order_loho400t --tasks loho --episodes 400 --seed-offset 380000 --plan-order random
 gen order_aim_loho300t --tasks loho --episodes 300 --seed-offset 390000 --aim-error 0.7 --aim-height 0 1 --plan-order random
 gen aim800t --tasks short --episodes 800 --seed-offset 300000 --aim-error 0.7

@@ -9,9 +9,6 @@
 # VALID LoHo seeds than the shipped policies and not shipped (docs/vla.md, session 23).
 source "$(dirname "$0")/vla_common.sh"
 restore_policies 5884335 runs/r22
-gen() { local out=$1; shift; if [ -f runs/data/$out/DONE ]; then echo "have $out"; return; fi
-  echo "$(date +%T) generate $out"; hwm data generate --out runs/data/$out --split train --workers 2 "$@" > $L/gen_$out.log 2>&1
-  touch runs/data/$out/DONE; echo "$(date +%T) done $out"; }
 gen order_loho400t --tasks loho --episodes 400 --seed-offset 380000 --plan-order random
 gen short400t --tasks short --episodes 400
 gen valid60t --tasks short --episodes 60 --split valid  # the later --split wins

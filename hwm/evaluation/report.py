@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import functools
 import json
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -89,6 +89,18 @@ def forget_traces() -> None:
     _parse_trace.cache_clear()
 
 
+def _subtasks(path: str | Path) -> Iterator[tuple[dict, bool]]:
+    """The subtask events of one trace, each with whether the step before it held (True at the start and after
+    a (re)plan, which starts from the estimated state)."""
+    prev_ok = True
+    for event in _trace_events(path):
+        if event.get("event") == "plan":
+            prev_ok = True
+        if event.get("event") == "subtask":
+            yield event, prev_ok
+            prev_ok = bool(event["effect_holds"])
+
+
 def _primitive(event: dict) -> str:
     """'(put-in butter_1 drawer_1)' -> 'put-in drawer_1' (the primitive and its target region)."""
     from hwm.errors import CodecError
@@ -108,12 +120,7 @@ def subtask_outcomes(traces: Iterable[Path]) -> dict[str, dict[str, Any]]:
     after a failure a policy starts from a state no demonstration shows."""
     counts: dict[str, dict[str, int]] = {}
     for path in traces:
-        prev_ok = True
-        for event in _trace_events(path):
-            if event.get("event") == "plan":
-                prev_ok = True  # a (re)plan starts from the estimated state
-            if event.get("event") != "subtask":
-                continue
+        for event, prev_ok in _subtasks(path):
             key = _primitive(event) + ("" if prev_ok else " (after a failed step)")
             c = counts.setdefault(key, {"n": 0, **{o: 0 for o in OUTCOMES}})
             ok = bool(event["effect_holds"])
@@ -121,7 +128,6 @@ def subtask_outcomes(traces: Iterable[Path]) -> dict[str, dict[str, Any]]:
             c["done"] += ok
             c["head_fired_wrongly"] += bool(event["fired"]) and not ok
             c["step_limit"] += not event["fired"]
-            prev_ok = ok
     return {k: {"n": c["n"], **{o: c[o] / c["n"] for o in OUTCOMES}} for k, c in sorted(counts.items())}
 
 
@@ -246,47 +252,37 @@ def place_endings(traces: Iterable[Path]) -> dict[str, int]:
     PLACE_ENDINGS order."""
     counts = dict.fromkeys(PLACE_ENDINGS, 0)
     for path in traces:
-        prev_ok = True
-        for event in _trace_events(path):
-            if event.get("event") == "plan":
-                prev_ok = True
-            if event.get("event") != "subtask":
-                continue
+        for event, prev_ok in _subtasks(path):
             if (how := place_ending(event, prev_ok)) is not None:
                 counts[how] += 1
-            prev_ok = bool(event["effect_holds"])
     return {k: n for k, n in counts.items() if n}
 
 
 def write_place_ending_table(per_method: dict[str, dict[str, int]]) -> str:
-    lines = ["| Method | A failed place / put-in left its object | subtasks |", "|---|---|---|"]
-    for method, rows in per_method.items():
-        lines.extend(f"| {method} | {key} | {n} |" for key, n in rows.items())
-    lines.append("")
-    lines.append("From the true state and the objects the placed object touches at the end of the step "
-                 "(`hwm.evaluation.report.place_ending`).")
-    return "\n".join(lines) + "\n"
+    return _count_table(per_method, "A failed place / put-in left its object", "subtasks",
+                        "From the true state and the objects the placed object touches at the end of the step "
+                        "(`hwm.evaluation.report.place_ending`).")
 
 
 def write_grasp_ending_table(per_method: dict[str, dict[str, int]]) -> str:
-    lines = ["| Method | A failed pick / take-out ended | subtasks |", "|---|---|---|"]
-    for method, rows in per_method.items():
-        lines.extend(f"| {method} | {key} | {n} |" for key, n in rows.items())
-    lines.append("")
-    lines.append(f"From the gripper's per-step poses in the traces: over the object = within {NEAR * 100:.0f} cm "
-                 f"of it in xy; came down = within {DOWN * 100:.0f} cm above its centre "
-                 "(`hwm.evaluation.report.grasp_ending`).")
-    return "\n".join(lines) + "\n"
+    return _count_table(per_method, "A failed pick / take-out ended", "subtasks",
+                        f"From the gripper's per-step poses in the traces: over the object = within {NEAR * 100:.0f} "
+                        f"cm of it in xy; came down = within {DOWN * 100:.0f} cm above its centre "
+                        "(`hwm.evaluation.report.grasp_ending`).")
 
 
 def write_first_failure_table(per_method: dict[str, dict[str, int]]) -> str:
-    lines = ["| Method | First failed subtask, the step before it, how it ended | episodes |", "|---|---|---|"]
+    return _count_table(per_method, "First failed subtask, the step before it, how it ended", "episodes",
+                        "For each episode with a failed subtask, the first one (replans included): later failures "
+                        "often follow from it.")
+
+
+def _count_table(per_method: dict[str, dict[str, int]], what: str, unit: str, caption: str) -> str:
+    """Markdown: one row per method and counted key, then a blank line and the caption."""
+    lines = [f"| Method | {what} | {unit} |", "|---|---|---|"]
     for method, rows in per_method.items():
         lines.extend(f"| {method} | {key} | {n} |" for key, n in rows.items())
-    lines.append("")
-    lines.append("For each episode with a failed subtask, the first one (replans included): later failures often "
-                 "follow from it.")
-    return "\n".join(lines) + "\n"
+    return "\n".join([*lines, "", caption]) + "\n"
 
 
 def write_subtask_table(per_method: dict[str, dict[str, dict[str, Any]]]) -> str:

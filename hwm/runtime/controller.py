@@ -241,24 +241,30 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
 def _object_position(env: Any, action: Any) -> list[float] | None:
     """Where the action's first argument is, when it is a simulated object: x, y, z (metres, world frame) and
     its yaw (radians, about z)."""
-    objects = getattr(getattr(env, "scene", None), "objects", {})
-    if action is None or not action.args or action.args[0] not in objects:
+    if (name := _subtask_object(env, action)) is None:
         return None
     from hwm.sim.scene import yaw_of
 
-    body = objects[action.args[0]].body
+    body = env.scene.objects[name].body
     return [round(float(v), 4) for v in (*env.data.xpos[body], yaw_of(env.data.xquat[body]))]
 
 
 def _touching(env: Any, action: Any) -> list[str] | None:
     """The other objects the action's first argument touches at the end of the step (a place that put it down
     on another object), or None when that argument is not a simulated object."""
-    objects = getattr(getattr(env, "scene", None), "objects", {})
-    if action is None or not action.args or action.args[0] not in objects:
+    if (name := _subtask_object(env, action)) is None:
         return None
     from hwm.sim.predicates import touching_objects
 
-    return touching_objects(env.scene, env.data, action.args[0])
+    return touching_objects(env.scene, env.data, name)
+
+
+def _subtask_object(env: Any, action: Any) -> str | None:
+    """The action's first argument when it is a simulated object (not a drawer or region), else None."""
+    objects = getattr(getattr(env, "scene", None), "objects", {})
+    if action is None or not action.args or action.args[0] not in objects:
+        return None
+    return action.args[0]
 
 
 def _believe_step(predicted: frozenset, estimate: frozenset, action: Any) -> frozenset:
