@@ -138,11 +138,13 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
         forget_traces,
         grasp_endings,
         place_endings,
+        retry_outcomes,
         subtask_outcomes,
         write_chart,
         write_first_failure_table,
         write_grasp_ending_table,
         write_place_ending_table,
+        write_retry_table,
         write_subtask_table,
         write_table,
     )
@@ -152,6 +154,7 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
     failures: dict[str, dict[str, int]] = {}
     grasps: dict[str, dict[str, int]] = {}
     places: dict[str, dict[str, int]] = {}
+    retries: dict[str, dict[str, int]] = {}
     for m in methods:
         per_task = {}
         traces = []
@@ -183,15 +186,17 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
             failures[m] = first_failures(traces)
             grasps[m] = grasp_endings(traces)
             places[m] = place_endings(traces)
+            retries[m] = retry_outcomes(traces)
             forget_traces()
     results = {"methods": rows, "tasks": tasks, "episodes": episodes, "first_seed": first_seed, "split": split,
                "subtasks": subtasks, "first_failures": failures, "grasp_endings": grasps,
-               "place_endings": places}
+               "place_endings": places, "retries": retries}
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "table.md").write_text(write_table(results))
     (out / "subtasks.md").write_text(write_subtask_table(subtasks) + "\n" + write_first_failure_table(failures)
                                      + ("\n" + write_grasp_ending_table(grasps) if any(grasps.values()) else "")
-                                     + ("\n" + write_place_ending_table(places) if any(places.values()) else ""))
+                                     + ("\n" + write_place_ending_table(places) if any(places.values()) else "")
+                                     + ("\n" + write_retry_table(retries) if any(retries.values()) else ""))
     if rows:
         write_chart(results, out / "chart.png")
     return results

@@ -258,6 +258,31 @@ def place_endings(traces: Iterable[Path]) -> dict[str, int]:
     return {k: n for k, n in counts.items() if n}
 
 
+RETRY_BEGAN_HOLDING = "a retry began with the effect holding (it let go)"
+
+
+def retry_outcomes(traces: Iterable[Path]) -> dict[str, int]:
+    """The subtasks the runtime started over (``retry_after``), keyed by primitive type, retries and whether the
+    effect held at the end (e.g. 'pick table, 1 retry: effect held'); and RETRY_BEGAN_HOLDING: retries that began
+    with the subtask's effect already holding in the true state, which the start-over undid."""
+    counts: dict[str, int] = {}
+    for path in traces:
+        for event in _trace_events(path):
+            if event.get("event") == "retry" and event.get("effect_holds"):
+                counts[RETRY_BEGAN_HOLDING] = counts.get(RETRY_BEGAN_HOLDING, 0) + 1
+            if event.get("event") == "subtask" and (n := event.get("retries", 0)):
+                key = (f"{_primitive(event)}, {n} retr{'y' if n == 1 else 'ies'}: "
+                       f"effect {'held' if event['effect_holds'] else 'missing'}")
+                counts[key] = counts.get(key, 0) + 1
+    return dict(sorted(counts.items()))
+
+
+def write_retry_table(per_method: dict[str, dict[str, int]]) -> str:
+    return _count_table(per_method, "Subtasks started over, how they ended", "subtasks",
+                        "With `retry_after`: a subtask whose completion head had not fired was taken back to where "
+                        "it started and begun again (`hwm.runtime.controller.Method.retry_after`).")
+
+
 def write_place_ending_table(per_method: dict[str, dict[str, int]]) -> str:
     return _count_table(per_method, "A failed place / put-in left its object", "subtasks",
                         "From the true state and the objects the placed object touches at the end of the step "

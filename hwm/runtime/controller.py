@@ -26,11 +26,13 @@ from hwm.errors import HwmError
 from hwm.logic.codec import format_action, format_state
 from hwm.logic.core import Atom
 from hwm.runtime.components import Planner, PlanOutput, StateEstimator, SubgoalModel, SubtaskPolicy
+from hwm.sim.expert import Expert, grip_command
 
 COMPLETION_STEPS = 10  # see Method.completion_steps
 SUBTASK_STEPS = 600  # see Method.subtask_steps
 REPLAN_ON = ("step-limit", "hand-empty", "any")
 REPLAN_FROM = ("estimate", "step")
+RETRY_FROM = ("start", "home")
 
 
 @dataclass
@@ -70,12 +72,26 @@ class Method:
     # (82.8 / 48.0% against 71.1 / 36.0% with 250: the struggling picks often grasp on a later approach), 600 in
     # session 22 (83.6 / 54.0% against 81.2 / 52.0% with 400 on that machine; loho/t5 71.4 / 30 -> 84.3 / 50).
     subtask_steps: int = SUBTASK_STEPS
+    # Not in the paper: a subtask that starts with the hand empty (pick, take-out, open, close) whose completion
+    # head has not fired after ``retry_after`` policy steps is started over: the scripted motion of
+    # ``Expert.return_to`` takes the gripper back to where the subtask started (``retry_from="start"``) or to the
+    # episode's first pose (``"home"``), fingers as they were then, and the policy begins the subtask afresh, at
+    # most ``max_retries`` times, inside the same ``subtask_steps`` budget. In LoHo traces most failed picks come
+    # within 1-3 cm of the object early, then wander 8-15 cm away for hundreds of steps (session 22); a fresh start
+    # from a state the demonstrations begin in is a new draw. 0 = off (the paper's runtime).
+    retry_after: int = 0
+    max_retries: int = 2
+    retry_from: str = "start"
 
     def __post_init__(self) -> None:
         if self.replan_on not in REPLAN_ON:
             raise HwmError(f"replan_on must be one of {REPLAN_ON}, got {self.replan_on!r}")
         if self.replan_from not in REPLAN_FROM:
             raise HwmError(f"replan_from must be one of {REPLAN_FROM}, got {self.replan_from!r}")
+        if self.retry_from not in RETRY_FROM:
+            raise HwmError(f"retry_from must be one of {RETRY_FROM}, got {self.retry_from!r}")
+        if self.retry_after < 0 or self.max_retries < 0:
+            raise HwmError(f"retry_after and max_retries must be >= 0, got {self.retry_after}, {self.max_retries}")
 
 
 @dataclass
@@ -166,6 +182,18 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
                    else f"{failed}: {out.reason}")
         return out
 
+    def sim_step(a: np.ndarray, m: int, text: str) -> tuple[dict, bool]:
+        """One control step; returns the observation and whether the episode ended."""
+        nonlocal steps, info
+        t0 = time.perf_counter()
+        obs, _, terminated, truncated, info = env.step(a)
+        timing["sim"] += time.perf_counter() - t0
+        steps += 1
+        if on_frame is not None:
+            on_frame(obs, f"subtask {m + 1}/{len(plan.texts)}: {text}\n{info['logic.state_text']}")
+        return obs, bool(terminated or truncated)
+
+    home = u.target[:4].copy()  # the episode's first commanded pose (retry_from="home")
     plan = plan_from(estimate, "plan", "no plan")
     fired = replans = steps = 0
     ended = False
@@ -183,7 +211,26 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
         target_start = _object_position(u, action)
         done = False
         above = 0  # one confident frame is often a blink of the head; a run of them is not
-        for _ in range(limit):
+        may_retry = method.retry_after > 0 and method.planner is not None and _starts_hand_empty(action)
+        back_to = (home if method.retry_from == "home" else u.target[:4].copy(),
+                   grip_command(float(obs["observation.state"][4])))
+        used = returned = tried = 0  # control steps of this subtask (the policy's and the returns'), retries
+        since = 0  # policy steps since the (re)start
+        while used < limit and not ended:
+            if may_retry and since >= method.retry_after and tried < method.max_retries:
+                tried, since, above = tried + 1, 0, 0
+                log("retry", index=m, attempt=tried, used=used, gripper=poses[-1] if poses else None,
+                    effect_holds=bool(action.effect_holds(u.logical_state)))  # true state: analysis only
+                if report:
+                    report(f"  {m + 1}/{len(plan.texts)} {text}: no completion after {method.retry_after} steps, "
+                           f"back to the {method.retry_from} pose (retry {tried})")
+                for a in Expert(u).return_to(*back_to):
+                    obs, ended = sim_step(a, m, text)
+                    used, returned = used + 1, returned + 1
+                    if ended or used >= limit:
+                        break
+                method.policy.start(env, text, action, goal)
+                continue
             a, p = timed("policy", method.policy.step, obs)
             poses.append([round(float(v), 4) for v in obs["observation.state"][:5]])
             if method.planner is not None:  # the unguided policy has no subtasks to complete
@@ -192,19 +239,13 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
                 if above >= method.completion_steps:
                     done = True
                     break
-            t0 = time.perf_counter()
-            obs, _, terminated, truncated, info = env.step(a)
-            timing["sim"] += time.perf_counter() - t0
-            steps += 1
-            if on_frame is not None:
-                on_frame(obs, f"subtask {m + 1}/{len(plan.texts)}: {text}\n{info['logic.state_text']}")
-            if terminated or truncated:
-                ended = True
-                break
+            obs, ended = sim_step(a, m, text)
+            used += 1
+            since += 1
         fired += done
         effect = bool(action is not None and action.effect_holds(u.logical_state))
         log("subtask", index=m, text=text, action=format_action(action) if action is not None else None,
-            fired=done, steps=len(probs) or limit, effect_holds=effect,
+            fired=done, steps=len(poses) + returned, retries=tried, effect_holds=effect,
             true_state=u.logical_state, predicted_state=nxt, done_probs=probs, gripper=poses,
             target_start=target_start, target_end=_object_position(u, action), target_touches=_touching(u, action))
         if report:
@@ -282,6 +323,11 @@ def _believe_step(predicted: frozenset, estimate: frozenset, action: Any) -> fro
     belief = frozenset(a for a in predicted if not own(a) and a.predicate != "handempty") | seen
     holding = any(a.predicate == "grasped" for a in belief)
     return belief if holding else belief | {Atom("handempty")}
+
+
+def _starts_hand_empty(action: Any) -> bool:
+    """True when ``action`` needs an empty hand (pick, take-out, open, close): starting it over may let go."""
+    return action is not None and any(atom.predicate == "handempty" for atom in action.pre)
 
 
 def _hand_empty_after(action: Any) -> bool:

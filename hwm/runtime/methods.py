@@ -52,7 +52,7 @@ RUNTIME_PROPOSALS = 8  # = SearchConfig().proposals (a test checks; importing it
 
 SEARCH_KEYS = ("beam_width", "proposals", "temperature", "verifier", "use_judge", "seed", "restarts", "best_of")
 METHOD_KEYS = ("replan", "replan_on", "replan_from", "completion_threshold", "completion_steps", "subtask_steps",
-               "max_replans")
+               "max_replans", "retry_after", "max_retries", "retry_from")
 POLICY_KEYS = INFERENCE_FIELDS  # how every guided VLA of the method acts
 OPTION_KEYS = ("state", *SEARCH_KEYS, *METHOD_KEYS, *POLICY_KEYS)
 

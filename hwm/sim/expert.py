@@ -246,6 +246,17 @@ class Expert:
         z = max(self._path_height(xy, xy, held), self._pose()[2] + extra)
         yield from self._move((xy[0], xy[1], z), speed=0.6, settle=4)
 
+    def return_to(self, target: Sequence[float], grip: float) -> Prim:
+        """Back to the commanded pose ``target`` (x, y, z, yaw) with the finger command ``grip``: set the
+        fingers first (a pick starting over lets go of what it holds), rise clear of everything around,
+        cross at a clear height, then come down to ``target``. The runtime's retry of a stuck subtask."""
+        goal = np.asarray(target, dtype=float)
+        yield from self._set_grip(float(np.clip(grip, -1.0, 1.0)))
+        yield from self._retreat(None)
+        yield from self._transfer(goal[:2], float(goal[3]), None)
+        yield from self._move(goal[:3], float(goal[3]), settle=8)
+        return ""
+
     # ------------------------------------------------------------------ pick / take-out
     def grasp_height(self, obj: ObjectInfo) -> float:
         """TCP (fingertip) height for a grasp: low on the object, palm clear of its top."""

@@ -189,3 +189,26 @@ def test_place_endings_say_where_a_failed_place_left_its_object(tmp_path):
         {"event": "plan"}, stacked, {"event": "plan"}, pick_failed, dropped]) + "\n")
     assert place_endings([trace]) == {"the step before failed": 1, "on another object": 1}
     assert "| m | on another object | 1 |" in write_place_ending_table({"m": place_endings([trace])})
+
+
+def test_retry_outcomes_count_the_subtasks_started_over_and_the_grasps_a_retry_undid(tmp_path):
+    from hwm.evaluation.report import RETRY_BEGAN_HOLDING, retry_outcomes, write_retry_table
+
+    def sub(action, ok, retries):
+        return {"event": "subtask", "action": action, "text": action, "fired": ok, "effect_holds": ok,
+                "retries": retries}
+
+    pick, close = "(pick butter_1 table)", "(close-drawer drawer_1)"
+    trace = tmp_path / "t.jsonl"
+    trace.write_text("\n".join(json.dumps(e) for e in [
+        {"event": "retry", "index": 0, "attempt": 1, "effect_holds": False}, sub(pick, True, 1),
+        {"event": "retry", "index": 1, "attempt": 1, "effect_holds": True},
+        {"event": "retry", "index": 1, "attempt": 2, "effect_holds": False}, sub(close, False, 2),
+        sub(pick, True, 0)]) + "\n")
+    out = retry_outcomes([trace])
+    assert out == {RETRY_BEGAN_HOLDING: 1, "close-drawer drawer_1, 2 retries: effect missing": 1,
+                   "pick table, 1 retry: effect held": 1}
+    assert "| m | pick table, 1 retry: effect held | 1 |" in write_retry_table({"m": out})
+    older = tmp_path / "old.jsonl"  # traces before retries existed have no such field: nothing to count
+    older.write_text(json.dumps({k: v for k, v in sub(pick, False, 0).items() if k != "retries"}) + "\n")
+    assert retry_outcomes([older]) == {}

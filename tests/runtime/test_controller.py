@@ -1,6 +1,7 @@
 import json
 
 import gymnasium as gym
+import numpy as np
 import pytest
 
 import hwm.sim  # noqa: F401
@@ -207,3 +208,37 @@ def test_replan_from_step_takes_only_the_subtasks_own_object_from_the_estimate(e
     assert "(on alphabet_soup_1 table)" in start and "(handempty)" in start and "(grasped" not in start
     with pytest.raises(HwmError, match="replan_from"):
         _method(ExpertPolicy(), replan_from="guess")
+
+
+class _WandersFirstTry(_FailsFirstTry):
+    """On the first try of each named primitive the gripper drifts up and sideways and never says done."""
+
+    def step(self, obs):
+        if self.failing:
+            return np.array([0.6, -0.4, 0.5, 0.3, -1.0], dtype=np.float32), 0.0
+        return super().step(obs)
+
+
+def test_a_stuck_pick_is_started_over_from_where_it_began(env, tmp_path):
+    def method(**kw):
+        return Method("m", GroundTruthState(), ClassicalPlanner(), None, _WandersFirstTry({"pick", "put-in"}),
+                      subtask_steps=400, **kw)
+
+    assert not run_episode(env, method(), seed=9_000_006).success  # without retries the wandering pick fails
+    lines = []
+    r = run_episode(env, method(retry_after=80), seed=9_000_006, trace=tmp_path / "t.jsonl", report=lines.append)
+    ev = _events(tmp_path / "t.jsonl")
+    retries = [e for e in ev if e["event"] == "retry"]
+    pick, put = [e for e in ev if e["event"] == "subtask"]
+    # the pick is retried once and then succeeds; the put-in (which starts holding the soup) is never retried
+    assert [(e["index"], e["attempt"], e["used"], e["effect_holds"]) for e in retries] == [(0, 1, 80, False)]
+    assert pick["retries"] == 1 and pick["effect_holds"] and pick["steps"] > len(pick["gripper"])
+    assert put["retries"] == 0 and not put["effect_holds"] and not r.success
+    assert sum("retry 1" in line for line in lines) == 1
+    # the second attempt began where the first did: position within 1 cm, yaw within 0.05 rad
+    first, again = pick["gripper"][0], pick["gripper"][80]
+    assert max(abs(a - b) for a, b in zip(first[:3], again[:3], strict=True)) < 0.01
+    assert abs(first[3] - again[3]) < 0.05 and abs(first[4] - again[4]) < 0.005
+    for bad in ({"retry_from": "elsewhere"}, {"retry_after": -1}):
+        with pytest.raises(HwmError, match="retry"):
+            method(**bad)
