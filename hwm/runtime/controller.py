@@ -74,14 +74,14 @@ class Method:
     subtask_steps: int = SUBTASK_STEPS
     # Not in the paper: a subtask that starts with the hand empty (pick, take-out, open, close) whose completion
     # head has not fired after ``retry_after`` policy steps is started over: the scripted motion of
-    # ``Expert.return_to`` takes the gripper back to where the subtask started (``retry_from="start"``) or to the
-    # episode's first pose (``"home"``), fingers as they were then, and the policy begins the subtask afresh, at
-    # most ``max_retries`` times, inside the same ``subtask_steps`` budget. In LoHo traces most failed picks come
-    # within 1-3 cm of the object early, then wander 8-15 cm away for hundreds of steps (session 22); a fresh start
-    # from a state the demonstrations begin in is a new draw. 0 = off (the paper's runtime).
+    # ``Expert.return_to`` takes the gripper to the episode's first pose (``retry_from="home"``) or back to where
+    # the subtask started (``"start"``), fingers as they were at the subtask's start, and the policy begins the
+    # subtask afresh, at most ``max_retries`` times, inside the same ``subtask_steps`` budget. 0 = off (the paper's
+    # runtime; the ``hwm-retry`` method turns it on). Session 24, VALID LoHo, retry_after=200: a pick still going
+    # after 200 steps held in the end in 32 of 43 from "home", 22 of 41 from "start", 23 of 41 without retries.
     retry_after: int = 0
     max_retries: int = 2
-    retry_from: str = "start"
+    retry_from: str = "home"
 
     def __post_init__(self) -> None:
         if self.replan_on not in REPLAN_ON:

@@ -131,6 +131,20 @@ def _hwm_replan(root: str | Path, **opts: Any) -> Method:
     return method
 
 
+# hwm-retry: a subtask the completion head has not ended after 200 policy steps starts over from the episode's first
+# pose (Method.retry_after). Chosen on VALID seeds (session 24, 50 LoHo episodes, Q-Score / success): 87.9 / 56.0%
+# against hwm's 83.6 / 54.0% and 83.6 / 48.0% with retry_from="start".
+RUNTIME_RETRY = {"retry_after": 200, "retry_from": "home"}
+
+
+@register("hwm-retry", "H-WM that starts a pick / take-out / open / close over from the episode's first pose when "
+          "its completion head has not fired after 200 steps (not in the paper; = hwm with retry_after=200)")
+def _hwm_retry(root: str | Path, **opts: Any) -> Method:
+    method = _hwm(root, **{**RUNTIME_RETRY, **opts})
+    method.name = "hwm-retry"
+    return method
+
+
 @register("hwm-pixel", "H-WM with pixel-level subgoals (the paper's Stable-Diffusion ablation)")
 def _hwm_pixel(root: str | Path, **opts: Any) -> Method:
     from hwm.runtime.learned import PixelSubgoal

@@ -117,3 +117,12 @@ def test_method_options_reach_the_policy_and_unknown_ones_are_refused(micro_chec
         build_method("hwm", str(micro_checkpoints), subtask_step=300)  # a typo is an error, not ignored
     with pytest.raises(HwmError, match="action_samples must be"):
         build_method("oracle-plan", str(micro_checkpoints), action_samples=0)
+
+
+def test_hwm_retry_is_hwm_with_retries_from_the_first_pose(micro_checkpoints):
+    from hwm.runtime.methods import RUNTIME_RETRY, build_method
+
+    plain, retry = build_method("hwm", str(micro_checkpoints)), build_method("hwm-retry", str(micro_checkpoints))
+    assert plain.retry_after == 0 and retry.name == "hwm-retry"
+    assert (retry.retry_after, retry.retry_from) == (RUNTIME_RETRY["retry_after"], RUNTIME_RETRY["retry_from"])
+    assert build_method("hwm-retry", str(micro_checkpoints), retry_after=50).retry_after == 50  # --set overrides
