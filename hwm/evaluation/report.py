@@ -279,8 +279,9 @@ def retry_outcomes(traces: Iterable[Path]) -> dict[str, int]:
 
 def write_retry_table(per_method: dict[str, dict[str, int]]) -> str:
     return _count_table(per_method, "Subtasks started over, how they ended", "subtasks",
-                        "With `retry_after`: a subtask whose completion head had not fired was taken back to where "
-                        "it started and begun again (`hwm.runtime.controller.Method.retry_after`).")
+                        "With `retry_after`: a subtask whose completion head had not fired was taken back to the "
+                        "episode's first pose (or, with `retry_from=start`, to where it began) and begun again "
+                        "(`hwm.runtime.controller.Method.retry_after`).")
 
 
 def write_place_ending_table(per_method: dict[str, dict[str, int]]) -> str:

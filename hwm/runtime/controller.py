@@ -7,6 +7,8 @@ it fires or when the subtask's step limit runs out. Optionally (not in the paper
 state after a subtask that the completion head did not end (``replan_on="hand-empty"``: also after every
 subtask that should leave the gripper empty; ``"any"``: after every subtask) and
 replan when it disagrees with the plan's prediction (after the last subtask: when the goal does not hold in it).
+Also optional: a hand-empty subtask whose head has not fired after ``retry_after`` steps is started over
+(``Method.retry_after``).
 
 Every decision goes to a JSON-lines trace: the estimated vs true state, the plan with its predicted
 states and scores, each subtask's completion probabilities, and what the simulator says happened.
@@ -213,7 +215,7 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
         above = 0  # one confident frame is often a blink of the head; a run of them is not
         may_retry = method.retry_after > 0 and method.planner is not None and _starts_hand_empty(action)
         back_to = (home if method.retry_from == "home" else u.target[:4].copy(),
-                   grip_command(float(obs["observation.state"][4])))
+                   grip_command(float(obs["observation.state"][4]))) if may_retry else None
         used = returned = tried = 0  # control steps of this subtask (the policy's and the returns'), retries
         since = 0  # policy steps since the (re)start
         while used < limit and not ended:
