@@ -63,6 +63,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="reference: the expert follows each task's reference plan; random: a shortest plan "
                    "drawn per episode (every order a planner may choose, e.g. the bowl on the cabinet "
                    "first or last)")
+    g.add_argument("--place-spot", choices=("best", "random"), default="best",
+                   help="where a place / put-in off the table puts its object: best (the expert's rule: the "
+                   "clearest spot farthest from the region's centre, so the first object on a tray always "
+                   "goes to the same corner) or random (any spot as clear as the best, drawn per step: only "
+                   "the subgoal image tells where, which H-WM's goal expert is given)")
     g.add_argument("--workers", type=int, default=2)
     g.set_defaults(func=cmd_generate)
 
@@ -161,7 +166,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
                                                    args.split),
                       image_size=args.image_size, imperfect=args.imperfect,
                       aim_error=args.aim_error, aim_offset=tuple(args.aim_offset),
-                      aim_height=tuple(args.aim_height), plan_order=args.plan_order)
+                      aim_height=tuple(args.aim_height), plan_order=args.plan_order,
+                      place_spot=args.place_spot)
     info = generate(job, workers=args.workers)
     gen = info["generation"]
     print(f"{info['total_episodes']} episodes, {info['total_frames']} frames in {args.out}; this run: "

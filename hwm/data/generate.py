@@ -50,10 +50,15 @@ class GenerateJob:
     aim_offset: tuple[float, float] = (0.015, 0.045)  # how far beside it (m, min/max)
     aim_height: tuple[float, float] = (0.0, 0.0)  # where that descent stops (0 = low, 1 = transfer height)
     plan_order: str = "reference"  # "reference": the task's plan; "random": a random shortest plan per episode
+    place_spot: str = "best"  # off the table: "best" (the expert's packing rule) or "random" (any clear spot)
 
     def __post_init__(self) -> None:
         if self.plan_order not in PLAN_ORDERS:
             raise HwmError(f"plan_order must be one of {PLAN_ORDERS}, not {self.plan_order!r}")
+        from hwm.sim.expert import PLACE_SPOTS  # here: the simulator loads only when needed
+
+        if self.place_spot not in PLACE_SPOTS:
+            raise HwmError(f"place_spot must be one of {PLACE_SPOTS}, not {self.place_spot!r}")
 
     def task_and_seed(self, i: int) -> tuple[str, int]:
         return self.tasks[i % len(self.tasks)], self.seed_start + i
@@ -108,7 +113,8 @@ def record_episode(job: GenerateJob, index: int) -> Episode:
     imperfect = rng.random() < job.imperfect
     # The expert draws a mistake only where its probability is above 0: zeros behave as no imperfections.
     imp = Imperfections(missed_grasp=float(imperfect), aim_error=job.aim_error,
-                        aim_offset=tuple(job.aim_offset), aim_height=tuple(job.aim_height), seed=seed)
+                        aim_offset=tuple(job.aim_offset), aim_height=tuple(job.aim_height),
+                        place_spot=job.place_spot, seed=seed)
     plan = list(env.reference_plan)
     if job.plan_order == "random":
         from hwm.logic.planner import random_optimal_plan

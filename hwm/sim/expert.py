@@ -64,6 +64,7 @@ HANDLE_OPENING = 0.04  # m finger opening that straddles a drawer handle bar
 PLACE_CAP = {True: 0.05, False: 0.02}  # clearance beyond which spots are equal (table / other)
 PRIMITIVES = ("pick", "take-out", "place", "put-in", "open-drawer", "close-drawer")
 RETRYABLE = ("pick", "take-out", "open-drawer", "close-drawer")
+PLACE_SPOTS = ("best", "random")
 
 
 def grip_command(opening: float) -> float:
@@ -88,7 +89,7 @@ def nearest_equivalent(yaw: float, current: float, period: float = math.pi) -> f
 
 @dataclass(frozen=True)
 class Imperfections:
-    """Deliberate mistakes for recovery demonstrations (off by default).
+    """Deliberate mistakes for recovery demonstrations, and variations of the demonstrations (off by default).
 
     ``missed_grasp``: probability that a pick/take-out's first attempt closes the fingers in the
     air above the object; the runner sees the failed effect and the expert retries.
@@ -101,12 +102,18 @@ class Imperfections:
     the way from just above the object's top (0) back up to the transfer height (1). (0, 0) always comes
     down low; higher stops show the sideways correction at the heights where a policy that slowed down
     2-5 cm short of the object starts its descent (session 12: its grounding head reads such offsets as 0).
+    ``place_spot`` (not a mistake): where a place / put-in into anything but the table puts its object.
+    ``"best"`` takes the spot with most clearance farthest from the region's centre (packing towards the
+    edges), a function of what already stands there; ``"random"`` draws uniformly among the spots as clear
+    as the best one. With ``"random"`` only the subgoal image says where the object went, so a policy that
+    is given it (H-WM's goal expert) has to read it; with ``"best"`` it can be ignored.
     """
 
     missed_grasp: float = 0.0
     aim_error: float = 0.0
     aim_offset: tuple[float, float] = (0.015, 0.045)
     aim_height: tuple[float, float] = (0.0, 0.0)
+    place_spot: str = "best"
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -119,6 +126,8 @@ class Imperfections:
         lo, hi = self.aim_height
         if not 0.0 <= lo <= hi <= 1.0:
             raise SimError(f"aim_height must be (min, max) with 0 <= min <= max <= 1, got {self.aim_height}")
+        if self.place_spot not in PLACE_SPOTS:
+            raise SimError(f"place_spot must be one of {PLACE_SPOTS}, got {self.place_spot!r}")
 
 
 class Expert:
@@ -327,8 +336,12 @@ class Expert:
         return ""
 
     # ------------------------------------------------------------------ place / put-in
-    def plan_place(self, obj: ObjectInfo, region: RegionInfo) -> tuple[float, float, float, float]:
-        """(tcp x, tcp y, yaw, clearance) to release the held ``obj`` in ``region``."""
+    def plan_place(self, obj: ObjectInfo, region: RegionInfo, near: np.ndarray | None = None,
+                   rng: np.random.Generator | None = None) -> tuple[float, float, float, float, np.ndarray]:
+        """(tcp x, tcp y, yaw, clearance, object centre) to release the held ``obj`` in ``region``.
+
+        Among the clearest spots: the preferred one (module docstring), the one nearest ``near`` (an
+        object centre chosen before), or with ``rng`` a uniform draw (``Imperfections.place_spot``)."""
         data, scene = self.data, self.scene
         pose = self._pose()
         psi0 = pose[3]
@@ -372,24 +385,33 @@ class Expert:
         # The object's discs must lie inside the region (inside one of the table's rectangles).
         inside = np.max(np.stack([(-r.distance(obj_pts) - radii).min(axis=1) for r in rects]), 0)
         score = np.minimum(np.minimum(clear, inside), PLACE_CAP[on_table])
-        if on_table:
+        if near is not None:
+            pref = -np.linalg.norm(cen - near, axis=1)
+        elif on_table:
             pref = -np.linalg.norm(cen - pose[:2], axis=1)
         else:
             pref = np.linalg.norm(cen - data.site_xpos[region.site][:2], axis=1)
         pref = pref - 0.01 * np.abs(psi - psi0)
-        order = np.lexsort((pref, np.round(score, 3)))
-        j = int(order[-1])
-        return float(tcp[j, 0]), float(tcp[j, 1]), float(psi[j]), float(score[j])
+        rounded = np.round(score, 3)
+        if rng is not None:  # a random clear cell, then its yaw closest to the current one
+            best = np.flatnonzero(rounded == rounded.max())
+            cell = rng.choice(np.unique(best // n_y))
+            here = best[best // n_y == cell]
+            j = int(here[np.argmax(pref[here])])
+        else:
+            j = int(np.lexsort((pref, rounded))[-1])
+        return float(tcp[j, 0]), float(tcp[j, 1]), float(psi[j]), float(score[j]), cen[j].copy()
 
     def _place(self, name: str, region_name: str) -> Prim:
         obj = self.scene.objects[name]
         region = self.scene.regions[region_name]
-        x, y, yaw, clear = self.plan_place(obj, region)
+        draw = self.imperfections.place_spot == "random" and region_name != "table"
+        x, y, yaw, clear, spot = self.plan_place(obj, region, rng=self._rng if draw else None)
         if clear < 0.003:
             return f"no free spot for {name} in {region_name} (best clearance {clear * 100:.1f} cm)"
         yield from self._transfer(np.array([x, y]), yaw, name)
-        # The held object may have slipped or turned a little: plan again from here.
-        x, y, yaw, clear = self.plan_place(obj, region)
+        # The held object may have slipped or turned a little: plan again from here, near the chosen spot.
+        x, y, yaw, clear, _ = self.plan_place(obj, region, near=spot if draw else None)
         yield from self._move((x, y, self.env.target[2]), yaw, settle=6)
         if region.kind == "surface":
             base = surface_top(self.data, region)

@@ -48,13 +48,16 @@ def test_generation_resumes_and_refuses_other_settings(dataset):
 def test_settings_added_later_read_as_defaults_and_bad_ones_fail(dataset):
     root, job = dataset
     saved = json.loads((root / "job.json").read_text())
-    (root / "job.json").write_text(json.dumps({k: v for k, v in saved.items() if k != "plan_order"}))
-    try:  # a folder from before plan_order existed resumes as the reference order
+    (root / "job.json").write_text(json.dumps({k: v for k, v in saved.items()
+                                               if k not in ("plan_order", "place_spot")}))
+    try:  # a folder from before plan_order / place_spot existed resumes with the defaults
         assert generate(job, workers=1)["generation"]["episodes_this_run"] == 0
     finally:
         (root / "job.json").write_text(json.dumps(saved))
     with pytest.raises(HwmError, match="plan_order"):
         GenerateJob(out=str(root), tasks=job.tasks, episodes=1, seed_start=0, plan_order="shuffled")
+    with pytest.raises(HwmError, match="place_spot"):
+        GenerateJob(out=str(root), tasks=job.tasks, episodes=1, seed_start=0, place_spot="anywhere")
 
 
 def test_random_plan_order_records_the_drawn_plan(tmp_path):

@@ -1,5 +1,6 @@
 """Scripted expert and plan runner on short tasks (cameras off; seconds each)."""
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -84,6 +85,29 @@ def test_an_off_target_stop_at_transfer_height_is_corrected_up_there():
     later = next(r.observation["observation.state"] for r in seen[last:]
                  if np.linalg.norm(r.observation["observation.state"][:2] - r.target_position[:2]) < 0.006)
     assert abs(later[2] - q[2]) < 0.02  # re-aimed sideways up there, then descended
+
+
+def test_random_place_spots_spread_a_tray_place_and_keep_its_effect():
+    # One layout, the place replayed from the same state by experts of different seeds: the packing rule
+    # always picks one spot; place_spot="random" draws clear spots anywhere on the tray.
+    env = TabletopEnv("short/butter_on_tray", cameras=())
+    pick, place = env.reference_plan
+    assert run_expert(env, [pick], seed=SEED).steps[0].ok
+    start = env.data.qpos.copy(), env.data.qvel.copy(), env.target.copy()
+    ends = {"best": [], "random": []}
+    for mode in ends:
+        for s in range(4):
+            env.data.qpos[:], env.data.qvel[:], env.target = start[0], start[1], start[2].copy()
+            mujoco.mj_forward(env.model, env.data)
+            result = run_expert(env, [place], reset=False, check_preconditions=False,
+                                imperfections=Imperfections(place_spot=mode, seed=s))
+            assert result.success, result.summary()
+            ends[mode].append(env.entity_position("butter_1")[:2].copy())
+    best, rand = np.array(ends["best"]), np.array(ends["random"])
+    assert np.ptp(best, axis=0).max() < 0.005  # deterministic
+    assert np.ptp(rand, axis=0).max() > 0.03  # spread over the tray
+    with pytest.raises(SimError, match="place_spot"):
+        Imperfections(place_spot="left")
 
 
 def test_imperfections_reject_bad_values():
