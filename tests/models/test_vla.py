@@ -701,3 +701,77 @@ def test_fixed_noise_reuses_one_draw_per_subtask_and_scale_zero_is_deterministic
         _cfg("hwm", noise_scale=-1.0)
     with pytest.raises(HwmError, match="fixed_noise"):
         _cfg("hwm", fixed_noise="yes")
+
+
+def test_goal_delta_starts_as_the_plain_goal_expert_and_then_reads_the_change():
+    from hwm.models.vla.modeling_vla import pool_tokens, space_to_depth
+
+    x = torch.randn(2, 16, 3)
+    blocks = space_to_depth(x, 4).reshape(2, 4, 4, 3)  # each pooled token's 2x2 block of the 4x4 grid
+    assert torch.allclose(blocks.mean(2), pool_tokens(x, 4), atol=1e-6)
+    torch.manual_seed(0)
+    plain = GuidedVLA(_cfg()).eval()
+    delta = GuidedVLA(_cfg(goal_delta=True)).eval()
+    missing = delta.load_state_dict(plain.state_dict(), strict=False).missing_keys
+    assert sorted(missing) == ["goal_delta_proj.bias", "goal_delta_proj.weight"]
+    b = _batch(plain.cfg)
+    noise = torch.randn(3, plain.cfg.chunk_size, 5)
+    with pytest.raises(HwmError, match="goal_start_tokens"):
+        delta.sample_actions(b, noise=noise)
+    b["goal_start_tokens"] = torch.randn_like(b["goal_tokens"])
+    # zero-initialised: a warm start from a policy without it acts exactly as that policy
+    assert torch.allclose(plain.sample_actions(b, noise=noise)[0], delta.sample_actions(b, noise=noise)[0])
+    torch.nn.init.normal_(delta.goal_delta_proj.weight, std=0.5)
+    moved = dict(b, goal_start_tokens=b["goal_start_tokens"] + 1.0)
+    same = dict(b, goal_start_tokens=b["goal_tokens"])  # no change between the first frame and the goal
+    d0, d1 = delta.sample_actions(b, noise=noise)[0], delta.sample_actions(moved, noise=noise)[0]
+    assert not torch.allclose(d0, d1, atol=1e-3)  # the change is read
+    assert torch.allclose(delta.sample_actions(same, noise=noise)[0], plain.sample_actions(b, noise=noise)[0],
+                          atol=1e-5)
+    with pytest.raises(HwmError, match="goal_delta"):
+        _cfg("logic", goal_delta=True)
+
+
+def test_goal_delta_data_and_policy_use_the_subtasks_first_frame(micro_data):
+    from hwm.models.encoder import load_frozen_encoder
+    from hwm.models.vla.data_vla import build_data, encode_goals
+
+    tmp = micro_data
+    enc = load_frozen_encoder(tmp / "enc")
+    cfg = preset("micro", variant="hwm", goal_delta=True, vocab=VOCAB, goal_dim=enc.dim,
+                 goal_tokens=enc.num_tokens)
+    plain = build_data(tmp / "ds", preset("micro", variant="hwm", vocab=VOCAB), cache_dir=tmp / "cache")
+    data = build_data(tmp / "ds", cfg, cache_dir=tmp / "cache")
+    assert len(data.goal_images) == 2 * len(plain.goal_images)  # a first frame after every keyframe
+    goals = encode_goals(data.goal_images, enc)
+    first = np.flatnonzero(np.r_[True, np.diff(data.goal_index[:data.n_frames]) != 0])  # segments' first rows
+    b = BatchSampler(data, cfg, goals, train=False).batch(first)
+    assert data.images.shape[-1] == data.goal_images.shape[-1]  # micro: frames cached at the dataset's size
+    want = encode_goals(np.ascontiguousarray(data.images[first, 0]), enc)  # agent view of each first frame
+    assert b["goal_start_tokens"].shape == b["goal_tokens"].shape
+    assert not torch.allclose(b["goal_start_tokens"], b["goal_tokens"])
+    assert torch.allclose(b["goal_start_tokens"], want, atol=1e-5)
+    # Serving: phi of the first observation after a new subtask, kept until the conditioning changes.
+    torch.manual_seed(0)
+    policy = VlaPolicy(GuidedVLA(cfg).eval(), _unit_normalizer())
+    rng = np.random.default_rng(0)
+
+    def obs():
+        o = {c: rng.integers(0, 255, (32, 32, 3), dtype=np.uint8) for c in CAMERAS}
+        o["observation.state"] = np.zeros(5, np.float32)
+        return o
+
+    with pytest.raises(CheckpointError, match="encoder"):
+        policy.step(obs(), ACTIONS[0], torch.zeros(enc.num_tokens, enc.dim))
+    policy.attach_encoder(enc)
+    policy.reset()
+    o0 = obs()
+    goal = policy.goal_from_image(o0[CAMERAS[0]])
+    policy.step(o0, ACTIONS[0], goal)
+    start = policy._start.clone()
+    assert torch.allclose(start, policy.goal_from_image(o0[CAMERAS[0]]))
+    policy.step(obs(), ACTIONS[0], goal)
+    assert torch.equal(policy._start, start)  # the same subtask keeps its first frame
+    o2 = obs()
+    policy.step(o2, ACTIONS[1], goal)  # a new subtask takes its own
+    assert torch.allclose(policy._start, policy.goal_from_image(o2[CAMERAS[0]]))

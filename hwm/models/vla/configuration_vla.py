@@ -80,6 +80,11 @@ class VlaConfig:
     goal_dim: int = 0
     goal_tokens: int = 0
     goal_pool: int = 16  # at most this many goal tokens (adaptive average pooling over phi's grid)
+    # Session 25: the goal expert also reads the change f_goal - phi(the subtask's first agent-view frame) at
+    # phi's full grid (each pooled token gets its cell's unpooled differences, space-to-depth) through a
+    # zero-initialised projection, so a warm start acts as before. The change is where the subgoal differs from
+    # the scene (e.g. the free spot the object goes to), which pooled f_goal alone blurs away.
+    goal_delta: bool = False
     # Action expert
     action_dim: int = 5
     chunk_size: int = 10  # k
@@ -203,6 +208,8 @@ class VlaConfig:
             raise HwmError(f"noise_scale must be a number >= 0, got {self.noise_scale!r}")
         if not isinstance(self.fixed_noise, bool):
             raise HwmError(f"fixed_noise must be true or false, got {self.fixed_noise!r}")
+        if self.goal_delta and not self.uses_goal:
+            raise HwmError(f"goal_delta needs the hwm variant (the goal expert), not {self.variant!r}")
         if not 1 <= self.n_action_steps <= self.chunk_size:
             raise HwmError(f"n_action_steps must be in [1, chunk_size={self.chunk_size}], got {self.n_action_steps}")
 

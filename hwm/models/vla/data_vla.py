@@ -105,7 +105,9 @@ class VlaData:
     text: list[str]  # [F] conditioning text
     logic_action: list[str]  # [F]
     goal_index: np.ndarray  # [F] row in goal_images
-    goal_images: np.ndarray  # [G, 3, H, W] uint8 keyframes at the dataset's resolution (phi input)
+    # [G, 3, H, W] uint8 keyframes at the dataset's resolution (phi input); with goal_delta each segment's
+    # first frame follows its keyframe (row goal_index + 1)
+    goal_images: np.ndarray
     normalizer: Normalizer
     target: np.ndarray | None = None  # [F, 3] target offset from the gripper / grounding_scale (or None)
     target_px: np.ndarray | None = None  # [F, C, 2] the target in each camera's image, [-1, 1] (built-in scenes)
@@ -286,6 +288,8 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                 if video is None:
                     video = reader.video(ep, GOAL_CAMERA)
                 goal_images.append(np.ascontiguousarray(video[g].transpose(2, 0, 1)))
+                if cfg.goal_delta:  # the segment's first frame, right after its goal row (goal_index + 1)
+                    goal_images.append(np.ascontiguousarray(video[frames[0]].transpose(2, 0, 1)))
             else:
                 goal_images.append(None)
             end = at + (frames[-1] + 1 if cfg.trains_on_segments else n)
@@ -460,6 +464,8 @@ class BatchSampler:
             if self.train and cfg.goal_noise:
                 g = g + cfg.goal_noise * g.std() * torch.randn(g.shape, generator=self.gen)
             out["goal_tokens"] = g
+            if cfg.goal_delta:  # the subtask's first frame is stored right after its goal (build_data)
+                out["goal_start_tokens"] = self.goal_tokens[torch.from_numpy(d.goal_index[idx] + 1)]
         return out
 
     def __iter__(self):

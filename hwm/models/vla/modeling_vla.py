@@ -145,6 +145,18 @@ def pool_tokens(tokens: torch.Tensor, max_tokens: int) -> torch.Tensor:
     return F.adaptive_avg_pool2d(x, out).flatten(2).transpose(1, 2)
 
 
+def space_to_depth(tokens: torch.Tensor, cells: int) -> torch.Tensor:
+    """A square grid of N tokens [B, N, D] as ``cells`` tokens [B, cells, (N / cells) * D]: each output token
+    holds the unpooled tokens of the block that :func:`pool_tokens` would average into it."""
+    b, n, d = tokens.shape
+    g, p = math.isqrt(n), math.isqrt(cells)
+    if g * g != n or p * p != cells or g % p:
+        raise HwmError(f"cannot split a grid of {n} goal tokens into {cells} square blocks")
+    f = g // p
+    x = tokens.reshape(b, p, f, p, f, d).permute(0, 1, 3, 2, 4, 5)
+    return x.reshape(b, cells, f * f * d)
+
+
 def sincos_time(t: torch.Tensor, dim: int, min_period: float = 4e-3, max_period: float = 4.0) -> torch.Tensor:
     """openpi's sine-cosine embedding of the flow time t in [0, 1] -> [B, dim]."""
     frac = torch.linspace(0.0, 1.0, dim // 2, device=t.device)
@@ -206,6 +218,11 @@ class GuidedVLA(nn.Module):
             self.n_goal = min(cfg.goal_tokens, cfg.goal_pool)
             self.goal_proj = nn.Linear(cfg.goal_dim, wg)
             self.goal_pos = nn.Parameter(torch.randn(self.n_goal, wg) * 0.02)
+            if cfg.goal_delta:
+                cell = cfg.goal_tokens // self.n_goal  # unpooled tokens per pooled one
+                self.goal_delta_proj = nn.Linear(cell * cfg.goal_dim, wg)
+                nn.init.zeros_(self.goal_delta_proj.weight)  # a warm start acts as it did
+                nn.init.zeros_(self.goal_delta_proj.bias)
         # Action inputs/outputs (time by concatenation)
         self.action_in = nn.Linear(cfg.action_dim, wa)
         self.action_time_in = nn.Linear(2 * wa, wa)
@@ -289,6 +306,13 @@ class GuidedVLA(nn.Module):
         if g.shape[-1] != self.cfg.goal_dim:
             raise HwmError(f"goal tokens have dimension {g.shape[-1]}, this policy was trained on {self.cfg.goal_dim}")
         tokens = self.goal_proj(pool_tokens(g, self.cfg.goal_pool)) + self.goal_pos
+        if self.cfg.goal_delta:
+            start = batch.get("goal_start_tokens")
+            if start is None or start.shape != g.shape:
+                raise HwmError("goal_delta needs goal_start_tokens (phi of the subtask's first agent-view frame) "
+                               f"shaped like goal_tokens {list(g.shape)}, got "
+                               f"{None if start is None else list(start.shape)}")
+            tokens = tokens + self.goal_delta_proj(space_to_depth(g - start, self.n_goal))
         return tokens, torch.ones(tokens.shape[:2], dtype=torch.bool, device=tokens.device)
 
     def embed_action(self, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:

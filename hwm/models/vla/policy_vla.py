@@ -36,6 +36,7 @@ from safetensors import safe_open
 from hwm.data.normalize import Normalizer
 from hwm.models.io import WEIGHTS_FILE, CheckpointError, load_config, load_weights, save_config, save_weights
 from hwm.models.vla.configuration_vla import VlaConfig
+from hwm.models.vla.data_vla import GOAL_CAMERA
 from hwm.models.vla.modeling_vla import GuidedVLA
 from hwm.models.vla.text_vla import WordTokenizer, conditioning_text
 
@@ -133,6 +134,7 @@ class VlaPolicy:
         self._t = 0  # control steps since the conditioning last changed
         self._key: tuple | None = None
         self._noise: torch.Tensor | None = None  # the subtask's one draw (fixed_noise)
+        self._start: torch.Tensor | None = None  # phi of the subtask's first agent-view frame (goal_delta)
 
     def set_command(self, command: np.ndarray | None) -> None:
         """The environment's commanded (x, y, z, yaw), when the caller knows it (e.g. after restoring a
@@ -190,6 +192,12 @@ class VlaPolicy:
                 raise CheckpointError("the hwm policy needs goal_tokens (f_pred or f_goal, [N, D]) every step")
             g = torch.as_tensor(goal_tokens, dtype=torch.float32)
             batch["goal_tokens"] = g[None] if g.dim() == 2 else g
+            if cfg.goal_delta:  # the first frame this conditioning saw, as in training (a new subtask resets it)
+                if self._start is None:
+                    if self.encoder is None:
+                        raise CheckpointError("goal_delta needs the frozen encoder: call attach_encoder first")
+                    self._start = self.goal_from_image(obs[GOAL_CAMERA])
+                batch["goal_start_tokens"] = self._start[None].expand_as(batch["goal_tokens"])
         return batch
 
     def text_for(self, logic_action: str, instruction: str = "") -> str:
@@ -209,6 +217,7 @@ class VlaPolicy:
             self._t = 0
             self._key = key
             self._noise = None
+            self._start = None
         batch = self._batch(obs, text, goal_tokens)
         replanned = not self._queue
         if replanned:
