@@ -2,7 +2,7 @@
 # VLA round 25 (session 25): the shipped H-WM policy (r19) fine-tuned on demonstrations whose places put the
 # object on a random clear spot (`hwm data generate --place-spot random`). Session 25's probe found that the
 # shipped H-WM policy releases a held object at the same point whatever spot its subgoal image shows (to the
-# millimetre, runs/scratch/goal_follow.py): with the expert's deterministic packing rule the subgoal never told
+# millimetre, scripts/goal_follow_probe.py): with the expert's deterministic packing rule the subgoal never told
 # it anything its own view did not, so the goal expert was never needed for where. With random spots only the
 # subgoal says where. Round 18's corrections (order_aim_loho300t, aimn600t; the expert's own spots) are rebuilt
 # from the same seeds so the fine-tune keeps them. Resumable: finished datasets are skipped, training resumes.
