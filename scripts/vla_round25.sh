@@ -12,13 +12,5 @@ gen spot_short400t --tasks short --episodes 400 --seed-offset 420000 --place-spo
 gen order_aim_loho300t --tasks loho --episodes 300 --seed-offset 390000 --aim-error 0.7 --aim-height 0 1 --plan-order random
 gen aimn600t --tasks short --episodes 600 --seed-offset 360000 --aim-error 0.8 --aim-offset 0.008 0.03 --aim-height 0 0.25
 gen valid60t --tasks short --episodes 60 --split valid  # the later --split wins
-echo "$(date +%T) train hwm r25"
-hwm train vla --variant hwm --encoder checkpoints/tiny/encoder \
-  --data runs/data/spot_loho400t runs/data/spot_short400t runs/data/order_aim_loho300t runs/data/aimn600t \
-  --data-weights 2 1 1 1 --val-data runs/data/valid60t --threads 2 \
-  --set steps=3000 batch_size=32 warmup_steps=50 lr=1e-4 lead_in_frames=30 'shift_pixels=[4,0]' skip_injected=true \
-  command_input=true triangulate_target=true correction_weight=4 correction_frames=20 \
-  'primitive_weights={"close-drawer drawer_1": 1.5}' init_from=checkpoints/tiny/vla-hwm \
-  --max-minutes 16 --checkpoint-every 500 --out runs/vla/hwm_r25 > $L/train_hwm_r25.log 2>&1
-test -f runs/vla/hwm_r25/model/config.json
+train_spot r25 checkpoints/tiny/vla-hwm 16 '{"close-drawer drawer_1": 1.5}' steps=3000 lr=1e-4
 echo "$(date +%T) done"

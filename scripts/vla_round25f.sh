@@ -8,15 +8,7 @@ source "$(dirname "$0")/vla_common.sh"
 test -f runs/vla/hwm_r25d/model/config.json || { echo "runs/vla/hwm_r25d missing: run scripts/vla_round25d.sh first"; exit 1; }
 prev=runs/vla/hwm_r25d/model
 for r in r25e r25f; do
-  echo "$(date +%T) train hwm $r"
-  hwm train vla --variant hwm --encoder checkpoints/tiny/encoder \
-    --data runs/data/spot_loho400t runs/data/spot_short400t runs/data/order_aim_loho300t runs/data/aimn600t \
-    --data-weights 2 1 1 1 --val-data runs/data/valid60t --threads 2 \
-    --set steps=2500 batch_size=32 warmup_steps=50 lr=3e-4 lead_in_frames=30 'shift_pixels=[4,0]' skip_injected=true \
-    command_input=true triangulate_target=true correction_weight=4 correction_frames=20 goal_delta=true \
-    'primitive_weights={"close-drawer drawer_1": 1.5, "place wooden_tray_1": 3.0}' init_from=$prev \
-    --max-minutes 14 --checkpoint-every 500 --out runs/vla/hwm_$r > $L/train_hwm_$r.log 2>&1
-  test -f runs/vla/hwm_$r/model/config.json
+  train_spot $r $prev 14 '{"close-drawer drawer_1": 1.5, "place wooden_tray_1": 3.0}' steps=2500 lr=3e-4 goal_delta=true
   prev=runs/vla/hwm_$r/model
 done
 echo "$(date +%T) done"
