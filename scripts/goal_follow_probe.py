@@ -17,13 +17,12 @@ import sys
 
 import gymnasium as gym
 import numpy as np
-import torch
 
 import hwm.sim  # noqa: F401  (registers the env)
 from hwm import seeds
-from hwm.logic.codec import format_action, format_state
+from hwm.logic.codec import format_action
 from hwm.models.encoder.modeling_encoder import load_frozen_encoder
-from hwm.models.vla.eval_vla import restore, snapshot
+from hwm.models.vla.eval_vla import predict_goal, restore, snapshot
 from hwm.models.vla.policy_vla import VlaPolicy
 from hwm.models.vwm.modeling_vwm import VisualWorldModel
 from hwm.sim.expert import Imperfections, run_expert
@@ -65,12 +64,7 @@ def main(model: str, task: str = "loho/t4", layouts: int = 6, checkpoints: str =
             if "B" not in goals:
                 continue
             restore(u, snaps["pre"])
-            obs = u.observation()
-            with torch.no_grad():
-                toks = {c: enc.encode(torch.from_numpy(obs[c]).permute(2, 0, 1)[None]).tokens[0]
-                        for c in vwm.cfg.obs_cameras}
-            goals["V"] = vwm.query(toks, obs["observation.state"], format_action(action),
-                                   format_state(action.apply(u.logical_state)))
+            goals["V"] = predict_goal(vwm, enc, u, u.observation(), action)
             for name, goal in goals.items():
                 restore(u, snaps["pre"])
                 obs = u.observation()

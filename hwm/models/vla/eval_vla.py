@@ -202,18 +202,22 @@ def run_job(job: Job) -> dict:
 
 
 def _predict_goal(u, obs: dict, action):
+    if _VWM is None:
+        raise ValueError("goal_source 'vwm' needs a visual world model (--vwm)")
+    return predict_goal(_VWM, _ENCODER, u, obs, action)
+
+
+def predict_goal(vwm, encoder, u, obs: dict, action):
     """f_pred^{m+1} = VWM(phi(obs_m) per camera, q_m, a_{m+1}, X_{m+1}), X_{m+1} from the true X_m."""
     import torch
 
     from hwm.logic.codec import format_action, format_state
 
-    if _VWM is None:
-        raise ValueError("goal_source 'vwm' needs a visual world model (--vwm)")
     with torch.no_grad():
-        toks = {c: _ENCODER.encode(torch.from_numpy(obs[c]).permute(2, 0, 1)[None]).tokens[0]
-                for c in _VWM.cfg.obs_cameras}
+        toks = {c: encoder.encode(torch.from_numpy(obs[c]).permute(2, 0, 1)[None]).tokens[0]
+                for c in vwm.cfg.obs_cameras}
     nxt = action.apply(u.logical_state)
-    return _VWM.query(toks, obs["observation.state"], format_action(action), format_state(nxt))
+    return vwm.query(toks, obs["observation.state"], format_action(action), format_state(nxt))
 
 
 def make_jobs(layouts: int, max_steps: int, primitives: list[str] | None = None, goal_source: str = "true",
