@@ -2,8 +2,9 @@
 
     python scripts/goal_follow_probe.py POLICY [TASK] [LAYOUTS]     # e.g. checkpoints/tiny/vla-hwm loho/t4 6
 
-On VALID layouts of a task with three tray places (loho/t3, loho/t4) the scripted expert runs the plan up to the
-2nd or 3rd place and the simulator is snapshotted. From that snapshot, with the same noise seed, the policy runs the
+On VALID layouts of a task with three places into one region (the tray: loho/t3, loho/t4; the basket: loho/t2) the
+scripted expert runs the plan up to the 2nd or 3rd place / put-in (plan steps 3 and 5) and the simulator is
+snapshotted. From that snapshot, with the same noise seed, the policy runs the
 place with goal A = phi of the expert's own end image, B = phi of the end image of an expert that chose another
 clear spot >= 6 cm away (place_spot="random"), and V = the visual world model's f_pred. Prints one JSON line per run
 (where the object is when the completion head fires) and a summary: a policy that reads the subgoal ends nearer

@@ -27,11 +27,12 @@ eval_primitives() { local r=$1 v
   done; }
 
 # train_spot NAME INIT MINUTES PRIMITIVE_WEIGHTS SET...: the H-WM policy of session 25's rounds, runs/vla/hwm_NAME,
-# warm-started from INIT on round 25's data (scripts/vla_round25.sh); SET adds or overrides --set options.
+# warm-started from INIT on round 25's data (scripts/vla_round25.sh; $DATA, if set, names four other folders in
+# the same roles); SET adds or overrides --set options.
 train_spot() { local name=$1 init=$2 minutes=$3 weights=$4; shift 4
   echo "$(date +%T) train hwm $name"
   hwm train vla --variant hwm --encoder checkpoints/tiny/encoder \
-    --data runs/data/spot_loho400t runs/data/spot_short400t runs/data/order_aim_loho300t runs/data/aimn600t \
+    --data ${DATA:-runs/data/spot_loho400t runs/data/spot_short400t runs/data/order_aim_loho300t runs/data/aimn600t} \
     --data-weights 2 1 1 1 --val-data runs/data/valid60t --threads 2 \
     --set batch_size=32 warmup_steps=50 lead_in_frames=30 'shift_pixels=[4,0]' skip_injected=true \
     command_input=true triangulate_target=true correction_weight=4 correction_frames=20 \

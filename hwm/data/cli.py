@@ -63,11 +63,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="reference: the expert follows each task's reference plan; random: a shortest plan "
                    "drawn per episode (every order a planner may choose, e.g. the bowl on the cabinet "
                    "first or last)")
-    g.add_argument("--place-spot", choices=("best", "random"), default="best",
+    g.add_argument("--place-spot", choices=("best", "random", "random-surface"), default="best",
                    help="where a place / put-in off the table puts its object: best (the expert's rule: the "
                    "clearest spot farthest from the region's centre, so the first object on a tray always "
-                   "goes to the same corner) or random (any spot as clear as the best, drawn per step: only "
-                   "the subgoal image tells where, which H-WM's goal expert is given)")
+                   "goes to the same corner), random (any spot as clear as the best, drawn per step: only "
+                   "the subgoal image tells where, which H-WM's goal expert is given) or random-surface (random "
+                   "on surfaces such as the tray, the rule in containers such as the basket and the drawer)")
     g.add_argument("--workers", type=int, default=2)
     g.set_defaults(func=cmd_generate)
 

@@ -50,7 +50,7 @@ class GenerateJob:
     aim_offset: tuple[float, float] = (0.015, 0.045)  # how far beside it (m, min/max)
     aim_height: tuple[float, float] = (0.0, 0.0)  # where that descent stops (0 = low, 1 = transfer height)
     plan_order: str = "reference"  # "reference": the task's plan; "random": a random shortest plan per episode
-    place_spot: str = "best"  # off the table: "best" (the expert's packing rule) or "random" (any clear spot)
+    place_spot: str = "best"  # off the table: "best" (the packing rule), "random" (any clear spot), "random-surface"
 
     def __post_init__(self) -> None:
         if self.plan_order not in PLAN_ORDERS:

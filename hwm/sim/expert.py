@@ -64,7 +64,7 @@ HANDLE_OPENING = 0.04  # m finger opening that straddles a drawer handle bar
 PLACE_CAP = {True: 0.05, False: 0.02}  # clearance beyond which spots are equal (table / other)
 PRIMITIVES = ("pick", "take-out", "place", "put-in", "open-drawer", "close-drawer")
 RETRYABLE = ("pick", "take-out", "open-drawer", "close-drawer")
-PLACE_SPOTS = ("best", "random")
+PLACE_SPOTS = ("best", "random", "random-surface")
 
 
 def grip_command(opening: float) -> float:
@@ -106,7 +106,10 @@ class Imperfections:
     ``"best"`` takes the spot with most clearance farthest from the region's centre (packing towards the
     edges), a function of what already stands there; ``"random"`` draws uniformly among the spots as clear
     as the best one. With ``"random"`` only the subgoal image says where the object went, so a policy that
-    is given it (H-WM's goal expert) has to read it; with ``"best"`` it can be ignored.
+    is given it (H-WM's goal expert) has to read it; with ``"best"`` it can be ignored. ``"random-surface"``
+    draws on surfaces (the tray, the cabinet's top) and keeps the rule in containers (basket, drawer): in
+    the basket three objects leave little room, and the rule, read from the views, is more precise there
+    than a policy's reading of the subgoal (session 26).
     """
 
     missed_grasp: float = 0.0
@@ -405,7 +408,9 @@ class Expert:
     def _place(self, name: str, region_name: str) -> Prim:
         obj = self.scene.objects[name]
         region = self.scene.regions[region_name]
-        draw = self.imperfections.place_spot == "random" and region_name != "table"
+        spot_rule = self.imperfections.place_spot
+        draw = region_name != "table" and (spot_rule == "random"
+                                           or (spot_rule == "random-surface" and region.kind == "surface"))
         x, y, yaw, clear, spot = self.plan_place(obj, region, rng=self._rng if draw else None)
         if clear < 0.003:
             return f"no free spot for {name} in {region_name} (best clearance {clear * 100:.1f} cm)"

@@ -87,27 +87,39 @@ def test_an_off_target_stop_at_transfer_height_is_corrected_up_there():
     assert abs(later[2] - q[2]) < 0.02  # re-aimed sideways up there, then descended
 
 
-def test_random_place_spots_spread_a_tray_place_and_keep_its_effect():
-    # One layout, the place replayed from the same state by experts of different seeds: the packing rule
-    # always picks one spot; place_spot="random" draws clear spots anywhere on the tray.
-    env = TabletopEnv("short/butter_on_tray", cameras=())
+def _place_ends(task: str, obj: str, modes: tuple[str, ...], draws: int = 4) -> dict[str, np.ndarray]:
+    """Where ``obj`` ends when the task's place is replayed from one state by experts of different seeds."""
+    env = TabletopEnv(task, cameras=())
     pick, place = env.reference_plan
     assert run_expert(env, [pick], seed=SEED).steps[0].ok
     start = env.data.qpos.copy(), env.data.qvel.copy(), env.target.copy()
-    ends = {"best": [], "random": []}
-    for mode in ends:
-        for s in range(4):
+    ends: dict[str, list] = {mode: [] for mode in modes}
+    for mode in modes:
+        for s in range(draws):
             env.data.qpos[:], env.data.qvel[:], env.target = start[0], start[1], start[2].copy()
             mujoco.mj_forward(env.model, env.data)
             result = run_expert(env, [place], reset=False, check_preconditions=False,
                                 imperfections=Imperfections(place_spot=mode, seed=s))
             assert result.success, result.summary()
-            ends[mode].append(env.entity_position("butter_1")[:2].copy())
-    best, rand = np.array(ends["best"]), np.array(ends["random"])
-    assert np.ptp(best, axis=0).max() < 0.005  # deterministic
-    assert np.ptp(rand, axis=0).max() > 0.03  # spread over the tray
+            ends[mode].append(env.entity_position(obj)[:2].copy())
+    return {mode: np.array(xy) for mode, xy in ends.items()}
+
+
+def test_random_place_spots_spread_a_tray_place_and_keep_its_effect():
+    # The packing rule always picks one spot; place_spot="random" (and "random-surface": the tray is a
+    # surface) draws clear spots anywhere on the tray.
+    ends = _place_ends("short/butter_on_tray", "butter_1", ("best", "random", "random-surface"))
+    assert np.ptp(ends["best"], axis=0).max() < 0.005  # deterministic
+    assert np.ptp(ends["random"], axis=0).max() > 0.03  # spread over the tray
+    assert np.ptp(ends["random-surface"], axis=0).max() > 0.03
     with pytest.raises(SimError, match="place_spot"):
         Imperfections(place_spot="left")
+
+
+def test_random_surface_spots_keep_the_packing_rule_in_a_container():
+    ends = _place_ends("short/butter_in_basket", "butter_1", ("random", "random-surface"))
+    assert np.ptp(ends["random-surface"], axis=0).max() < 0.005  # the basket is a container: the rule
+    assert np.ptp(ends["random"], axis=0).max() > 0.01
 
 
 def test_imperfections_reject_bad_values():
