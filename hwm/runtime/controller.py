@@ -249,7 +249,8 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
         log("subtask", index=m, text=text, action=format_action(action) if action is not None else None,
             fired=done, steps=len(poses) + returned, retries=tried, effect_holds=effect,
             true_state=u.logical_state, predicted_state=nxt, done_probs=probs, gripper=poses,
-            target_start=target_start, target_end=_object_position(u, action), target_touches=_touching(u, action))
+            target_start=target_start, target_end=_object_position(u, action), target_touches=_touching(u, action),
+            **(method.policy.subtask_info() if hasattr(method.policy, "subtask_info") else {}))
         if report:
             how = "done (completion head)" if done else ("episode ended" if ended else "step limit")
             report(f"  {m + 1}/{len(plan.texts)} {text}: {how}; effect {'holds' if effect else 'missing'}")

@@ -173,6 +173,11 @@ class VlaSubtaskPolicy:
         # The language variant reads a sentence: keep the planner's own words when they map to no action.
         self._text = format_action(action) if action is not None else text
 
+    def subtask_info(self) -> dict[str, Any]:
+        """What the policy decided about the current subtask, for the trace (the destination head's point)."""
+        dest = self.policy.destination
+        return {} if dest is None else {"destination": [round(float(v), 4) for v in dest]}
+
     def step(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, float]:
         raw = self._text if self.variant == "language" and not self._text.startswith("(") else None
         out = self.policy.step(obs, self._text, self._goal, self._instruction, text=raw)

@@ -775,3 +775,112 @@ def test_goal_delta_data_and_policy_use_the_subtasks_first_frame(micro_data):
     o2 = obs()
     policy.step(o2, ACTIONS[1], goal)  # a new subtask takes its own
     assert torch.allclose(policy._start, policy.goal_from_image(o2[CAMERAS[0]]))
+
+
+def test_goal_destination_starts_as_before_then_moves_the_actions_with_the_predicted_spot():
+    torch.manual_seed(0)
+    plain = GuidedVLA(_cfg()).eval()
+    dest = GuidedVLA(_cfg(goal_destination=True)).eval()
+    missing = dest.load_state_dict(plain.state_dict(), strict=False).missing_keys
+    assert sorted(missing) == ["destination_head.0.bias", "destination_head.0.weight", "destination_head.2.bias",
+                               "destination_head.2.weight", "destination_pos", "destination_proj.bias",
+                               "destination_proj.weight"]
+    b = _batch(plain.cfg)
+    b["goal_start_tokens"] = torch.randn_like(b["goal_tokens"])
+    noise = torch.randn(3, plain.cfg.chunk_size, 5)
+    with pytest.raises(HwmError, match="pose"):
+        dest.sample_actions(b, noise=noise)
+    b["pose"] = torch.randn(3, 4)
+    # zero-initialised: a warm start acts exactly as the policy it came from
+    assert torch.allclose(plain.sample_actions(b, noise=noise)[0], dest.sample_actions(b, noise=noise)[0])
+    # the prediction is a softmax-weighted mean of per-cell estimates, one point per sample
+    assert dest.predict_destination(b).shape == (3, 3)
+    torch.nn.init.normal_(dest.destination_proj.weight, std=0.5)
+    moved = dict(b, pose=b["pose"] + torch.tensor([0.05, 0.0, 0.0, 0.0]))  # the gripper elsewhere, same goal
+    assert not torch.allclose(dest.sample_actions(b, noise=noise)[0], dest.sample_actions(moved, noise=noise)[0],
+                              atol=1e-4)
+    with pytest.raises(HwmError, match="goal_destination"):
+        _cfg("logic", goal_destination=True)
+
+
+def test_goal_destination_learns_where_each_segment_ends(micro_data):
+    from hwm.data.lerobot_format import DatasetReader
+    from hwm.models.encoder import load_frozen_encoder
+    from hwm.models.vla.data_vla import build_data, encode_goals
+
+    tmp = micro_data
+    enc = load_frozen_encoder(tmp / "enc")
+    cfg = preset("micro", variant="hwm", goal_destination=True, vocab=VOCAB, goal_dim=enc.dim,
+                 goal_tokens=enc.num_tokens, lead_in_frames=0)
+    data = build_data(tmp / "ds", cfg, cache_dir=tmp / "cache")
+    reader = DatasetReader(tmp / "ds")
+    world = np.asarray(reader.column(0, "logic.target_position"), np.float32)
+    sub = np.asarray(reader.column(0, "logic.subtask_index"))
+    n = len(world)
+    for m in np.unique(sub):  # every frame of a segment names the object's position at the segment's end
+        frames = np.flatnonzero(sub == m)
+        assert np.allclose(data.destination[frames] * cfg.grounding_scale, world[frames[-1]], atol=1e-6)
+    assert not np.allclose(data.destination[:n] * cfg.grounding_scale, world)  # not the per-frame position
+    goals = encode_goals(data.goal_images, enc)
+    sampler = BatchSampler(data, cfg, goals, seed=0)
+    batch = sampler.batch(np.arange(8))
+    assert batch["destination"].shape == (8, 3) and batch["pose"].shape == (8, 4)
+    places = [a.startswith(("(place ", "(put-in ")) for a in data.logic_action]
+    assert any(places) and not all(places)
+    rows = np.r_[np.flatnonzero(places)[:4], np.flatnonzero(~np.asarray(places))[:4]]
+    batch = sampler.batch(rows)
+    assert batch["destination_mask"].tolist() == [True] * 4 + [False] * 4  # the loss reads places only
+    torch.manual_seed(0)
+    model = GuidedVLA(cfg)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    errors = []
+    for _ in range(40):  # the destination loss is part of the policy's objective, and it falls
+        loss, metrics = model.loss(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        errors.append(float(metrics["dest_cm"]))
+    assert errors[-1] < 0.5 * errors[0]
+    # Serving: the head's point for the subtask (metres), computed once from the goal and the first frame.
+    policy = VlaPolicy(model.eval(), _unit_normalizer())
+    policy.attach_encoder(enc)
+    policy.reset()
+    rng = np.random.default_rng(0)
+    o = {c: rng.integers(0, 255, (32, 32, 3), dtype=np.uint8) for c in CAMERAS}
+    o["observation.state"] = np.zeros(5, np.float32)
+    goal = policy.goal_from_image(o[CAMERAS[0]])
+    policy.step(o, ACTIONS[1], goal)
+    first = policy.destination.copy()
+    assert first.shape == (3,) and np.isfinite(first).all()
+    policy.step(o, ACTIONS[1], goal + 1.0)  # a new subgoal: a new point
+    assert not np.allclose(policy.destination, first)
+
+
+def test_refitting_the_destination_head_on_vwm_subgoals_changes_only_the_head(micro_data, tmp_path):
+    from safetensors.torch import load_file
+
+    from hwm.models.encoder import load_frozen_encoder
+    from hwm.models.io import WEIGHTS_FILE
+    from hwm.models.vla.destination_vla import fit_destination
+    from hwm.models.vwm.configuration_vwm import preset as vwm_preset
+    from hwm.models.vwm.modeling_vwm import VisualWorldModel
+
+    tmp = micro_data
+    enc = load_frozen_encoder(tmp / "enc")
+    VisualWorldModel(vwm_preset("micro", feature_dim=enc.dim, feature_tokens=enc.num_tokens)).save(tmp_path / "vwm")
+    torch.manual_seed(0)
+    cfg = preset("micro", variant="hwm", goal_destination=True, vocab=VOCAB, goal_dim=enc.dim,
+                 goal_tokens=enc.num_tokens)
+    save_policy(tmp_path / "policy", GuidedVLA(cfg), _unit_normalizer())
+    plain = preset("micro", variant="hwm", vocab=VOCAB, goal_dim=enc.dim, goal_tokens=enc.num_tokens)
+    save_policy(tmp_path / "plain", GuidedVLA(plain), _unit_normalizer())
+    with pytest.raises(HwmError, match="destination head"):
+        fit_destination(tmp_path / "plain", tmp_path / "vwm", tmp / "enc", [tmp / "ds"], tmp_path / "x")
+    report = fit_destination(tmp_path / "policy", tmp_path / "vwm", tmp / "enc", [tmp / "ds"], tmp_path / "out",
+                             steps=30, lr=1e-2)
+    assert report["pairs"] == 3 and report["val_pairs"] == 1  # one put-in per micro episode, the last one held out
+    assert report["before"]["f_pred_mean_cm"] > 0 and "f_goal_mean_cm" in report["after"]
+    old, new = load_file(str(tmp_path / "policy" / WEIGHTS_FILE)), load_file(str(tmp_path / "out" / WEIGHTS_FILE))
+    changed = sorted(k for k in old if not torch.equal(old[k], new[k]))
+    assert changed and all(k.startswith("destination_") and not k.startswith("destination_proj") for k in changed)
+    assert VlaPolicy.load(tmp_path / "out").cfg.goal_destination  # a loadable policy

@@ -30,6 +30,37 @@ def register_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-episodes", type=int, default=None)
     add_training_arguments(p, checkpoint_every=500)
     p.set_defaults(func=cmd_train)
+    d = sub.add_parser(
+        "vla-destination", help="refit an H-WM policy's destination head on the visual world model's subgoals",
+        description="The destination head (--set goal_destination=true) learns from the true f_goal; at run time it "
+        "reads the VWM's f_pred. This collects every place / put-in of the datasets (f_goal, f_pred from the VWM's "
+        "run-time query, the first frame, where the object ended), refits the head alone on both kinds of subgoal, "
+        "and writes the policy with it to --out, with OUT/destination_fit.json (held-out errors before and after).",
+        epilog="example: hwm train vla-destination --policy runs/vla/hwm_r27/model --vwm checkpoints/tiny/vwm "
+        "--encoder checkpoints/tiny/encoder --data runs/data/order_aim_loho300t --out runs/vla/hwm_r27d/model",
+    )
+    d.add_argument("--policy", type=Path, required=True, help="an H-WM policy folder with a destination head")
+    d.add_argument("--vwm", type=Path, default=Path("checkpoints/tiny/vwm"), help="visual world model folder")
+    d.add_argument("--encoder", type=Path, default=Path("checkpoints/tiny/encoder"), help="frozen phi folder")
+    d.add_argument("--data", type=Path, nargs="+", required=True,
+                   help="demonstrations whose places follow the rule the VWM learned (not --place-spot random)")
+    d.add_argument("--out", type=Path, required=True, help="folder for the policy with the refitted head")
+    d.add_argument("--steps", type=int, default=2000)
+    d.add_argument("--lr", type=float, default=1e-3)
+    d.add_argument("--max-episodes", type=int, default=None, help="at most this many episodes of each dataset")
+    d.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    d.set_defaults(func=cmd_train_destination)
+
+
+def cmd_train_destination(args: argparse.Namespace) -> int:
+    from hwm.models.vla.destination_vla import fit_destination
+
+    set_threads(args.threads)
+    report = fit_destination(args.policy, args.vwm, args.encoder, args.data, args.out, steps=args.steps, lr=args.lr,
+                             max_episodes=args.max_episodes)
+    print(json.dumps({k: report[k] for k in ("pairs", "before", "after")}, indent=1))
+    print(f"policy saved to {args.out}")
+    return 0
 
 
 def cmd_train(args: argparse.Namespace) -> int:

@@ -85,6 +85,15 @@ class VlaConfig:
     # zero-initialised projection, so a warm start acts as before. The change is where the subgoal differs from
     # the scene (e.g. the free spot the object goes to), which pooled f_goal alone blurs away.
     goal_delta: bool = False
+    # Session 27: a destination head reads phi's full grid of f_goal and of the subtask's first agent-view frame
+    # (a per-cell MLP: a softmax over cells, each with its own position estimate) and says where a place / put-in
+    # leaves its object (trained on the segment's last frame of logic.target_position; other primitives give no
+    # loss, and the policy learns what the head's answer is worth for them); that point,
+    # and its offset from the gripper, enter every goal token through a zero-initialised projection (a warm
+    # start acts as before). Where the views alone leave the spot open (the second object on a tray whose first
+    # spot is taken) the subgoal then names it as a point to move to, not only as image features.
+    goal_destination: bool = False
+    destination_lr_scale: float = 10.0  # the head's learning rate over the policy's (it starts from scratch)
     # Action expert
     action_dim: int = 5
     chunk_size: int = 10  # k
@@ -210,6 +219,10 @@ class VlaConfig:
             raise HwmError(f"fixed_noise must be true or false, got {self.fixed_noise!r}")
         if self.goal_delta and not self.uses_goal:
             raise HwmError(f"goal_delta needs the hwm variant (the goal expert), not {self.variant!r}")
+        if self.goal_destination and (not self.uses_goal or self.grounding_weight <= 0):
+            raise HwmError("goal_destination needs the hwm variant (the goal expert) and grounding_weight > 0 (it "
+                           f"learns from the target column and shares its weight), got variant={self.variant!r}, "
+                           f"grounding_weight={self.grounding_weight}")
         if not 1 <= self.n_action_steps <= self.chunk_size:
             raise HwmError(f"n_action_steps must be in [1, chunk_size={self.chunk_size}], got {self.n_action_steps}")
 
@@ -231,6 +244,11 @@ class VlaConfig:
     @property
     def uses_goal(self) -> bool:
         return self.variant == "hwm"
+
+    @property
+    def uses_goal_start(self) -> bool:
+        """Whether the goal expert also reads phi of the subtask's first agent-view frame."""
+        return self.goal_delta or self.goal_destination
 
     @property
     def trains_on_segments(self) -> bool:

@@ -49,6 +49,16 @@ def destination_targets(world: np.ndarray, subtask_index: np.ndarray, logic_acti
     return out
 
 
+def segment_ends(world: np.ndarray, subtask_index: np.ndarray) -> np.ndarray:
+    """Per-frame [F, 3]: where the subtask's object is at its segment's last frame, for every primitive (what the
+    destination head of VlaConfig.goal_destination learns to read from the subgoal)."""
+    out = np.empty_like(world)
+    for m in np.unique(subtask_index):
+        frames = np.flatnonzero(subtask_index == m)
+        out[frames] = world[frames[-1]]
+    return out
+
+
 def resize_frames(frames: np.ndarray, size: int) -> np.ndarray:
     """[T, H, W, 3] uint8 -> [T, 3, size, size] uint8 (antialiased bilinear)."""
     x = torch.from_numpy(frames).permute(0, 3, 1, 2).float()
@@ -105,15 +115,18 @@ class VlaData:
     text: list[str]  # [F] conditioning text
     logic_action: list[str]  # [F]
     goal_index: np.ndarray  # [F] row in goal_images
-    # [G, 3, H, W] uint8 keyframes at the dataset's resolution (phi input); with goal_delta each segment's
-    # first frame follows its keyframe (row goal_index + 1)
+    # [G, 3, H, W] uint8 keyframes at the dataset's resolution (phi input); with goal_delta / goal_destination
+    # each segment's first frame follows its keyframe (row goal_index + 1)
     goal_images: np.ndarray
     normalizer: Normalizer
     target: np.ndarray | None = None  # [F, 3] target offset from the gripper / grounding_scale (or None)
     target_px: np.ndarray | None = None  # [F, C, 2] the target in each camera's image, [-1, 1] (built-in scenes)
+    # [F, 3] where the subtask's object ends (its segment's last frame), world / grounding_scale (goal_destination)
+    destination: np.ndarray | None = None
     # Sample rows: rows 0..F-1 are the frames themselves; rows after them (``lead_in_frames``) reuse a
     # frame with another subtask's conditioning. ``row_frame`` maps a row to its frame (None: no extra
-    # rows). Per-row fields: done, subtask_done, seg_end, text, logic_action, goal_index, target, target_px.
+    # rows). Per-row fields: done, subtask_done, seg_end, text, logic_action, goal_index, target, target_px,
+    # destination.
     row_frame: np.ndarray | None = None
     injected: np.ndarray | None = None  # [F] bool: the expert was acting out a deliberate mistake (None: no column)
     row_weight: np.ndarray | None = None  # [rows] sampling weight of the row's dataset (None: 1 each)
@@ -224,7 +237,7 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                        f"{cfg.grounding_weight}) learns from: regenerate it with `hwm data generate`, "
                        "or train with --set grounding_weight=0")
     state, action, done, sdone, epi, fidx, seg_end, text, acts, goal_index = ([] for _ in range(10))
-    target, target_px, injected = [], [], []
+    target, target_px, injected, dest = [], [], [], []
     has_injected = "logic.injected" in reader.info["features"]
     projectors = None
     if has_target:
@@ -238,7 +251,7 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
         from hwm.sim.env import WINDUP, command_leads
     goal_images = []
     lead_frames = cfg.lead_in_frames if (lead_in and cfg.trains_on_segments) else 0
-    lead: dict[str, list] = {k: [] for k in ("frame", "seg_end", "text", "act", "goal", "target", "px")}
+    lead: dict[str, list] = {k: [] for k in ("frame", "seg_end", "text", "act", "goal", "target", "px", "dest")}
     at = 0
     for ep in episodes:
         n = reader.episodes[ep]["length"]
@@ -255,6 +268,8 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
             state[-1] = np.concatenate([state[-1], lead_cmd.astype(np.float32)], 1)
         if has_target:  # offset from the TCP (q[:3]), so the head's answer is also the reach direction
             world = np.asarray(reader.column(ep, TARGET_KEY), dtype=np.float32)
+            ends = segment_ends(world, sub)
+            dest.append(ends / cfg.grounding_scale)
             if cfg.place_target == "destination":
                 world = destination_targets(world, sub, la)
             target.append((world - q[:, :3]) / cfg.grounding_scale)
@@ -278,6 +293,7 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                 if has_target:  # the new subtask's target (it does not move during the retreat)
                     w0 = np.repeat(world[f0][None], len(tail), 0)
                     lead["target"].append((w0 - q[tail, :3]) / cfg.grounding_scale)
+                    lead["dest"].append(np.repeat(ends[f0][None], len(tail), 0) / cfg.grounding_scale)
                     if projectors is not None:
                         lead["px"].append(np.stack([p(w0, q[tail]) for p in projectors], 1))
             prev_frames = frames
@@ -288,7 +304,7 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                 if video is None:
                     video = reader.video(ep, GOAL_CAMERA)
                 goal_images.append(np.ascontiguousarray(video[g].transpose(2, 0, 1)))
-                if cfg.goal_delta:  # the segment's first frame, right after its goal row (goal_index + 1)
+                if cfg.uses_goal_start:  # the segment's first frame, right after its goal row (goal_index + 1)
                     goal_images.append(np.ascontiguousarray(video[frames[0]].transpose(2, 0, 1)))
             else:
                 goal_images.append(None)
@@ -316,6 +332,7 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
         acts += lead["act"]
         target += lead["target"]
         target_px += lead["px"]
+        dest += lead["dest"]
     return VlaData(images=images[:total], state=np.concatenate(state).astype(np.float32),
                    action=np.concatenate(action).astype(np.float32), done=np.concatenate(done),
                    subtask_done=np.concatenate(sdone), episode=np.concatenate(epi), frame=np.concatenate(fidx),
@@ -325,6 +342,7 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                                 else np.zeros((len(goal_images), 3, 1, 1), np.uint8)),
                    normalizer=norm, target=np.concatenate(target).astype(np.float32) if has_target else None,
                    target_px=np.concatenate(target_px).astype(np.float32) if target_px else None,
+                   destination=np.concatenate(dest).astype(np.float32) if has_target else None,
                    row_frame=row_frame, injected=np.concatenate(injected) if has_injected else None)
 
 
@@ -373,6 +391,7 @@ def concat_data(parts: list[VlaData]) -> VlaData:
         goal_images=np.concatenate([p.goal_images for p in parts]), normalizer=parts[0].normalizer,
         target=np.concatenate([p.target for p in parts]) if with_target else None,
         target_px=np.concatenate([p.target_px for p in parts]) if with_px else None, row_frame=row_frame,
+        destination=np.concatenate([p.destination for p in parts]) if with_target else None,
         injected=(np.concatenate([p.injected if p.injected is not None else np.zeros(p.n_frames, bool)
                                   for p in parts]) if any(p.injected is not None for p in parts) else None))
 
@@ -445,7 +464,7 @@ class BatchSampler:
                "done": torch.from_numpy(d.done[idx]).float()}
         if d.target is not None:
             out["target"] = torch.from_numpy(d.target[idx])
-        if cfg.triangulate_target:  # the raw TCP pose (geometry_vla): the normalized q, unnormalized
+        if cfg.triangulate_target or cfg.goal_destination:  # the raw TCP pose: the normalized q, unnormalized
             q = d.normalizer.unnormalize("observation.state", d.state[f][:, : cfg.state_dim])
             out["pose"] = torch.as_tensor(np.asarray(q, dtype=np.float32)[:, :4])
         if cfg.image_tokenizer == "conv":
@@ -464,8 +483,15 @@ class BatchSampler:
             if self.train and cfg.goal_noise:
                 g = g + cfg.goal_noise * g.std() * torch.randn(g.shape, generator=self.gen)
             out["goal_tokens"] = g
-            if cfg.goal_delta:  # the subtask's first frame is stored right after its goal (build_data)
+            if cfg.uses_goal_start:  # the subtask's first frame is stored right after its goal (build_data)
                 out["goal_start_tokens"] = self.goal_tokens[torch.from_numpy(d.goal_index[idx] + 1)]
+            if cfg.goal_destination:
+                if d.destination is None:
+                    raise HwmError("goal_destination learns from the target column (logic.target_position): "
+                                   "regenerate the data with `hwm data generate`")
+                out["destination"] = torch.from_numpy(d.destination[idx])
+                out["destination_mask"] = torch.tensor([a.startswith(("(place ", "(put-in ")) for a in
+                                                        (d.logic_action[i] for i in idx)])
         return out
 
     def __iter__(self):

@@ -223,6 +223,12 @@ class GuidedVLA(nn.Module):
                 self.goal_delta_proj = nn.Linear(cell * cfg.goal_dim, wg)
                 nn.init.zeros_(self.goal_delta_proj.weight)  # a warm start acts as it did
                 nn.init.zeros_(self.goal_delta_proj.bias)
+            if cfg.goal_destination:  # per phi cell of [f_goal, f_goal - start]: a logit and a position estimate
+                self.destination_head = nn.Sequential(nn.Linear(2 * cfg.goal_dim, wg), nn.SiLU(), nn.Linear(wg, 4))
+                self.destination_pos = nn.Parameter(torch.randn(cfg.goal_tokens, 2 * cfg.goal_dim) * 0.02)
+                self.destination_proj = nn.Linear(6, wg)
+                nn.init.zeros_(self.destination_proj.weight)  # a warm start acts as it did
+                nn.init.zeros_(self.destination_proj.bias)
         # Action inputs/outputs (time by concatenation)
         self.action_in = nn.Linear(cfg.action_dim, wa)
         self.action_time_in = nn.Linear(2 * wa, wa)
@@ -299,6 +305,23 @@ class GuidedVLA(nn.Module):
         pad[:, -emb.shape[1]:] = batch["text_mask"]
         return tokens, pad
 
+    def predict_destination(self, batch: dict) -> torch.Tensor:
+        """Where the subgoal puts the subtask's object, [B, 3] world / grounding_scale (goal_destination): a
+        softmax over phi's cells of [f_goal, f_goal - start] weighs each cell's own position estimate."""
+        g, start = batch["goal_tokens"], self._goal_start(batch)
+        x = torch.cat([g, g - start], -1) + self.destination_pos
+        out = self.destination_head(x)  # [B, N, 4]
+        w = out[..., 0].softmax(-1)
+        return (w[..., None] * out[..., 1:]).sum(1)
+
+    def _goal_start(self, batch: dict) -> torch.Tensor:
+        g, start = batch["goal_tokens"], batch.get("goal_start_tokens")
+        if start is None or start.shape != g.shape:
+            raise HwmError("goal_delta / goal_destination need goal_start_tokens (phi of the subtask's first "
+                           f"agent-view frame) shaped like goal_tokens {list(g.shape)}, got "
+                           f"{None if start is None else list(start.shape)}")
+        return start
+
     def embed_goal(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
         g = batch.get("goal_tokens")
         if g is None:
@@ -307,12 +330,14 @@ class GuidedVLA(nn.Module):
             raise HwmError(f"goal tokens have dimension {g.shape[-1]}, this policy was trained on {self.cfg.goal_dim}")
         tokens = self.goal_proj(pool_tokens(g, self.cfg.goal_pool)) + self.goal_pos
         if self.cfg.goal_delta:
-            start = batch.get("goal_start_tokens")
-            if start is None or start.shape != g.shape:
-                raise HwmError("goal_delta needs goal_start_tokens (phi of the subtask's first agent-view frame) "
-                               f"shaped like goal_tokens {list(g.shape)}, got "
-                               f"{None if start is None else list(start.shape)}")
-            tokens = tokens + self.goal_delta_proj(space_to_depth(g - start, self.n_goal))
+            tokens = tokens + self.goal_delta_proj(space_to_depth(g - self._goal_start(batch), self.n_goal))
+        if self.cfg.goal_destination:
+            if "pose" not in batch:
+                raise HwmError("goal_destination needs the raw TCP pose (x, y, z, yaw) in the batch as 'pose'")
+            # Detached: the head learns from its own loss, the policy reads its answer as it will at run time.
+            dest = self.predict_destination(batch).detach()
+            tcp = batch["pose"][:, :3].float() / self.cfg.grounding_scale
+            tokens = tokens + self.destination_proj(torch.cat([dest, dest - tcp], -1))[:, None]
         return tokens, torch.ones(tokens.shape[:2], dtype=torch.bool, device=tokens.device)
 
     def embed_action(self, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
@@ -429,6 +454,15 @@ class GuidedVLA(nn.Module):
                                "logic.target_position; regenerate the data, or set grounding_weight=0)")
             pos = self.grounding_head(outs[0][:, 0])
             total = total + self.cfg.grounding_weight * F.smooth_l1_loss(pos, target)
+            if self.cfg.goal_destination:  # places and put-ins only: where they leave the object
+                keep = batch["destination_mask"].float()
+                dest = self.predict_destination(batch)
+                n = keep.sum().clamp(min=1)
+                err = F.smooth_l1_loss(dest, batch["destination"], reduction="none").sum(-1)
+                total = total + self.cfg.grounding_weight * (err * keep).sum() / n
+                with torch.no_grad():
+                    metrics["dest_cm"] = ((dest - batch["destination"]).norm(dim=-1) * keep).sum() / n \
+                        * self.cfg.grounding_scale * 100
             with torch.no_grad():  # mean error in cm, the figure that says whether the object was found
                 metrics["ground_cm"] = (pos - target).norm(dim=-1).mean() * self.cfg.grounding_scale * 100
             px = batch.get("target_px")  # [B, C, 2]

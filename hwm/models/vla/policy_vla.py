@@ -134,7 +134,9 @@ class VlaPolicy:
         self._t = 0  # control steps since the conditioning last changed
         self._key: tuple | None = None
         self._noise: torch.Tensor | None = None  # the subtask's one draw (fixed_noise)
-        self._start: torch.Tensor | None = None  # phi of the subtask's first agent-view frame (goal_delta)
+        self._start: torch.Tensor | None = None  # phi of the subtask's first agent-view frame (uses_goal_start)
+        # goal_destination: where the destination head puts the subtask's object (world metres), for traces
+        self.destination: np.ndarray | None = None
 
     def set_command(self, command: np.ndarray | None) -> None:
         """The environment's commanded (x, y, z, yaw), when the caller knows it (e.g. after restoring a
@@ -192,12 +194,16 @@ class VlaPolicy:
                 raise CheckpointError("the hwm policy needs goal_tokens (f_pred or f_goal, [N, D]) every step")
             g = torch.as_tensor(goal_tokens, dtype=torch.float32)
             batch["goal_tokens"] = g[None] if g.dim() == 2 else g
-            if cfg.goal_delta:  # the first frame this conditioning saw, as in training (a new subtask resets it)
+            if cfg.uses_goal_start:  # the first frame this conditioning saw, as in training (a new subtask resets it)
                 if self._start is None:
                     if self.encoder is None:
-                        raise CheckpointError("goal_delta needs the frozen encoder: call attach_encoder first")
+                        raise CheckpointError("goal_delta / goal_destination need the frozen encoder: call "
+                                              "attach_encoder first")
                     self._start = self.goal_from_image(obs[GOAL_CAMERA])
+                    self.destination = None
                 batch["goal_start_tokens"] = self._start[None].expand_as(batch["goal_tokens"])
+                if cfg.goal_destination and self.destination is None:  # fixed for the subtask: goal and start
+                    self.destination = (self.model.predict_destination(batch)[0].detach() * cfg.grounding_scale).numpy()
         return batch
 
     def text_for(self, logic_action: str, instruction: str = "") -> str:

@@ -35,7 +35,8 @@ def prf(pred: np.ndarray, label: np.ndarray) -> dict[str, float]:
 @torch.no_grad()
 def validate(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor | None, max_frames: int = 2048,
              seed: int = 0, features=None) -> dict[str, float]:
-    """Flow loss (fixed noise) and completion-head precision/recall/F1 at p > 0.5 on held-out frames."""
+    """Flow loss (fixed noise), completion-head precision/recall/F1 at p > 0.5 on held-out frames, and the
+    grounding and destination heads' errors (cm) where the policy has them."""
     was = model.training
     model.eval()
     cfg = model.cfg
@@ -43,17 +44,22 @@ def validate(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor | None, 
     rng = np.random.default_rng(seed)
     idx = np.arange(len(data)) if len(data) <= max_frames else np.sort(rng.choice(len(data), max_frames, False))
     gen = torch.Generator().manual_seed(seed)
-    losses, ground, preds = [], [], []
+    losses, ground, preds, dest = [], [], [], []
     for i in range(0, len(idx), 256):
         b = sampler.batch(idx[i:i + 256])
         _, m = model.loss(b, generator=gen)
         losses.append(float(m["flow"]) * len(b["state"]))
         if "ground_cm" in m:
             ground.append(float(m["ground_cm"]) * len(b["state"]))
+        if "dest_cm" in m:  # over the places and put-ins only
+            n = float(b["destination_mask"].sum())
+            dest.append((float(m["dest_cm"]) * n, n))
         preds.append(model.completion_logit(b).numpy() > 0)
     model.train(was)
     out = prf(np.concatenate(preds), data.done[idx])
     extra = {"val_ground_cm": sum(ground) / len(idx)} if ground else {}
+    if dest and sum(n for _, n in dest):
+        extra["val_dest_cm"] = sum(e for e, _ in dest) / sum(n for _, n in dest)
     return {"val_flow": sum(losses) / len(idx), **{f"val_done_{k}": v for k, v in out.items()}, **extra}
 
 
@@ -216,7 +222,9 @@ def train_vla(cfg: VlaConfig, dataset: str | Path | list, out: str | Path, val_d
     tc = TrainConfig(steps=cfg.steps, lr=cfg.lr, weight_decay=cfg.weight_decay, warmup_steps=cfg.warmup_steps,
                      ema_decay=cfg.ema_decay, checkpoint_every=checkpoint_every, seed=cfg.seed,
                      max_minutes=max_minutes, log_every=20)
-    trainer = Trainer(model, tc, out)
+    # The destination head starts from scratch in a warm-started policy: it learns at its own pace.
+    trainer = Trainer(model, tc, out, lr_scales={"destination_": cfg.destination_lr_scale}
+                      if cfg.goal_destination else None)
     if resume and trainer.resume():
         print(f"resumed from step {trainer.step}")
     sampler = BatchSampler(data, cfg, goals, seed=cfg.seed + trainer.step, features=features)
