@@ -791,6 +791,9 @@ def test_goal_destination_starts_as_before_then_moves_the_actions_with_the_predi
     with pytest.raises(HwmError, match="pose"):
         dest.sample_actions(b, noise=noise)
     b["pose"] = torch.randn(3, 4)
+    with pytest.raises(HwmError, match="destination_mask"):
+        dest.sample_actions(b, noise=noise)
+    b["destination_mask"] = torch.tensor([True, True, True])
     # zero-initialised: a warm start acts exactly as the policy it came from
     assert torch.allclose(plain.sample_actions(b, noise=noise)[0], dest.sample_actions(b, noise=noise)[0])
     # the prediction is a softmax-weighted mean of per-cell estimates, one point per sample
@@ -799,6 +802,9 @@ def test_goal_destination_starts_as_before_then_moves_the_actions_with_the_predi
     moved = dict(b, pose=b["pose"] + torch.tensor([0.05, 0.0, 0.0, 0.0]))  # the gripper elsewhere, same goal
     assert not torch.allclose(dest.sample_actions(b, noise=noise)[0], dest.sample_actions(moved, noise=noise)[0],
                               atol=1e-4)
+    # rows that are not places / put-ins do not read it: they act as without the head
+    off = dict(b, destination_mask=torch.tensor([False, False, False]))
+    assert torch.allclose(dest.sample_actions(off, noise=noise)[0], plain.sample_actions(b, noise=noise)[0])
     with pytest.raises(HwmError, match="goal_destination"):
         _cfg("logic", goal_destination=True)
 
@@ -849,6 +855,8 @@ def test_goal_destination_learns_where_each_segment_ends(micro_data):
     o = {c: rng.integers(0, 255, (32, 32, 3), dtype=np.uint8) for c in CAMERAS}
     o["observation.state"] = np.zeros(5, np.float32)
     goal = policy.goal_from_image(o[CAMERAS[0]])
+    policy.step(o, ACTIONS[0], goal)  # a pick: no point
+    assert policy.destination is None
     policy.step(o, ACTIONS[1], goal)
     first = policy.destination.copy()
     assert first.shape == (3,) and np.isfinite(first).all()

@@ -29,6 +29,7 @@ from hwm.models.vla.configuration_vla import VlaConfig
 from hwm.models.vla.text_vla import WordTokenizer, conditioning_text, parse_action_text
 
 GOAL_CAMERA = "observation.images.agentview"
+PLACE_PRIMITIVES = ("(place ", "(put-in ")  # the subtasks whose subgoal says where an object goes (goal_destination)
 TARGET_KEY = "logic.target_position"
 
 
@@ -490,8 +491,7 @@ class BatchSampler:
                     raise HwmError("goal_destination learns from the target column (logic.target_position): "
                                    "regenerate the data with `hwm data generate`")
                 out["destination"] = torch.from_numpy(d.destination[idx])
-                out["destination_mask"] = torch.tensor([a.startswith(("(place ", "(put-in ")) for a in
-                                                        (d.logic_action[i] for i in idx)])
+                out["destination_mask"] = torch.tensor([d.logic_action[i].startswith(PLACE_PRIMITIVES) for i in idx])
         return out
 
     def __iter__(self):

@@ -25,7 +25,6 @@ from tqdm import tqdm
 from hwm.errors import HwmError
 
 AGENT = "observation.images.agentview"
-PLACES = ("(place ", "(put-in ")
 
 
 @dataclass
@@ -47,7 +46,7 @@ def collect_pairs(datasets: list[str | Path], encoder, vwm, max_episodes: int | 
     """Every place / put-in of the datasets' episodes (the first ``max_episodes`` of each) as a pair; those of the
     last ``val_fraction`` of each dataset's episodes are marked held out."""
     from hwm.data.lerobot_format import DatasetReader
-    from hwm.models.vla.data_vla import TARGET_KEY
+    from hwm.models.vla.data_vla import PLACE_PRIMITIVES, TARGET_KEY
 
     cams = list(vwm.cfg.obs_cameras)
     if AGENT not in cams:
@@ -70,7 +69,7 @@ def collect_pairs(datasets: list[str | Path], encoder, vwm, max_episodes: int | 
             for m in np.unique(sub):
                 frames = np.flatnonzero(sub == m)
                 first, last = int(frames[0]), int(frames[-1])
-                if not acts[first].startswith(PLACES):
+                if not acts[first].startswith(PLACE_PRIMITIVES):
                     continue
                 if videos is None:
                     videos = {c: reader.video(ep, c) for c in cams}

@@ -332,12 +332,16 @@ class GuidedVLA(nn.Module):
         if self.cfg.goal_delta:
             tokens = tokens + self.goal_delta_proj(space_to_depth(g - self._goal_start(batch), self.n_goal))
         if self.cfg.goal_destination:
-            if "pose" not in batch:
-                raise HwmError("goal_destination needs the raw TCP pose (x, y, z, yaw) in the batch as 'pose'")
-            # Detached: the head learns from its own loss, the policy reads its answer as it will at run time.
+            if "pose" not in batch or "destination_mask" not in batch:
+                raise HwmError("goal_destination needs the raw TCP pose (x, y, z, yaw) as 'pose' and which rows are "
+                               "places / put-ins as 'destination_mask' in the batch")
+            # Detached: the head learns from its own loss, the policy reads its answer as it will at run time. Only
+            # places and put-ins get it: elsewhere the head is untrained, and its answer would shift between f_goal
+            # in training and f_pred at run time (session 27: picks got worse).
             dest = self.predict_destination(batch).detach()
             tcp = batch["pose"][:, :3].float() / self.cfg.grounding_scale
-            tokens = tokens + self.destination_proj(torch.cat([dest, dest - tcp], -1))[:, None]
+            use = batch["destination_mask"].to(tokens.dtype)[:, None, None]
+            tokens = tokens + use * self.destination_proj(torch.cat([dest, dest - tcp], -1))[:, None]
         return tokens, torch.ones(tokens.shape[:2], dtype=torch.bool, device=tokens.device)
 
     def embed_action(self, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:

@@ -36,7 +36,7 @@ from safetensors import safe_open
 from hwm.data.normalize import Normalizer
 from hwm.models.io import WEIGHTS_FILE, CheckpointError, load_config, load_weights, save_config, save_weights
 from hwm.models.vla.configuration_vla import VlaConfig
-from hwm.models.vla.data_vla import GOAL_CAMERA
+from hwm.models.vla.data_vla import GOAL_CAMERA, PLACE_PRIMITIVES
 from hwm.models.vla.modeling_vla import GuidedVLA
 from hwm.models.vla.text_vla import WordTokenizer, conditioning_text
 
@@ -202,8 +202,12 @@ class VlaPolicy:
                     self._start = self.goal_from_image(obs[GOAL_CAMERA])
                     self.destination = None
                 batch["goal_start_tokens"] = self._start[None].expand_as(batch["goal_tokens"])
-                if cfg.goal_destination and self.destination is None:  # fixed for the subtask: goal and start
-                    self.destination = (self.model.predict_destination(batch)[0].detach() * cfg.grounding_scale).numpy()
+                if cfg.goal_destination:  # the hwm variant's text is the canonical a_{m+1}
+                    place = text.startswith(PLACE_PRIMITIVES)
+                    batch["destination_mask"] = torch.tensor([place])
+                    if place and self.destination is None:  # fixed for the subtask: goal and start
+                        dest = self.model.predict_destination(batch)[0].detach()
+                        self.destination = (dest * cfg.grounding_scale).numpy()
         return batch
 
     def text_for(self, logic_action: str, instruction: str = "") -> str:
