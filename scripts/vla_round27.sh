@@ -14,3 +14,8 @@ if [ ! -f runs/vla/hwm_r27d/model/destination_fit.json ]; then
     --max-episodes 300 --out runs/vla/hwm_r27d/model --threads 1 > $L/dest_r27d.log 2>&1
 fi
 echo "$(date +%T) done"
+# Round 27m: r27d continued with half of the training rows reading the VWM's f_pred instead of f_goal
+# (goal_pred_mix=0.5), so that the goal tokens are as blurred as at run time and the destination point is worth reading.
+train_spot r27m runs/vla/hwm_r27d/model 18 '{"close-drawer drawer_1": 1.5, "place wooden_tray_1": 3.0}' steps=2500 \
+  lr=2e-4 goal_delta=true goal_destination=true goal_pred_mix=0.5 vwm_path=checkpoints/tiny/vwm
+echo "$(date +%T) done r27m"

@@ -892,3 +892,33 @@ def test_refitting_the_destination_head_on_vwm_subgoals_changes_only_the_head(mi
     changed = sorted(k for k in old if not torch.equal(old[k], new[k]))
     assert changed and all(k.startswith("destination_") and not k.startswith("destination_proj") for k in changed)
     assert VlaPolicy.load(tmp_path / "out").cfg.goal_destination  # a loadable policy
+
+
+def test_goal_pred_mix_trains_on_the_vwm_subgoal_of_each_segment(micro_data, tmp_path):
+    from hwm.models.encoder import load_frozen_encoder
+    from hwm.models.vla.data_vla import build_data, encode_goals, predict_goals
+    from hwm.models.vwm.configuration_vwm import preset as vwm_preset
+    from hwm.models.vwm.modeling_vwm import VisualWorldModel
+
+    tmp = micro_data
+    enc = load_frozen_encoder(tmp / "enc")
+    vwm = VisualWorldModel(vwm_preset("micro", feature_dim=enc.dim, feature_tokens=enc.num_tokens)).eval()
+    with pytest.raises(HwmError, match="vwm_path"):
+        preset("micro", variant="hwm", vocab=VOCAB, goal_pred_mix=0.5)
+    cfg = preset("micro", variant="hwm", vocab=VOCAB, goal_dim=enc.dim, goal_tokens=enc.num_tokens,
+                 goal_pred_mix=1.0, vwm_path=str(tmp_path / "vwm"), goal_delta=True, lead_in_frames=0)
+    data = build_data(tmp / "ds", cfg, cache_dir=tmp / "cache")
+    assert len(data.pred_queries["row"]) == 6  # two segments in each of the three micro episodes
+    goals = encode_goals(data.goal_images, enc)
+    pred = predict_goals(data.pred_queries, goals, enc, vwm)
+    rows = torch.as_tensor(data.pred_queries["row"])
+    assert not torch.allclose(pred[rows], goals[rows])  # the keyframe rows hold f_pred
+    starts = rows + 1
+    assert torch.equal(pred[starts], goals[starts])  # the first-frame rows stay phi of the frame
+    with pytest.raises(HwmError, match="predict_goals"):
+        BatchSampler(data, cfg, goals)
+    idx = np.arange(8)
+    trained = BatchSampler(data, cfg, goals, pred_tokens=pred).batch(idx)
+    assert torch.equal(trained["goal_tokens"], pred[torch.from_numpy(data.goal_index[idx])])
+    held_out = BatchSampler(data, cfg, goals, pred_tokens=pred, train=False).batch(idx)  # validation: f_goal
+    assert torch.equal(held_out["goal_tokens"], goals[torch.from_numpy(data.goal_index[idx])])

@@ -144,6 +144,11 @@ class VlaConfig:
     shift_pixels: int | list[int] = 4
     color_jitter: float = 0.15  # brightness/contrast/saturation factors in [1 - j, 1 + j]
     goal_noise: float = 0.0  # std of Gaussian noise on goal tokens in training (mimics f_pred error)
+    # Session 27: the fraction of training rows whose goal tokens are the visual world model's f_pred for their
+    # segment (its run-time query from the segment's first frame, computed once when training starts) instead of the
+    # true f_goal, so the goal expert (and the destination head) learn from what they get at run time. Needs vwm_path.
+    goal_pred_mix: float = 0.0
+    vwm_path: str | None = None
     balance_primitives: bool = True  # sample subtask types ~ count^-1/2 (rare primitives seen more)
     # Extra sampling mass per primitive type (primitive_type names, e.g. {"take-out basket_1": 2.0}), on top
     # of the balancing: the primitives that fail most in `hwm eval vla` can be shown more often.
@@ -217,6 +222,11 @@ class VlaConfig:
             raise HwmError(f"noise_scale must be a number >= 0, got {self.noise_scale!r}")
         if not isinstance(self.fixed_noise, bool):
             raise HwmError(f"fixed_noise must be true or false, got {self.fixed_noise!r}")
+        if not 0.0 <= self.goal_pred_mix <= 1.0:
+            raise HwmError(f"goal_pred_mix must be in [0, 1], got {self.goal_pred_mix}")
+        if self.goal_pred_mix > 0 and (not self.uses_goal or not self.vwm_path):
+            raise HwmError("goal_pred_mix needs the hwm variant and vwm_path (the visual world model whose f_pred "
+                           f"is mixed in), got variant={self.variant!r}, vwm_path={self.vwm_path!r}")
         if self.goal_delta and not self.uses_goal:
             raise HwmError(f"goal_delta needs the hwm variant (the goal expert), not {self.variant!r}")
         if self.goal_destination and (not self.uses_goal or self.grounding_weight <= 0):

@@ -30,6 +30,7 @@ from hwm.models.vla.text_vla import WordTokenizer, conditioning_text, parse_acti
 
 GOAL_CAMERA = "observation.images.agentview"
 PLACE_PRIMITIVES = ("(place ", "(put-in ")  # the subtasks whose subgoal says where an object goes (goal_destination)
+PRED_CAMERAS = (GOAL_CAMERA, "observation.images.wrist")  # what the VWM reads (goal_pred_mix)
 TARGET_KEY = "logic.target_position"
 
 
@@ -124,6 +125,8 @@ class VlaData:
     target_px: np.ndarray | None = None  # [F, C, 2] the target in each camera's image, [-1, 1] (built-in scenes)
     # [F, 3] where the subtask's object ends (its segment's last frame), world / grounding_scale (goal_destination)
     destination: np.ndarray | None = None
+    # goal_pred_mix: the VWM query of each segment (its goal row; first frame per camera, q, a_{m+1}, X_{m+1})
+    pred_queries: dict | None = None
     # Sample rows: rows 0..F-1 are the frames themselves; rows after them (``lead_in_frames``) reuse a
     # frame with another subtask's conditioning. ``row_frame`` maps a row to its frame (None: no extra
     # rows). Per-row fields: done, subtask_done, seg_end, text, logic_action, goal_index, target, target_px,
@@ -251,6 +254,7 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
     if cfg.command_input:
         from hwm.sim.env import WINDUP, command_leads
     goal_images = []
+    queries: dict[str, list] = {k: [] for k in ("row", "images", "q", "action", "state")}
     lead_frames = cfg.lead_in_frames if (lead_in and cfg.trains_on_segments) else 0
     lead: dict[str, list] = {k: [] for k in ("frame", "seg_end", "text", "act", "goal", "target", "px", "dest")}
     at = 0
@@ -261,7 +265,7 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
         la = reader.column(ep, "logic.action")
         d = np.asarray(reader.column(ep, "logic.subtask_done"), dtype=bool)
         instr = reader.episodes[ep]["tasks"][0]
-        video = None
+        video = wrist = states = None
         q = np.asarray(reader.column(ep, "observation.state"), dtype=np.float32)
         state.append(norm.normalize("observation.state", q))
         if cfg.command_input:  # replayed from the recorded actions (see VlaConfig.command_input)
@@ -307,6 +311,14 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                 goal_images.append(np.ascontiguousarray(video[g].transpose(2, 0, 1)))
                 if cfg.uses_goal_start:  # the segment's first frame, right after its goal row (goal_index + 1)
                     goal_images.append(np.ascontiguousarray(video[frames[0]].transpose(2, 0, 1)))
+                if cfg.goal_pred_mix > 0:  # the VWM's run-time query for this segment (train_vla answers it)
+                    if wrist is None:
+                        wrist, states = reader.video(ep, PRED_CAMERAS[1]), reader.column(ep, "logic.state")
+                    queries["row"].append(int(goal_index[-1][0]))
+                    queries["images"].append(np.stack([video[frames[0]], wrist[frames[0]]]))
+                    queries["q"].append(q[frames[0]])
+                    queries["action"].append(la[frames[0]])
+                    queries["state"].append(states[frames[-1]])
             else:
                 goal_images.append(None)
             end = at + (frames[-1] + 1 if cfg.trains_on_segments else n)
@@ -344,7 +356,8 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                    normalizer=norm, target=np.concatenate(target).astype(np.float32) if has_target else None,
                    target_px=np.concatenate(target_px).astype(np.float32) if target_px else None,
                    destination=np.concatenate(dest).astype(np.float32) if has_target else None,
-                   row_frame=row_frame, injected=np.concatenate(injected) if has_injected else None)
+                   pred_queries=queries if cfg.goal_pred_mix > 0 else None, row_frame=row_frame,
+                   injected=np.concatenate(injected) if has_injected else None)
 
 
 def build_datasets(roots: str | Path | list, cfg: VlaConfig, normalizer: Normalizer | None = None,
@@ -393,8 +406,31 @@ def concat_data(parts: list[VlaData]) -> VlaData:
         target=np.concatenate([p.target for p in parts]) if with_target else None,
         target_px=np.concatenate([p.target_px for p in parts]) if with_px else None, row_frame=row_frame,
         destination=np.concatenate([p.destination for p in parts]) if with_target else None,
+        pred_queries=({k: [x + g for p, g in zip(parts, goals, strict=True) for x in p.pred_queries[k]] if k == "row"
+                       else [x for p in parts for x in p.pred_queries[k]] for k in parts[0].pred_queries}
+                      if all(p.pred_queries is not None for p in parts) else None),
         injected=(np.concatenate([p.injected if p.injected is not None else np.zeros(p.n_frames, bool)
                                   for p in parts]) if any(p.injected is not None for p in parts) else None))
+
+
+@torch.no_grad()
+def predict_goals(queries: dict, goal_tokens: torch.Tensor, encoder, vwm, batch: int = 64,
+                  seed: int = 0) -> torch.Tensor:
+    """``goal_tokens`` with each queried segment's goal row replaced by the VWM's f_pred for it (goal_pred_mix)."""
+    if list(vwm.cfg.obs_cameras) != list(PRED_CAMERAS):
+        raise HwmError(f"the visual world model reads {vwm.cfg.obs_cameras}, goal_pred_mix feeds it {PRED_CAMERAS}")
+    out = goal_tokens.clone()
+    gen = torch.Generator().manual_seed(seed)
+    n = len(queries["row"])
+    for i in tqdm(range(0, n, batch), desc="f_pred", dynamic_ncols=True):
+        imgs = torch.from_numpy(np.stack(queries["images"][i:i + batch]))  # [B, 2, H, W, 3]
+        b = imgs.shape[0]
+        tok = encoder.encode(imgs.flatten(0, 1).permute(0, 3, 1, 2)).tokens.float()
+        obs = tok.reshape(b, len(PRED_CAMERAS), *tok.shape[1:])
+        q = torch.as_tensor(np.stack(queries["q"][i:i + batch]), dtype=torch.float32)
+        text = vwm.encode_text(queries["action"][i:i + batch], queries["state"][i:i + batch])
+        out[torch.as_tensor(queries["row"][i:i + batch])] = vwm.predict(obs, q, text, generator=gen).float()
+    return out
 
 
 @torch.no_grad()
@@ -439,8 +475,13 @@ class BatchSampler:
     """Endless batches (dicts of tensors in the model's input format) drawn from ``data``."""
 
     def __init__(self, data: VlaData, cfg: VlaConfig, goal_tokens: torch.Tensor | None = None,
-                 seed: int = 0, train: bool = True, features=None):
+                 seed: int = 0, train: bool = True, features=None, pred_tokens: torch.Tensor | None = None):
+        """``pred_tokens``: goal tokens with the VWM's f_pred in the segments' goal rows (predict_goals); in
+        training, ``cfg.goal_pred_mix`` of the rows read them instead of ``goal_tokens``."""
         self.data, self.cfg, self.goal_tokens, self.train = data, cfg, goal_tokens, train
+        self.pred_tokens = pred_tokens
+        if train and cfg.goal_pred_mix > 0 and pred_tokens is None:
+            raise HwmError("goal_pred_mix > 0 needs the VWM's f_pred per segment (data_vla.predict_goals)")
         self.features = features  # a FeatureCache of phi tokens per frame (image_tokenizer="phi")
         if cfg.image_tokenizer == "phi" and features is None:
             raise HwmError("image_tokenizer='phi' trains on cached phi features: run `hwm data cache-features`")
@@ -481,6 +522,9 @@ class BatchSampler:
                 self.features.tokens(int(d.episode[i]), int(d.frame[i]), cam) for cam in cfg.cameras]) for i in f])
         if cfg.uses_goal:
             g = self.goal_tokens[torch.from_numpy(d.goal_index[idx])]
+            if self.train and cfg.goal_pred_mix > 0:
+                use = torch.from_numpy(self.rng.random(len(idx)) < cfg.goal_pred_mix)
+                g[use] = self.pred_tokens[torch.from_numpy(d.goal_index[idx][use.numpy()])]
             if self.train and cfg.goal_noise:
                 g = g + cfg.goal_noise * g.std() * torch.randn(g.shape, generator=self.gen)
             out["goal_tokens"] = g

@@ -209,6 +209,13 @@ def train_vla(cfg: VlaConfig, dataset: str | Path | list, out: str | Path, val_d
     val = (build_data(val_dataset, cfg, normalizer=data.normalizer, cache_dir=cache_dir, lead_in=False)
            if val_dataset else None)
     goals = encode_goals(data.goal_images, encoder) if cfg.uses_goal else None
+    pred_goals = None
+    if cfg.goal_pred_mix > 0:  # the VWM's f_pred per training segment, once
+        from hwm.models.vla.data_vla import predict_goals
+        from hwm.models.vwm.modeling_vwm import VisualWorldModel
+
+        pred_goals = predict_goals(data.pred_queries, goals, encoder, VisualWorldModel.load(cfg.vwm_path))
+        data.pred_queries = None  # the first-frame images are no longer needed
     val_goals = encode_goals(val.goal_images, encoder) if (cfg.uses_goal and val is not None) else None
     features = val_features = None
     if cfg.image_tokenizer == "phi":
@@ -227,7 +234,7 @@ def train_vla(cfg: VlaConfig, dataset: str | Path | list, out: str | Path, val_d
                       if cfg.goal_destination else None)
     if resume and trainer.resume():
         print(f"resumed from step {trainer.step}")
-    sampler = BatchSampler(data, cfg, goals, seed=cfg.seed + trainer.step, features=features)
+    sampler = BatchSampler(data, cfg, goals, seed=cfg.seed + trainer.step, features=features, pred_tokens=pred_goals)
     print(f"vla {cfg.variant}: {model.num_parameters / 1e6:.2f}M parameters, {len(data)} frames "
           f"({len(set(data.episode.tolist()))} episodes), val {len(val) if val else 0} frames")
 
