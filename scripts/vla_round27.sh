@@ -6,6 +6,7 @@
 # is the policy the runtime is measured with (runs/ckpt27d, docs/vla.md session 27). Resumable.
 source "$(dirname "$0")/vla_common.sh"
 test -f runs/ckpt25f/vla-hwm/config.json || { echo "runs/ckpt25f missing: run scripts/vla_round25f.sh and package it"; exit 1; }
+[ -f runs/vla/hwm_r27/model/config.json ] && [ -f runs/vla/hwm_r27/checkpoints/step-0003000/trainer_state.json ] ||
 train_spot r27 runs/ckpt25f/vla-hwm 18 '{"close-drawer drawer_1": 1.5, "place wooden_tray_1": 3.0}' steps=3000 lr=3e-4 \
   goal_delta=true goal_destination=true
 if [ ! -f runs/vla/hwm_r27d/model/destination_fit.json ]; then
