@@ -88,8 +88,8 @@ class VlaConfig:
     # Session 27: a destination head reads phi's full grid of f_goal and of the subtask's first agent-view frame
     # (a per-cell MLP: a softmax over cells, each with its own position estimate) and says where a place / put-in
     # leaves its object (trained on the segment's last frame of logic.target_position; other primitives give no
-    # loss, and the policy learns what the head's answer is worth for them); that point,
-    # and its offset from the gripper, enter every goal token through a zero-initialised projection (a warm
+    # loss); that point and its offset from the gripper enter the goal tokens of places / put-ins (only: elsewhere
+    # the untrained head's answer shifts between f_goal and f_pred) through a zero-initialised projection (a warm
     # start acts as before). Where the views alone leave the spot open (the second object on a tray whose first
     # spot is taken) the subgoal then names it as a point to move to, not only as image features.
     goal_destination: bool = False

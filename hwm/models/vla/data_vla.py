@@ -43,12 +43,8 @@ def primitive_type(logic_action: str) -> str:
 def destination_targets(world: np.ndarray, subtask_index: np.ndarray, logic_actions: list[str]) -> np.ndarray:
     """Per-frame target positions [F, 3] with every frame of a place / put-in segment set to the segment's last
     one: where the demonstration left the held object (VlaConfig.place_target="destination")."""
-    out = world.copy()
-    for m in np.unique(subtask_index):
-        frames = np.flatnonzero(subtask_index == m)
-        if parse_action_text(logic_actions[frames[0]])[0] in ("place", "put-in"):
-            out[frames] = world[frames[-1]]
-    return out
+    place = np.array([parse_action_text(a)[0] in ("place", "put-in") for a in logic_actions])
+    return np.where(place[:, None], segment_ends(world, subtask_index), world)
 
 
 def segment_ends(world: np.ndarray, subtask_index: np.ndarray) -> np.ndarray:

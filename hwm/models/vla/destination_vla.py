@@ -2,7 +2,7 @@
 
 The destination head (``VlaConfig.goal_destination``) learns during ``hwm train vla`` from the true f_goal, phi of
 the demonstration's keyframe. At run time it reads f_pred, which the visual world model predicts and which holds the
-same spot less sharply: in session 27 a head trained on f_goal was 1.5 cm off on held-out f_goal and 6.0 cm off on
+same spot less sharply: in session 27 a head trained on f_goal was 1.6 cm off on held-out f_goal and 6.4 cm off on
 f_pred of the same places. This refits the head alone, on both kinds of subgoal, so that the point the policy
 follows is as good from f_pred as the policy learned to expect; every other weight of the policy stays as it was.
 
@@ -23,8 +23,7 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from hwm.errors import HwmError
-
-AGENT = "observation.images.agentview"
+from hwm.models.vla.data_vla import GOAL_CAMERA, PLACE_PRIMITIVES, TARGET_KEY
 
 
 @dataclass
@@ -46,11 +45,10 @@ def collect_pairs(datasets: list[str | Path], encoder, vwm, max_episodes: int | 
     """Every place / put-in of the datasets' episodes (the first ``max_episodes`` of each) as a pair; those of the
     last ``val_fraction`` of each dataset's episodes are marked held out."""
     from hwm.data.lerobot_format import DatasetReader
-    from hwm.models.vla.data_vla import PLACE_PRIMITIVES, TARGET_KEY
 
     cams = list(vwm.cfg.obs_cameras)
-    if AGENT not in cams:
-        raise HwmError(f"the visual world model reads {cams}: the destination head needs {AGENT} among them")
+    if GOAL_CAMERA not in cams:
+        raise HwmError(f"the visual world model reads {cams}: the destination head needs {GOAL_CAMERA} among them")
     out: dict[str, list] = {k: [] for k in ("goal", "pred", "start", "dest", "ep", "act", "held")}
     base = 0
     for root in datasets:
@@ -75,14 +73,14 @@ def collect_pairs(datasets: list[str | Path], encoder, vwm, max_episodes: int | 
                     videos = {c: reader.video(ep, c) for c in cams}
                 keys = frames[key[frames]]
                 g = int(keys[-1] if len(keys) else last)
-                imgs = np.stack([videos[c][first] for c in cams] + [videos[AGENT][g]])
+                imgs = np.stack([videos[c][first] for c in cams] + [videos[GOAL_CAMERA][g]])
                 with torch.no_grad():
                     tok = encoder.encode(torch.from_numpy(imgs).permute(0, 3, 1, 2)).tokens.float()
                     obs = {c: tok[i] for i, c in enumerate(cams)}
                     pred = vwm.query(obs, q[first], acts[first], states[last])
                 out["goal"].append(tok[-1])
                 out["pred"].append(pred.float())
-                out["start"].append(obs[AGENT])
+                out["start"].append(obs[GOAL_CAMERA])
                 out["dest"].append(world[last])
                 out["ep"].append(base + ep)
                 out["act"].append(acts[first])
@@ -121,15 +119,11 @@ def fit_destination(policy: str | Path, vwm: str | Path, encoder: str | Path, da
     """Refit ``policy``'s destination head on pairs from ``datasets`` (half f_pred, half f_goal per batch) and
     write the policy with it to ``out``; returns (and writes to OUT/destination_fit.json) the held-out errors
     before and after, on the last ``val_fraction`` of each dataset's episodes."""
-    from safetensors import safe_open
-
     from hwm.models.encoder import load_frozen_encoder
-    from hwm.models.io import WEIGHTS_FILE
-    from hwm.models.vla.policy_vla import VlaPolicy, save_policy
+    from hwm.models.vla.policy_vla import load_policy_parts, save_policy
     from hwm.models.vwm.modeling_vwm import VisualWorldModel
 
-    pol = VlaPolicy.load(policy)
-    model = pol.model
+    model, normalizer, meta = load_policy_parts(policy)
     if not model.cfg.goal_destination:
         raise HwmError(f"{policy} has no destination head: train it with --set goal_destination=true")
     enc = load_frozen_encoder(encoder)
@@ -161,9 +155,7 @@ def fit_destination(policy: str | Path, vwm: str | Path, encoder: str | Path, da
         opt.step()
     model.eval()
     after = _summary(model, pairs, val_rows)
-    with safe_open(str(Path(policy) / WEIGHTS_FILE), "pt") as f:
-        enc_fp = (f.metadata() or {}).get("encoder_fingerprint", "")
-    save_policy(out, model, pol.normalizer, encoder_fingerprint=enc_fp)
+    save_policy(out, model, normalizer, encoder_fingerprint=meta.get("encoder_fingerprint", ""))
     report = {"policy": str(policy), "vwm": str(vwm), "datasets": [str(d) for d in datasets],
               "pairs": len(pairs), "train_pairs": len(train_rows), "val_pairs": len(val_rows), "steps": steps,
               "lr": lr, "before": before, "after": after}
