@@ -864,6 +864,44 @@ def test_goal_destination_learns_where_each_segment_ends(micro_data):
     assert not np.allclose(policy.destination, first)
 
 
+def test_destination_action_reads_the_point_in_every_action_token_and_the_teacher_point_in_training(micro_data):
+    from hwm.models.encoder import load_frozen_encoder
+    from hwm.models.vla.data_vla import build_data, encode_goals
+
+    torch.manual_seed(0)
+    plain = GuidedVLA(_cfg(goal_destination=True)).eval()
+    act = GuidedVLA(_cfg(goal_destination=True, destination_action=True)).eval()
+    missing = act.load_state_dict(plain.state_dict(), strict=False).missing_keys
+    assert sorted(missing) == ["destination_action_proj.bias", "destination_action_proj.weight"]
+    b = _batch(plain.cfg)
+    b.update(goal_start_tokens=torch.randn_like(b["goal_tokens"]), pose=torch.randn(3, 4),
+             destination_mask=torch.tensor([True, True, False]))
+    noise = torch.randn(3, plain.cfg.chunk_size, 5)
+    # zero-initialised: a warm start acts as before
+    assert torch.allclose(plain.sample_actions(b, noise=noise)[0], act.sample_actions(b, noise=noise)[0])
+    torch.nn.init.normal_(act.destination_action_proj.weight, std=0.5)
+    far = dict(b, destination_input=torch.randn(3, 3) * 3)  # another point, everything else the same
+    base, moved = act.sample_actions(b, noise=noise)[0], act.sample_actions(far, noise=noise)[0]
+    assert not torch.allclose(base[:2], moved[:2], atol=1e-4)  # the places read it ...
+    assert torch.allclose(base[2], moved[2])  # ... the pick does not
+    # the cached prefix carries the condition: sampling with and without the cache agree
+    assert torch.allclose(act.sample_actions(far, noise=noise, use_cache=False)[0], moved, atol=1e-5)
+    with pytest.raises(HwmError, match="goal_destination"):
+        _cfg(destination_action=True)
+    with pytest.raises(HwmError, match="destination_input"):
+        _cfg(goal_destination=True, destination_input="oracle")
+    # Training with destination_input='true': place rows read the true end point plus noise; validation does not
+    enc = load_frozen_encoder(micro_data / "enc")
+    cfg = preset("micro", variant="hwm", goal_destination=True, destination_input="true", destination_noise=0.01,
+                 vocab=VOCAB, goal_dim=enc.dim, goal_tokens=enc.num_tokens, lead_in_frames=0)
+    data = build_data(micro_data / "ds", cfg, cache_dir=micro_data / "cache")
+    goals = encode_goals(data.goal_images, enc)
+    batch = BatchSampler(data, cfg, goals, seed=0).batch(np.arange(len(data)))
+    err = (batch["destination_input"] - batch["destination"]) * cfg.grounding_scale
+    assert 0.005 < float(err.std()) < 0.015
+    assert "destination_input" not in BatchSampler(data, cfg, goals, seed=0, train=False).batch(np.arange(8))
+
+
 def test_refitting_the_destination_head_on_vwm_subgoals_changes_only_the_head(micro_data, tmp_path):
     from safetensors.torch import load_file
 

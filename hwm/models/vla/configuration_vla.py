@@ -94,6 +94,15 @@ class VlaConfig:
     # spot is taken) the subgoal then names it as a point to move to, not only as image features.
     goal_destination: bool = False
     destination_lr_scale: float = 10.0  # the head's learning rate over the policy's (it starts from scratch)
+    # Session 28: what point the policy reads in training (the run time always reads the head's): "head" (its
+    # detached answer, session 27) or "true" (where the demonstration leaves the object, plus Gaussian noise of
+    # destination_noise metres per axis, about the head's error on f_pred): a teacher, so that the point is worth
+    # following even where the goal tokens are sharp. With destination_action the point (offset from the gripper)
+    # also enters every action token through a zero-initialised projection: one hop nearer the motion than the goal
+    # tokens, where session 27's policies moved with the point but not onto it.
+    destination_input: str = "head"
+    destination_noise: float = 0.015
+    destination_action: bool = False
     # Action expert
     action_dim: int = 5
     chunk_size: int = 10  # k
@@ -233,6 +242,13 @@ class VlaConfig:
             raise HwmError("goal_destination needs the hwm variant (the goal expert) and grounding_weight > 0 (it "
                            f"learns from the target column and shares its weight), got variant={self.variant!r}, "
                            f"grounding_weight={self.grounding_weight}")
+        if self.destination_input not in ("head", "true"):
+            raise HwmError(f"destination_input must be 'head' or 'true', got {self.destination_input!r}")
+        if (self.destination_input != "head" or self.destination_action) and not self.goal_destination:
+            raise HwmError("destination_input / destination_action need goal_destination (the head whose point the "
+                           "policy reads at run time)")
+        if not self.destination_noise >= 0:
+            raise HwmError(f"destination_noise must be >= 0 metres, got {self.destination_noise}")
         if not 1 <= self.n_action_steps <= self.chunk_size:
             raise HwmError(f"n_action_steps must be in [1, chunk_size={self.chunk_size}], got {self.n_action_steps}")
 

@@ -185,6 +185,7 @@ class PrefixCache:
     pad: torch.Tensor
     ar: torch.Tensor
     completion_logit: torch.Tensor
+    action_cond: torch.Tensor | None = None  # destination_action: added to every action token [B, 1, Wa]
 
 
 # ----------------------------------------------------------------------------- the policy network
@@ -229,6 +230,10 @@ class GuidedVLA(nn.Module):
                 self.destination_proj = nn.Linear(6, wg)
                 nn.init.zeros_(self.destination_proj.weight)  # a warm start acts as it did
                 nn.init.zeros_(self.destination_proj.bias)
+                if cfg.destination_action:  # the point's offset from the gripper, into every action token
+                    self.destination_action_proj = nn.Linear(3, wa)
+                    nn.init.zeros_(self.destination_action_proj.weight)
+                    nn.init.zeros_(self.destination_action_proj.bias)
         # Action inputs/outputs (time by concatenation)
         self.action_in = nn.Linear(cfg.action_dim, wa)
         self.action_time_in = nn.Linear(2 * wa, wa)
@@ -332,22 +337,37 @@ class GuidedVLA(nn.Module):
         if self.cfg.goal_delta:
             tokens = tokens + self.goal_delta_proj(space_to_depth(g - self._goal_start(batch), self.n_goal))
         if self.cfg.goal_destination:
-            if "pose" not in batch or "destination_mask" not in batch:
-                raise HwmError("goal_destination needs the raw TCP pose (x, y, z, yaw) as 'pose' and which rows are "
-                               "places / put-ins as 'destination_mask' in the batch")
-            # Detached: the head learns from its own loss, the policy reads its answer as it will at run time. Only
-            # places and put-ins get it: elsewhere the head is untrained, and its answer would shift between f_goal
-            # in training and f_pred at run time (session 27: picks got worse).
-            dest = self.predict_destination(batch).detach()
-            tcp = batch["pose"][:, :3].float() / self.cfg.grounding_scale
-            use = batch["destination_mask"].to(tokens.dtype)[:, None, None]
-            tokens = tokens + use * self.destination_proj(torch.cat([dest, dest - tcp], -1))[:, None]
+            dest, tcp, use = self.destination_point(batch)
+            tokens = tokens + use[:, None] * self.destination_proj(torch.cat([dest, dest - tcp], -1))[:, None]
         return tokens, torch.ones(tokens.shape[:2], dtype=torch.bool, device=tokens.device)
 
-    def embed_action(self, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    def destination_point(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The point the policy reads (goal_destination), the TCP (both [B, 3], world / grounding_scale) and which
+        rows read it ([B, 1]). The head's answer, detached: it learns from its own loss, the policy reads it as it
+        will at run time; or, in training with destination_input='true', the data's noisy true destination. Only
+        places and put-ins read it: elsewhere the head is untrained, and its answer would shift between f_goal in
+        training and f_pred at run time (session 27: picks got worse)."""
+        if "pose" not in batch or "destination_mask" not in batch:
+            raise HwmError("goal_destination needs the raw TCP pose (x, y, z, yaw) as 'pose' and which rows are "
+                           "places / put-ins as 'destination_mask' in the batch")
+        dest = batch.get("destination_input")
+        if dest is None:
+            dest = self.predict_destination(batch).detach()
+        tcp = batch["pose"][:, :3].float() / self.cfg.grounding_scale
+        return dest.float(), tcp, batch["destination_mask"].float()[:, None]
+
+    def action_condition(self, batch: dict) -> torch.Tensor | None:
+        """What destination_action adds to every action token, [B, 1, Wa] (None without it)."""
+        if not self.cfg.destination_action:
+            return None
+        dest, tcp, use = self.destination_point(batch)
+        return (use * self.destination_action_proj(dest - tcp))[:, None]
+
+    def embed_action(self, x_t: torch.Tensor, t: torch.Tensor, cond: torch.Tensor | None = None) -> torch.Tensor:
         a = self.action_in(x_t)
         te = sincos_time(t, a.shape[-1])[:, None].expand_as(a)
-        return self.action_time_out(F.silu(self.action_time_in(torch.cat([a, te], -1))))
+        a = self.action_time_out(F.silu(self.action_time_in(torch.cat([a, te], -1))))
+        return a if cond is None else a + cond
 
     # ------------------------------------------------------------------ the shared-attention transformer
     def _layer(self, i: int, hiddens: list[torch.Tensor | None], experts: list[GemmaModel], cos: torch.Tensor,
@@ -429,7 +449,7 @@ class GuidedVLA(nn.Module):
         """One pass over prefix + action tokens (training, or sampling without the cache).
         Returns (velocity [B, k, A], completion logit [B], expert outputs)."""
         hiddens, pad, ar = self.prefix(batch)
-        a = self.embed_action(x_t, t)
+        a = self.embed_action(x_t, t, self.action_condition(batch))
         hiddens[2] = a
         b, k = a.shape[:2]
         pad = torch.cat([pad, torch.ones(b, k, dtype=torch.bool, device=a.device)], 1)
@@ -494,11 +514,11 @@ class GuidedVLA(nn.Module):
     def encode_prefix(self, batch: dict) -> PrefixCache:
         hiddens, pad, ar = self.prefix(batch)
         outs, kvs = self.run(hiddens, pad, ar)
-        return PrefixCache(kvs, pad, ar, self.completion_head(outs[0][:, 0]).squeeze(-1))
+        return PrefixCache(kvs, pad, ar, self.completion_head(outs[0][:, 0]).squeeze(-1), self.action_condition(batch))
 
     @torch.no_grad()
     def velocity_cached(self, cache: PrefixCache, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        a = self.embed_action(x_t, t)
+        a = self.embed_action(x_t, t, cache.action_cond)
         b, k = a.shape[:2]
         pad = torch.ones(b, k, dtype=torch.bool, device=a.device)
         outs, _ = self.run([None, None, a], pad, block_ar([k], [True], b, a.device), past=cache)
@@ -526,7 +546,8 @@ class GuidedVLA(nn.Module):
             logit = cache.completion_logit
             if samples > 1:
                 rep = functools.partial(torch.repeat_interleave, repeats=samples, dim=0)
-                cache = PrefixCache([(rep(k), rep(v)) for k, v in cache.kv], rep(cache.pad), rep(cache.ar), logit)
+                cond = None if cache.action_cond is None else rep(cache.action_cond)
+                cache = PrefixCache([(rep(k), rep(v)) for k, v in cache.kv], rep(cache.pad), rep(cache.ar), logit, cond)
             for s in range(steps):
                 t = torch.full((n,), 1.0 + s * dt, device=x.device)
                 x = x + dt * self.velocity_cached(cache, x, t)
