@@ -890,9 +890,9 @@ def test_destination_action_reads_the_point_in_every_action_token_and_the_teache
         _cfg(destination_action=True)
     with pytest.raises(HwmError, match="destination_input"):
         _cfg(goal_destination=True, destination_input="oracle")
-    # Training with destination_input='true': place rows read the true end point plus noise; validation does not
+    # Training with destination_input='demo': place rows read the true end point plus noise; validation does not
     enc = load_frozen_encoder(micro_data / "enc")
-    cfg = preset("micro", variant="hwm", goal_destination=True, destination_input="true", destination_noise=0.01,
+    cfg = preset("micro", variant="hwm", goal_destination=True, destination_input="demo", destination_noise=0.01,
                  vocab=VOCAB, goal_dim=enc.dim, goal_tokens=enc.num_tokens, lead_in_frames=0)
     data = build_data(micro_data / "ds", cfg, cache_dir=micro_data / "cache")
     goals = encode_goals(data.goal_images, enc)

@@ -95,7 +95,7 @@ class VlaConfig:
     goal_destination: bool = False
     destination_lr_scale: float = 10.0  # the head's learning rate over the policy's (it starts from scratch)
     # Session 28: what point the policy reads in training (the run time always reads the head's): "head" (its
-    # detached answer, session 27) or "true" (where the demonstration leaves the object, plus Gaussian noise of
+    # detached answer, session 27) or "demo" (where the demonstration leaves the object, plus Gaussian noise of
     # destination_noise metres per axis, about the head's error on f_pred): a teacher, so that the point is worth
     # following even where the goal tokens are sharp. With destination_action the point (offset from the gripper)
     # also enters every action token through a zero-initialised projection: one hop nearer the motion than the goal
@@ -242,8 +242,8 @@ class VlaConfig:
             raise HwmError("goal_destination needs the hwm variant (the goal expert) and grounding_weight > 0 (it "
                            f"learns from the target column and shares its weight), got variant={self.variant!r}, "
                            f"grounding_weight={self.grounding_weight}")
-        if self.destination_input not in ("head", "true"):
-            raise HwmError(f"destination_input must be 'head' or 'true', got {self.destination_input!r}")
+        if self.destination_input not in ("head", "demo"):
+            raise HwmError(f"destination_input must be 'head' or 'demo', got {self.destination_input!r}")
         if (self.destination_input != "head" or self.destination_action) and not self.goal_destination:
             raise HwmError("destination_input / destination_action need goal_destination (the head whose point the "
                            "policy reads at run time)")

@@ -532,7 +532,7 @@ class BatchSampler:
                                    "regenerate the data with `hwm data generate`")
                 out["destination"] = torch.from_numpy(d.destination[idx])
                 out["destination_mask"] = torch.tensor([d.logic_action[i].startswith(PLACE_PRIMITIVES) for i in idx])
-                if self.train and cfg.destination_input == "true":  # the teacher's point (VlaConfig)
+                if self.train and cfg.destination_input == "demo":  # the teacher's point (VlaConfig)
                     noise = torch.randn(len(idx), 3, generator=self.gen) * (cfg.destination_noise / cfg.grounding_scale)
                     out["destination_input"] = out["destination"] + noise
         return out

@@ -344,7 +344,7 @@ class GuidedVLA(nn.Module):
     def destination_point(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The point the policy reads (goal_destination), the TCP (both [B, 3], world / grounding_scale) and which
         rows read it ([B, 1]). The head's answer, detached: it learns from its own loss, the policy reads it as it
-        will at run time; or, in training with destination_input='true', the data's noisy true destination. Only
+        will at run time; or, in training with destination_input='demo', the data's noisy true destination. Only
         places and put-ins read it: elsewhere the head is untrained, and its answer would shift between f_goal in
         training and f_pred at run time (session 27: picks got worse)."""
         if "pose" not in batch or "destination_mask" not in batch:
