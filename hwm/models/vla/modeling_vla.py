@@ -327,7 +327,9 @@ class GuidedVLA(nn.Module):
                            f"{None if start is None else list(start.shape)}")
         return start
 
-    def embed_goal(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    def embed_goal(self, batch: dict, point: tuple[torch.Tensor, ...] | None = None
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``point``: destination_point(batch), when the caller has it already (goal_destination)."""
         g = batch.get("goal_tokens")
         if g is None:
             raise HwmError("the hwm variant needs goal_tokens (phi features of the subgoal) in its input")
@@ -337,7 +339,7 @@ class GuidedVLA(nn.Module):
         if self.cfg.goal_delta:
             tokens = tokens + self.goal_delta_proj(space_to_depth(g - self._goal_start(batch), self.n_goal))
         if self.cfg.goal_destination:
-            dest, tcp, use = self.destination_point(batch)
+            dest, tcp, use = point if point is not None else self.destination_point(batch)
             tokens = tokens + use[:, None] * self.destination_proj(torch.cat([dest, dest - tcp], -1))[:, None]
         return tokens, torch.ones(tokens.shape[:2], dtype=torch.bool, device=tokens.device)
 
@@ -356,11 +358,12 @@ class GuidedVLA(nn.Module):
         tcp = batch["pose"][:, :3].float() / self.cfg.grounding_scale
         return dest.float(), tcp, batch["destination_mask"].float()[:, None]
 
-    def action_condition(self, batch: dict) -> torch.Tensor | None:
-        """What destination_action adds to every action token, [B, 1, Wa] (None without it)."""
+    def action_condition(self, point: tuple[torch.Tensor, ...] | None) -> torch.Tensor | None:
+        """What destination_action adds to every action token, [B, 1, Wa], from destination_point's answer (None
+        without it)."""
         if not self.cfg.destination_action:
             return None
-        dest, tcp, use = self.destination_point(batch)
+        dest, tcp, use = point
         return (use * self.destination_action_proj(dest - tcp))[:, None]
 
     def embed_action(self, x_t: torch.Tensor, t: torch.Tensor, cond: torch.Tensor | None = None) -> torch.Tensor:
@@ -430,26 +433,30 @@ class GuidedVLA(nn.Module):
         return outs, kvs
 
     # ------------------------------------------------------------------ training
-    def prefix(self, batch: dict) -> tuple[list[torch.Tensor | None], torch.Tensor, torch.Tensor]:
+    def prefix(self, batch: dict) -> tuple[list[torch.Tensor | None], torch.Tensor, torch.Tensor,
+                                           torch.Tensor | None]:
+        """Prefix tokens, padding, ar, and what the action tokens add (action_condition; the destination point
+        is found once for both)."""
         u, pu = self.embed_understanding(batch)
         b = u.shape[0]
         hiddens: list[torch.Tensor | None] = [u, None, None]
         pads, lens, starts = [pu], [u.shape[1]], [False]
+        point = self.destination_point(batch) if self.cfg.uses_goal and self.cfg.goal_destination else None
         if self.cfg.uses_goal:
-            g, pg = self.embed_goal(batch)
+            g, pg = self.embed_goal(batch, point)
             hiddens[1] = g
             pads.append(pg)
             lens.append(g.shape[1])
             starts.append(True)
         ar = block_ar(lens, starts, b, u.device)
-        return hiddens, torch.cat(pads, 1), ar
+        return hiddens, torch.cat(pads, 1), ar, self.action_condition(point)
 
     def forward_all(self, batch: dict, x_t: torch.Tensor, t: torch.Tensor
                     ) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor | None]]:
         """One pass over prefix + action tokens (training, or sampling without the cache).
         Returns (velocity [B, k, A], completion logit [B], expert outputs)."""
-        hiddens, pad, ar = self.prefix(batch)
-        a = self.embed_action(x_t, t, self.action_condition(batch))
+        hiddens, pad, ar, cond = self.prefix(batch)
+        a = self.embed_action(x_t, t, cond)
         hiddens[2] = a
         b, k = a.shape[:2]
         pad = torch.cat([pad, torch.ones(b, k, dtype=torch.bool, device=a.device)], 1)
@@ -512,9 +519,9 @@ class GuidedVLA(nn.Module):
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
     def encode_prefix(self, batch: dict) -> PrefixCache:
-        hiddens, pad, ar = self.prefix(batch)
+        hiddens, pad, ar, cond = self.prefix(batch)
         outs, kvs = self.run(hiddens, pad, ar)
-        return PrefixCache(kvs, pad, ar, self.completion_head(outs[0][:, 0]).squeeze(-1), self.action_condition(batch))
+        return PrefixCache(kvs, pad, ar, self.completion_head(outs[0][:, 0]).squeeze(-1), cond)
 
     @torch.no_grad()
     def velocity_cached(self, cache: PrefixCache, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
