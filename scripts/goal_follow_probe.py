@@ -21,9 +21,9 @@ import numpy as np
 
 import hwm.sim  # noqa: F401  (registers the env)
 from hwm import seeds
+from hwm.evaluation.vla import predict_goal, restore, snapshot
 from hwm.logic.codec import format_action
 from hwm.models.encoder.modeling_encoder import load_frozen_encoder
-from hwm.models.vla.eval_vla import predict_goal, restore, snapshot
 from hwm.models.vla.policy_vla import VlaPolicy
 from hwm.models.vwm.modeling_vwm import VisualWorldModel
 from hwm.sim.expert import Imperfections, run_expert

@@ -145,7 +145,7 @@ class VlaSubtaskPolicy:
                  inference: dict[str, Any] | None = None):
         """``inference``: settings of how the trained policy acts (eval_vla.INFERENCE_FIELDS), e.g.
         {"action_samples": 4}."""
-        from hwm.models.vla.eval_vla import inference_config
+        from hwm.evaluation.vla import inference_config
         from hwm.models.vla.policy_vla import VlaPolicy
 
         self.policy = VlaPolicy.load(folder, seed=seed)

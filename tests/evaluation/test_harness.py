@@ -51,7 +51,7 @@ def test_an_interrupted_benchmark_resumes_and_writes_table_chart_and_results(tmp
 def test_report_only_tabulates_the_episodes_so_far_without_running(tmp_path, monkeypatch, capsys):
     import argparse
 
-    from hwm.evaluation.cli import add_benchmark_arguments, run_benchmark_cli
+    from hwm.cli.benchmark import add_benchmark_arguments, run_benchmark_cli
 
     p = argparse.ArgumentParser()
     add_benchmark_arguments(p)

@@ -8,8 +8,8 @@ from hwm.data.lerobot_format import CAMERAS, Episode, finalize, stage_episode
 from hwm.models.encoder import EncoderOutput, VisionEncoder, load_frozen_encoder, preset
 from hwm.models.encoder.features import FeatureCache, FeatureCacheError, cache_features
 from hwm.models.encoder.modeling_encoder import MaskedPatchAutoencoder, patchify
-from hwm.models.encoder.train_encoder import train_encoder
 from hwm.models.io import CheckpointError
+from hwm.training.encoder import train_encoder
 
 
 def _episode(seed: int, n: int = 8) -> Episode:

@@ -13,8 +13,8 @@ from hwm.models.lwm.configuration_lwm import preset
 from hwm.models.lwm.modeling_lwm import LogicalWorldModel
 from hwm.models.lwm.search_lwm import SearchConfig, parse_proposal, plan_with_lwm
 from hwm.models.lwm.tokenizer_lwm import split_word, train_tokenizer
-from hwm.models.lwm.train_lwm import train_lwm
 from hwm.tasks import load_task, random_problem
+from hwm.training.lwm import train_lwm
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +123,7 @@ def test_paper_preset_needs_a_local_path():
 
 
 def test_evaluation_runs_every_configuration_and_writes_a_report(trained, tmp_path):
-    from hwm.models.lwm.eval_lwm import drop_atoms, evaluate, format_report
+    from hwm.evaluation.lwm import drop_atoms, evaluate, format_report
 
     _, path = trained
     results = evaluate(path, tmp_path, n_random=1, loho_seeds=1, dropouts=(0.2,), ablations=True, workers=1,
@@ -175,7 +175,7 @@ def test_search_with_an_oracle_reaches_the_goal_and_survives_junk():
 
 
 def test_language_baseline_trains_and_is_scored_by_mapping_sentences(trained, tmp_path):
-    from hwm.models.lwm.eval_lwm import evaluate_language
+    from hwm.evaluation.lwm import evaluate_language
     from hwm.runtime.planners import LanguagePlanner
 
     root, _ = trained
@@ -487,7 +487,7 @@ def test_best_of_returns_the_shortest_plan_the_searches_found():
 
 
 def test_a_resumed_run_goes_on_with_the_batches_it_had_not_seen():
-    from hwm.models.lwm.train_lwm import _batches
+    from hwm.training.lwm import _batches
 
     examples = [([1] * (1 + i % 7), [i]) for i in range(50)]
     collate = lambda b: [y[0] for _, y in b]  # which examples a batch holds

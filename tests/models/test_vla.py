@@ -164,7 +164,7 @@ def micro_data(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def trained(micro_data):
-    from hwm.models.vla.train_vla import train_vla
+    from hwm.training.vla import train_vla
 
     torch.manual_seed(0)
     cfg = preset("micro", variant="hwm", encoder_path=str(micro_data / "enc"), steps=40, lr=3e-3, ema_decay=0.0,
@@ -178,7 +178,7 @@ def test_loss_decreases_and_checkpoint(trained):
     tmp, path = trained
     from hwm.models.encoder import load_frozen_encoder
     from hwm.models.vla.data_vla import build_data, encode_goals
-    from hwm.models.vla.train_vla import validate
+    from hwm.training.vla import validate
 
     rows = [json.loads(line) for line in (tmp / "run/metrics.jsonl").read_text().splitlines()]
     model, norm, _ = load_policy_parts(path)
@@ -192,7 +192,7 @@ def test_loss_decreases_and_checkpoint(trained):
     ground0, ground1 = (validate(m, data, goals)["val_ground_cm"] for m in (GuidedVLA(model.cfg), model))
     assert ground1 < 0.5 * ground0, (ground0, ground1)
     assert model.locate_target(next(iter(BatchSampler(data, model.cfg, goals, train=False)))).shape == (8, 3)
-    from hwm.models.vla.train_vla import grounding_errors
+    from hwm.training.vla import grounding_errors
 
     per = grounding_errors(model, data, goals)
     assert set(per) == {"pick", "put-in"} and per["pick"]["n"] == 3
@@ -292,7 +292,7 @@ def test_place_target_destination_locates_where_a_put_in_leaves_its_object(tmp_p
 
 
 def test_resume_with_other_config_fails(trained):
-    from hwm.models.vla.train_vla import train_vla
+    from hwm.training.vla import train_vla
 
     tmp, _ = trained
     cfg = preset("micro", variant="hwm", encoder_path=str(tmp / "enc"), steps=40, lr=1e-2)
@@ -324,7 +324,7 @@ def _unit_normalizer():
 
 def _eval_worker_with_untrained_policy(tmp_path) -> None:
     """This process becomes an `hwm eval vla` worker holding a saved, untrained micro logic policy."""
-    from hwm.models.vla import eval_vla
+    from hwm.evaluation import vla as eval_vla
 
     torch.manual_seed(0)
     model = GuidedVLA(preset("micro", variant="logic", vocab=VOCAB)).eval()
@@ -335,7 +335,7 @@ def _eval_worker_with_untrained_policy(tmp_path) -> None:
 
 def test_eval_rollout_one_subtask(tmp_path):
     """The eval harness end to end on one layout: expert prefix, snapshot, true goal, restore, policy."""
-    from hwm.models.vla import eval_vla
+    from hwm.evaluation import vla as eval_vla
 
     _eval_worker_with_untrained_policy(tmp_path)
     job = eval_vla.Job("place wooden_tray_1", "short/butter_on_tray", 1, 9_000_001, max_steps=6,
@@ -350,7 +350,7 @@ def test_eval_rollout_one_subtask(tmp_path):
 
 def test_eval_job_result_does_not_depend_on_the_jobs_run_before(tmp_path):
     """One worker runs many jobs with one policy: a job's rollout must depend on its own seed only."""
-    from hwm.models.vla import eval_vla
+    from hwm.evaluation import vla as eval_vla
 
     _eval_worker_with_untrained_policy(tmp_path)
     job = eval_vla.Job("place wooden_tray_1", "short/butter_on_tray", 1, 9_000_001, max_steps=8)
@@ -362,7 +362,7 @@ def test_eval_job_result_does_not_depend_on_the_jobs_run_before(tmp_path):
 
 
 def test_warm_start_from_logic(tmp_path):
-    from hwm.models.vla.train_vla import warm_start
+    from hwm.training.vla import warm_start
 
     torch.manual_seed(0)
     logic = GuidedVLA(_cfg("logic"))
@@ -375,7 +375,7 @@ def test_warm_start_from_logic(tmp_path):
 
 
 def test_warm_start_merges_the_goal_expert_of_one_policy_with_the_rest_of_another(tmp_path):
-    from hwm.models.vla.train_vla import warm_start
+    from hwm.training.vla import warm_start
 
     norm = _unit_normalizer()
     torch.manual_seed(0)
@@ -595,7 +595,7 @@ def test_the_policy_tracks_the_envs_command_from_its_own_actions(tmp_path):
 
 
 def test_a_widened_state_input_starts_from_the_source_policy(tmp_path):
-    from hwm.models.vla.train_vla import warm_start
+    from hwm.training.vla import warm_start
 
     torch.manual_seed(0)
     src = GuidedVLA(preset("micro", variant="logic", vocab=VOCAB)).eval()
@@ -615,7 +615,7 @@ def test_training_rows_carry_the_replayed_command_lead(micro_data):
 
 
 def test_eval_overrides_only_inference_settings(tmp_path):
-    from hwm.models.vla import eval_vla
+    from hwm.evaluation import vla as eval_vla
 
     torch.manual_seed(0)
     save_policy(tmp_path / "p", GuidedVLA(preset("micro", variant="logic", vocab=VOCAB)).eval(), _unit_normalizer())

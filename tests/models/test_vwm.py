@@ -143,11 +143,11 @@ def test_target_hint_reaches_the_prediction_expert():
 
 
 def test_train_eval_pipeline_and_checkpoint_errors(micro_data, tmp_path, capsys):
+    from hwm.evaluation.vwm import evaluate_vwm
     from hwm.models.state.configuration_state import preset as state_preset
-    from hwm.models.state.train_state import train_state
-    from hwm.models.vwm.eval_vwm import evaluate_vwm
     from hwm.models.vwm.pixel_vwm import pixel_preset, train_pixel
-    from hwm.models.vwm.train_vwm import train_vwm
+    from hwm.training.state import train_state
+    from hwm.training.vwm import train_vwm
 
     ds = micro_data / "ds"
     data = SubtaskData(ds)
@@ -178,7 +178,7 @@ def test_two_datasets_train_as_one_mix(micro_data, tmp_path):
     import shutil
 
     from hwm.models.vwm.data_vwm import SubtaskMix
-    from hwm.models.vwm.train_vwm import train_vwm
+    from hwm.training.vwm import train_vwm
 
     ds = micro_data / "ds"
     twin = tmp_path / "twin"

@@ -107,7 +107,7 @@ def test_the_lwm_planner_draws_each_episode_from_its_own_seed(micro_checkpoints)
 
 
 def test_method_options_reach_the_policy_and_unknown_ones_are_refused(micro_checkpoints):
-    from hwm.models.vla.eval_vla import INFERENCE_FIELDS
+    from hwm.evaluation.vla import INFERENCE_FIELDS
     from hwm.runtime.methods import POLICY_KEYS, build_method
 
     assert set(POLICY_KEYS) == set(INFERENCE_FIELDS)

@@ -5,9 +5,9 @@ import contextlib
 
 import numpy as np
 
+from hwm.cli.sim import register
 from hwm.data.video import read_video
 from hwm.seeds import TEST
-from hwm.sim.cli import register
 from hwm.sim.video import VideoWriter
 
 

@@ -55,8 +55,8 @@ def probe_grounding(policy, layouts: int = 20, samples: int = 6, max_offset: flo
     import gymnasium as gym
 
     import hwm.sim  # noqa: F401  (registers the env)
+    from hwm.evaluation.vla import CASES, restore, snapshot
     from hwm.logic.codec import format_action
-    from hwm.models.vla.eval_vla import CASES, restore, snapshot
     from hwm.sim.env import camera_projector, command_leads
     from hwm.sim.expert import Expert, grip_command, run_expert
 

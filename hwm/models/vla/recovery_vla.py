@@ -125,7 +125,7 @@ def true_goal(env, policy, action):
     execution of it), the simulator restored afterwards; None for a policy without a goal expert."""
     if not policy.cfg.uses_goal:
         return None
-    from hwm.models.vla.eval_vla import restore, snapshot
+    from hwm.evaluation.vla import restore, snapshot
     from hwm.sim.expert import run_expert
 
     u = env.unwrapped
@@ -156,7 +156,7 @@ def check_policy(path: str, encoder: str | None = None) -> None:
 def run_policy_until_takeover(env, policy, action, text: str, job: RecoveryJob, rng: random.Random
                               ) -> tuple[str, int]:
     """Run ``policy`` on ``action``; leave the simulator in the takeover state; return (kind, step)."""
-    from hwm.models.vla.eval_vla import restore, snapshot
+    from hwm.evaluation.vla import restore, snapshot
 
     u = env.unwrapped
     rewind_at = rng.randint(job.rewind_range[0], job.rewind_range[1])

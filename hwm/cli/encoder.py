@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hwm.training.cli_args import THREADS_HELP, add_training_arguments, parse_overrides, set_threads
+from hwm.cli.args import THREADS_HELP, add_training_arguments, parse_overrides, set_threads
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -28,7 +28,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     from hwm.models.encoder.configuration_encoder import preset
     from hwm.models.encoder.modeling_encoder import VisionEncoder
-    from hwm.models.encoder.train_encoder import train_encoder
+    from hwm.training.encoder import train_encoder
 
     cfg = preset(args.preset, **parse_overrides(args.set))
     if cfg.backbone == "pretrained":
@@ -54,7 +54,7 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
 
 def cmd_eval(args: argparse.Namespace) -> int:
     set_threads(args.threads)
-    from hwm.models.encoder.eval_encoder import evaluate_encoder
+    from hwm.evaluation.encoder import evaluate_encoder
 
     print(evaluate_encoder(args.model, args.data, args.episodes))
     return 0

@@ -125,7 +125,7 @@ def evaluate_vwm(model_path: str | Path, dataset: str | Path, train_dataset: str
     results["torch_threads"] = torch.get_num_threads()
     if state_model is not None:
         from hwm.models.state.modeling_state import StateClassifier
-        from hwm.models.state.train_state import evaluate_frames, load_frames
+        from hwm.training.state import evaluate_frames, load_frames
 
         clf = StateClassifier.load(state_model)
         frames = load_frames(dataset, cache, clf.cfg, clf, 1, boundaries_only=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hwm.training.cli_args import THREADS_HELP, add_training_arguments, parse_overrides, set_threads
+from hwm.cli.args import THREADS_HELP, add_training_arguments, parse_overrides, set_threads
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -39,7 +39,7 @@ def register_train(sub: argparse._SubParsersAction) -> None:
 def cmd_train(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     from hwm.models.vwm.configuration_vwm import preset
-    from hwm.models.vwm.train_vwm import train_vwm
+    from hwm.training.vwm import train_vwm
 
     cfg = preset(args.preset, **parse_overrides(args.set))
     path = train_vwm(cfg, args.data, args.out, args.cache, args.val_data, resume=not args.no_resume,
@@ -82,7 +82,7 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
 
 def cmd_eval(args: argparse.Namespace) -> int:
     set_threads(args.threads)
-    from hwm.models.vwm.eval_vwm import evaluate_vwm, format_report
+    from hwm.evaluation.vwm import evaluate_vwm, format_report
 
     r = evaluate_vwm(args.model, args.data, args.train_data, args.out, pixel_model=args.pixel,
                      encoder_path=args.encoder, state_model=args.state)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from hwm.cli.args import parse_overrides
 from hwm.errors import HwmError
-from hwm.training.cli_args import parse_overrides
 
 EXAMPLE = """examples:
   hwm eval --methods hwm,logic-guided,llm-guided,vla --suite loho --episodes 20

@@ -99,7 +99,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         args.pddl.write_text(problem_to_pddl(problem))
     init = problem.init
     if args.drop:
-        from hwm.models.lwm.eval_lwm import drop_atoms
+        from hwm.evaluation.lwm import drop_atoms
 
         init = drop_atoms(problem.init, args.drop, args.seed)
         console.print(f"removed {len(problem.init) - len(init)} of {len(problem.init)} initial atoms: "

@@ -119,7 +119,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("--png", type=Path, default=None, help="default: ROOT/contact_sheet_EPISODE.png")
     i.set_defaults(func=cmd_inspect)
 
-    from hwm.models.encoder.cli import register_cache
+    from hwm.cli.encoder import register_cache
 
     register_cache(dsub)  # hwm data cache-features (frozen-encoder features, see hwm/models/encoder)
 

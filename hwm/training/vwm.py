@@ -11,9 +11,9 @@ import numpy as np
 import torch
 
 from hwm.errors import HwmError
+from hwm.evaluation.vwm import retrieval_hits
 from hwm.models.vwm.configuration_vwm import VwmConfig
 from hwm.models.vwm.data_vwm import SubtaskData, SubtaskMix
-from hwm.models.vwm.eval_vwm import retrieval_hits
 from hwm.models.vwm.modeling_vwm import VisualWorldModel
 from hwm.training.loop import TrainConfig, Trainer
 

@@ -5,14 +5,14 @@ from __future__ import annotations
 import argparse
 import importlib
 
-TRAINABLE = ("hwm.models.lwm.cli", "hwm.models.encoder.cli", "hwm.models.vla.cli", "hwm.models.vwm.cli",
-             "hwm.models.state.cli")
+TRAINABLE = ("hwm.cli.lwm", "hwm.cli.encoder", "hwm.cli.vla", "hwm.cli.vwm",
+             "hwm.cli.state")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     train = sub.add_parser("train", help="train a component (lwm, ...)", description="Train one H-WM component.")
     tsub = train.add_subparsers(dest="model", metavar="MODEL", required=True)
-    from hwm.evaluation.cli import EXAMPLE, add_benchmark_arguments, run_benchmark_cli
+    from hwm.cli.benchmark import EXAMPLE, add_benchmark_arguments, run_benchmark_cli
 
     evaluate = sub.add_parser(
         "eval", help="run the benchmark (methods x suites), or evaluate one component (lwm, ...)",

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from hwm.training.cli_args import add_training_arguments, parse_overrides, set_threads
+from hwm.cli.args import add_training_arguments, parse_overrides, set_threads
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -65,7 +65,7 @@ def cmd_train_destination(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from hwm.models.vla.configuration_vla import preset
-    from hwm.models.vla.train_vla import train_vla
+    from hwm.training.vla import train_vla
 
     set_threads(args.threads)
     overrides = parse_overrides(args.set)
@@ -115,8 +115,8 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from hwm.models.vla.eval_vla import evaluate, format_report
-    from hwm.training.cli_args import parse_overrides
+    from hwm.cli.args import parse_overrides
+    from hwm.evaluation.vla import evaluate, format_report
 
     out = args.out or args.model.parent / "eval"
     report = []
@@ -156,7 +156,7 @@ def completion_report(model: Path, data: Path, encoder_path: str | None) -> str:
 
     from hwm.models.vla.data_vla import build_data, encode_goals
     from hwm.models.vla.policy_vla import load_policy_parts
-    from hwm.models.vla.train_vla import grounding_errors, validate
+    from hwm.training.vla import grounding_errors, validate
 
     torch.set_num_threads(2)
     net, normalizer, _ = load_policy_parts(model)

@@ -11,7 +11,7 @@ from hwm import __version__
 from hwm.errors import HwmError
 
 # Modules that define ``register(subparsers)``; a missing optional one is skipped.
-SUBCOMMAND_MODULES = ("hwm.logic.cli", "hwm.sim.cli", "hwm.data.cli", "hwm.train_eval_cli", "hwm.demo")
+SUBCOMMAND_MODULES = ("hwm.cli.logic", "hwm.cli.sim", "hwm.cli.data", "hwm.cli.train_eval", "hwm.cli.demo")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -234,7 +234,7 @@ def make_jobs(layouts: int, max_steps: int, primitives: list[str] | None = None,
 
 
 def summarize(results: list[dict]) -> dict:
-    from hwm.models.vla.train_vla import prf
+    from hwm.training.vla import prf
 
     out: dict = {"per_primitive": {}, "skipped": [r for r in results if "skipped" in r]}
     done = [r for r in results if "skipped" not in r]

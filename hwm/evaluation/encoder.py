@@ -13,7 +13,7 @@ from hwm.models.io import load_config, load_weights
 
 def evaluate_encoder(run: str | Path, dataset: str | Path, episodes: int = 5) -> str:
     from hwm.models.encoder.configuration_encoder import EncoderConfig
-    from hwm.models.encoder.train_encoder import load_frames
+    from hwm.training.encoder import load_frames
 
     run = Path(run)
     ckpts = sorted(run.glob("checkpoints/step-*/trainer_state.json"))

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from hwm.training.cli_args import add_training_arguments, parse_overrides, set_threads
+from hwm.cli.args import add_training_arguments, parse_overrides, set_threads
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -27,7 +27,7 @@ def register_train(sub: argparse._SubParsersAction) -> None:
 def cmd_train(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     from hwm.models.lwm.configuration_lwm import preset
-    from hwm.models.lwm.train_lwm import train_lwm
+    from hwm.training.lwm import train_lwm
 
     overrides = parse_overrides(args.set)
     if args.style:
@@ -66,9 +66,9 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
 def _search_overrides(items: list[str]) -> dict:
     import dataclasses
 
+    from hwm.cli.args import parse_overrides
     from hwm.errors import HwmError
     from hwm.models.lwm.search_lwm import SearchConfig
-    from hwm.training.cli_args import parse_overrides
 
     out = parse_overrides(items)
     known = {f.name for f in dataclasses.fields(SearchConfig)}
@@ -79,7 +79,7 @@ def _search_overrides(items: list[str]) -> dict:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from hwm.models.lwm.eval_lwm import evaluate, format_report
+    from hwm.evaluation.lwm import evaluate, format_report
     from hwm.models.lwm.modeling_lwm import LogicalWorldModel
 
     LogicalWorldModel.load(args.model)  # fail fast, with a clear message, before starting workers
@@ -88,7 +88,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
                        dropouts=tuple(float(x) for x in args.dropouts.split(",") if x.strip()),
                        dropout_draws=args.dropout_draws, search_overrides=_search_overrides(args.search))
     if args.language_model:
-        from hwm.models.lwm.eval_lwm import evaluate_language
+        from hwm.evaluation.lwm import evaluate_language
 
         results["language-decomposition"] = evaluate_language(args.language_model, n_random=args.random)
         (args.out / "lwm_eval.json").write_text(json.dumps(results, indent=2))

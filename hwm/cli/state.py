@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from hwm.training.cli_args import THREADS_HELP, add_training_arguments, parse_overrides, set_threads
+from hwm.cli.args import THREADS_HELP, add_training_arguments, parse_overrides, set_threads
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -25,7 +25,7 @@ def register_train(sub: argparse._SubParsersAction) -> None:
 def cmd_train(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     from hwm.models.state.configuration_state import preset
-    from hwm.models.state.train_state import train_state
+    from hwm.training.state import train_state
 
     cfg = preset(args.preset, **parse_overrides(args.set))
     path = train_state(cfg, args.data, args.out, resume=not args.no_resume, max_minutes=args.max_minutes,
@@ -48,7 +48,7 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
 def cmd_eval(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     from hwm.models.state.modeling_state import StateClassifier
-    from hwm.models.state.train_state import evaluate_frames, load_frames
+    from hwm.training.state import evaluate_frames, load_frames
 
     clf = StateClassifier.load(args.model)
     r = evaluate_frames(clf, load_frames(args.data, None, clf.cfg, clf, 1, boundaries_only=not args.all_frames))
