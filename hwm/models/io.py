@@ -1,10 +1,17 @@
-"""Saved models are folders: ``config.json`` (a typed dataclass with ``type`` and ``format_version``)
-and ``model.safetensors``; loading checks both and names any mismatch. No pickles anywhere."""
+"""Saved models are folders: ``config.json`` and ``model.safetensors``; loading checks both and names any
+mismatch. No pickles anywhere.
+
+``config.json`` (format version 2) holds the model's ``type``, then one section per config part, each a
+typed dataclass (``model``: what rebuilding the network needs; ``training``; ``inference`` where the model
+has run-time options), and ``derived``: values computed from the data when training started (a
+vocabulary, camera geometry, feature sizes), which are facts about the checkpoint, not options. Version 1
+(one flat dataclass) still loads through ``split_legacy``."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -15,6 +22,7 @@ from hwm.errors import HwmError
 
 T = TypeVar("T")
 CONFIG_FILE, WEIGHTS_FILE = "config.json", "model.safetensors"
+PARTS_VERSION = 2
 
 
 class CheckpointError(HwmError):
@@ -48,6 +56,91 @@ def load_config(folder: str | Path, cls: type[T]) -> T:
     if unknown:
         raise CheckpointError(f"{path}: unknown config field(s) {unknown}")
     return cls(**{k: v for k, v in d.items() if k in fields})
+
+
+def save_parts(folder: str | Path, type_name: str, parts: Mapping[str, Any],
+               derived: Mapping[str, Any] | None = None) -> None:
+    """Write ``config.json`` (format version 2): ``type``, one section per config part, ``derived``."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    d: dict[str, Any] = {"type": type_name, "format_version": PARTS_VERSION}
+    d.update({name: dataclasses.asdict(part) for name, part in parts.items()})
+    d["derived"] = dict(derived or {})
+    (folder / CONFIG_FILE).write_text(json.dumps(d, indent=2, sort_keys=True))
+
+
+def split_legacy(flat: Mapping[str, Any], classes: Mapping[str, type], derived_keys: tuple[str, ...] = (),
+                 removed: Mapping[str, Any] | None = None, path: str = CONFIG_FILE) -> dict[str, Any]:
+    """A format-1 (flat) config as a format-2 dict: each field goes to the part whose class has it, the
+    ``derived_keys`` to ``derived``; a ``removed`` option (name -> its old default) is dropped when it holds
+    that default and refused otherwise (the checkpoint needs code this hwm no longer has)."""
+    removed = dict(removed or {})
+    owner = {f.name: part for part, cls in classes.items() for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    out: dict[str, Any] = {part: {} for part in classes}
+    out["derived"] = {}
+    unknown = []
+    for key, value in flat.items():
+        if key in ("type", "format_version"):
+            continue
+        if key in derived_keys:
+            out["derived"][key] = value
+        elif key in owner:
+            out[owner[key]][key] = value
+        elif key in removed:
+            if value != removed[key]:
+                raise CheckpointError(f"{path}: trained with {key}={value!r}, an option this hwm no longer has "
+                                      f"(see docs/what-we-tried.md)")
+        else:
+            unknown.append(key)
+    if unknown:
+        raise CheckpointError(f"{path}: unknown config field(s) {sorted(unknown)}")
+    out["type"], out["format_version"] = flat.get("type"), PARTS_VERSION
+    return out
+
+
+def read_config_json(folder: str | Path) -> dict[str, Any]:
+    """``config.json`` of a saved model as a dict, with a clear error when it is missing or malformed."""
+    path = Path(folder) / CONFIG_FILE
+    if not path.is_file():
+        raise CheckpointError(f"{folder} is not a saved model: {CONFIG_FILE} is missing")
+    try:
+        d = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise CheckpointError(f"{path}: malformed JSON: {err}") from None
+    if not isinstance(d, dict):
+        raise CheckpointError(f"{path}: expected a JSON object, got {type(d).__name__}")
+    return d
+
+
+def load_parts(folder: str | Path, type_name: str, classes: Mapping[str, type],
+               legacy: Any = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The config parts (``{part: dataclass instance}``) and the ``derived`` dict of a saved model.
+
+    ``legacy``: a function turning a format-1 dict into a format-2 one (usually ``split_legacy`` with the
+    model's removed options), or None when the model never had format 1."""
+    path = Path(folder) / CONFIG_FILE
+    d = read_config_json(folder)
+    if d.get("type") != type_name:
+        raise CheckpointError(f"{path}: a {d.get('type')!r} model, expected {type_name!r}")
+    if d.get("format_version") == 1 and legacy is not None:
+        d = legacy(d)
+    if d.get("format_version") != PARTS_VERSION:
+        raise CheckpointError(f"{path}: format version {d.get('format_version')}, this hwm reads {PARTS_VERSION}")
+    extra = sorted(set(d) - set(classes) - {"type", "format_version", "derived"})
+    if extra:
+        raise CheckpointError(f"{path}: unknown config section(s) {extra}")
+    parts = {}
+    for part, cls in classes.items():
+        section = d.get(part, {})
+        names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        unknown = sorted(set(section) - names)
+        if unknown:
+            raise CheckpointError(f"{path}: unknown {part} config field(s) {unknown}")
+        try:
+            parts[part] = cls(**section)
+        except (TypeError, ValueError) as err:
+            raise CheckpointError(f"{path}: bad {part} config: {err}") from None
+    return parts, dict(d.get("derived", {}))
 
 
 def save_weights(folder: str | Path, module: torch.nn.Module, metadata: dict[str, str] | None = None) -> None:
