@@ -265,6 +265,43 @@ class TabletopEnv(gym.Env):
         if not self._states or self._states[-1] != self._state:
             self._states.append(self._state)
 
+    # The full mutable state of the simulator and of this env (MuJoCo's integration state: time, qpos,
+    # qvel, act, ctrl, warm start, mocap, ...; the commanded pose, the step counter and the history of
+    # logical states behind the Q-Score), so that ``restore`` then ``step`` continues exactly as the
+    # original would have: same observations, same info. Used to branch rollouts from one state.
+    def snapshot(self) -> dict[str, Any]:
+        """A copy of everything a continuation depends on; pass it to :meth:`restore` (on this env or on
+        another env of the same task). The dict is opaque: its keys may change between versions."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        physics = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, physics, spec)
+        return {
+            "physics": physics,
+            "target": self.target.copy(),
+            "t": self.t,
+            "layout": self.layout,
+            "states": list(self._states),
+            "state": self._state,
+            "rng": self.np_random.bit_generator.state,
+        }
+
+    def restore(self, snapshot: dict[str, Any]) -> None:
+        """Put the simulator and this env back into the state :meth:`snapshot` returned."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        physics = np.asarray(snapshot["physics"], dtype=np.float64)
+        if physics.shape != (mujoco.mj_stateSize(self.model, spec),):
+            raise SimError(f"snapshot does not fit this scene ({physics.shape[0]} state values, "
+                           f"the scene has {mujoco.mj_stateSize(self.model, spec)}): taken on another task?")
+        mujoco.mj_setState(self.model, self.data, physics, spec)
+        self.target = np.array(snapshot["target"], dtype=float)
+        self.t = int(snapshot["t"])
+        self.layout = snapshot["layout"]
+        self._states = list(snapshot["states"])
+        self._state = snapshot["state"]
+        self._q_cache = None
+        self.np_random.bit_generator.state = snapshot["rng"]
+        mujoco.mj_forward(self.model, self.data)  # derived quantities (positions, contacts) for rendering
+
     def render_camera(self, camera: str) -> np.ndarray:
         if self._renderer is None:
             self._renderer = CameraRenderer(self.model, *self.image_size)

@@ -189,3 +189,49 @@ def test_the_command_lead_replayed_from_recorded_actions_is_the_envs():
     replay = command_leads(np.array(qs), np.array(actions))
     assert len(replay) > 20 and np.abs(np.array(leads[: len(replay)])).max() > 0.01  # it leads, by cm
     np.testing.assert_allclose(replay, np.array(leads[: len(replay)]), atol=1e-4)
+
+
+def _steps(env, actions):
+    out = []
+    for a in actions:
+        obs, reward, terminated, truncated, info = env.step(a)
+        out.append((obs, reward, terminated, truncated, info))
+    return out
+
+
+def _assert_same(xs, ys):
+    assert len(xs) == len(ys)
+    for (oa, *ra, ia), (ob, *rb, ib) in zip(xs, ys, strict=True):
+        assert set(oa) == set(ob)
+        for k in oa:
+            np.testing.assert_array_equal(oa[k], ob[k])
+        assert ra == rb and ia == ib
+
+
+def test_snapshot_restore_continues_exactly():
+    env = TabletopEnv("loho/t1", image_size=16)
+    env.reset(seed=SEED)
+    rng = np.random.default_rng(1)
+    _steps(env, rng.uniform(-1, 1, (12, 5)).astype(np.float32))  # mid-motion: velocities, windup, contacts
+    snap = env.snapshot()
+    actions = rng.uniform(-1, 1, (10, 5)).astype(np.float32)
+    first = _steps(env, actions)
+    _steps(env, rng.uniform(-1, 1, (7, 5)).astype(np.float32))  # wander off, then come back
+    env.restore(snap)
+    _assert_same(_steps(env, actions), first)
+    # The snapshot is a copy (stepping did not change it) and fits another env of the same task.
+    other = TabletopEnv("loho/t1", image_size=16)
+    other.reset(seed=SEED + 1)
+    other.restore(snap)
+    _assert_same(_steps(other, actions), first)
+    env.close()
+    other.close()
+
+
+def test_restore_refuses_a_snapshot_of_another_scene():
+    a = TabletopEnv("loho/t1", cameras=())
+    b = TabletopEnv("short/butter_in_basket", cameras=())
+    a.reset(seed=SEED)
+    b.reset(seed=SEED)
+    with pytest.raises(SimError, match="another task"):
+        b.restore(a.snapshot())
