@@ -10,6 +10,8 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
+from hwm.logic.primitives import GRASP_ACTIONS, PLACE_ACTIONS
+
 OUTCOMES = ("done", "head_fired_wrongly", "step_limit")
 
 
@@ -150,7 +152,6 @@ def first_failures(traces: Iterable[Path]) -> dict[str, int]:
     return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
-GRASPS = ("pick", "take-out")
 NEAR = 0.03  # metres: the gripper is over the object when its xy is this close to the object's
 DOWN = 0.03  # metres: it came down to the object when it got this close above the object's centre
 GRASP_ENDINGS = ("object pushed away", "stalled away from it", "hovered above it", "came down, no hold",
@@ -178,7 +179,7 @@ def grasp_ending(event: dict) -> str | None:
         name, _ = parse_action_ref(event.get("action") or "")
     except CodecError:
         return None
-    if name not in GRASPS:
+    if name not in GRASP_ACTIONS:
         return None
     q = np.asarray(event["gripper"], dtype=float)
     start, end = np.asarray(event["target_start"][:3]), np.asarray(event["target_end"][:3])
@@ -206,7 +207,6 @@ def grasp_endings(traces: Iterable[Path]) -> dict[str, int]:
     return {k: n for k, n in counts.items() if n}
 
 
-PLACES = ("place", "put-in")
 PLACE_ENDINGS = ("the step before failed", "still held", "on another object", "dropped on the table",
                  "in or on another place", "resting on nothing (tilted, on a rim)")
 
@@ -229,7 +229,7 @@ def place_ending(event: dict, prev_ok: bool = True) -> str | None:
         name, args = parse_action_ref(event.get("action") or "")
     except CodecError:
         return None
-    if name not in PLACES or not args:
+    if name not in PLACE_ACTIONS or not args:
         return None
     if not prev_ok:
         return "the step before failed"

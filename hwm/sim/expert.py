@@ -34,6 +34,7 @@ import numpy as np
 
 from hwm.logic.codec import format_action, format_state
 from hwm.logic.core import Atom, GroundAction
+from hwm.logic.primitives import DRAWER_ACTIONS, GRASP_ACTIONS, PLACE_ACTIONS, PRIMITIVES
 from hwm.sim.env import MAX_DPOS, MAX_DYAW, WORKSPACE, TabletopEnv
 from hwm.sim.errors import SimError
 from hwm.sim.geometry import (
@@ -62,8 +63,7 @@ GRIP_CLOSED = 1.0  # the grip command of a grasp: close fully, squeezing what is
 RELEASE_GAP = 0.006  # m between the held object's bottom and the surface when releasing
 HANDLE_OPENING = 0.04  # m finger opening that straddles a drawer handle bar
 PLACE_CAP = {True: 0.05, False: 0.02}  # clearance beyond which spots are equal (table / other)
-PRIMITIVES = ("pick", "take-out", "place", "put-in", "open-drawer", "close-drawer")
-RETRYABLE = ("pick", "take-out", "open-drawer", "close-drawer")
+RETRYABLE = GRASP_ACTIONS | DRAWER_ACTIONS  # a failed place is not retried: the object is no longer held
 PLACE_SPOTS = ("best", "random", "random-surface")
 
 
@@ -155,7 +155,7 @@ class Expert:
         """The primitive for one symbolic action (a generator of env actions)."""
         name = action.name
         self.injected = False
-        if name in ("pick", "take-out"):
+        if name in GRASP_ACTIONS:
             imp = self.imperfections
             miss = attempt == 0 and imp.missed_grasp > 0 and self._rng.random() < imp.missed_grasp
             aim, stop = None, 0.0
@@ -165,7 +165,7 @@ class Expert:
                 if imp.aim_height[1] > 0:  # draw only when asked: older data sets keep their random streams
                     stop = self._rng.uniform(*imp.aim_height)
             return self._pick(action.args[0], miss, aim, stop)
-        if name in ("place", "put-in"):
+        if name in PLACE_ACTIONS:
             return self._place(action.args[0], action.args[1])
         if name == "open-drawer":
             return self._drawer(action.args[0], DRAWER_OPEN)
