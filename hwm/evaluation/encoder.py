@@ -7,20 +7,20 @@ from pathlib import Path
 import torch
 
 from hwm.errors import HwmError
-from hwm.models.encoder.modeling_encoder import MaskedPatchAutoencoder, _model_folder, patchify
-from hwm.models.io import load_config, load_weights
+from hwm.models.encoder.modeling_encoder import _LEGACY, MaskedPatchAutoencoder, _model_folder, patchify
+from hwm.models.io import load_parts, load_weights
 
 
 def evaluate_encoder(run: str | Path, dataset: str | Path, episodes: int = 5) -> str:
-    from hwm.models.encoder.configuration_encoder import EncoderConfig
+    from hwm.models.encoder.configuration_encoder import CLASSES, EncoderConfig
     from hwm.training.encoder import load_frames
 
     run = Path(run)
     ckpts = sorted(run.glob("checkpoints/step-*/trainer_state.json"))
     if not ckpts:
         raise HwmError(f"{run} has no training checkpoints (the decoder lives there)")
-    cfg = load_config(_model_folder(run), EncoderConfig)
-    model = MaskedPatchAutoencoder(cfg)
+    parts, _ = load_parts(_model_folder(run), EncoderConfig.type, CLASSES, legacy=_LEGACY)
+    model = MaskedPatchAutoencoder(parts["model"], parts["training"])
     load_weights(ckpts[-1].parent, model)
     model.eval()
     frames = load_frames([dataset], frame_stride=5, max_episodes=episodes)
@@ -28,7 +28,7 @@ def evaluate_encoder(run: str | Path, dataset: str | Path, episodes: int = 5) ->
         _, m = model.loss(frames, generator=torch.Generator().manual_seed(0))
         x = model.encoder.preprocess(frames[:6])
         recon = model.decoder(model.encoder.forward_pixels(x).tokens)
-    p, g = cfg.patch_size, cfg.image_size // cfg.patch_size
+    p, g = model.encoder.patch_size, model.encoder.image_size // model.encoder.patch_size
     img = recon.reshape(-1, g, g, p, p, 3).permute(0, 5, 1, 3, 2, 4).reshape(-1, 3, g * p, g * p)
     assert patchify(img, p).shape == recon.shape
     import matplotlib

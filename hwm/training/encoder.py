@@ -9,6 +9,7 @@ at every checkpoint, so a run stopped by ``--max-minutes`` still leaves a usable
 from __future__ import annotations
 
 import json
+import logging
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict
 from pathlib import Path
@@ -18,9 +19,11 @@ import torch
 
 from hwm.data.lerobot_format import DatasetReader
 from hwm.errors import HwmError
-from hwm.models.encoder.configuration_encoder import EncoderConfig
+from hwm.models.encoder.configuration_encoder import EncoderConfig, EncoderTrainingConfig
 from hwm.models.encoder.modeling_encoder import MaskedPatchAutoencoder
 from hwm.training.loop import TrainConfig, Trainer
+
+log = logging.getLogger(__name__)
 
 
 def load_frames(datasets: Sequence[str | Path], frame_stride: int = 2, max_episodes: int | None = None) -> torch.Tensor:
@@ -46,30 +49,30 @@ def _batches(frames: torch.Tensor, batch_size: int, seed: int) -> Iterator[torch
                 yield frames[idx]
 
 
-def train_encoder(cfg: EncoderConfig, datasets: Sequence[str | Path], out: str | Path, resume: bool = True,
-                  max_minutes: float | None = None, checkpoint_every: int = 200, frame_stride: int = 2,
-                  max_episodes: int | None = None) -> Path:
+def train_encoder(cfg: EncoderConfig, train: EncoderTrainingConfig, datasets: Sequence[str | Path], out: str | Path,
+                  resume: bool = True, max_minutes: float | None = None, checkpoint_every: int = 200,
+                  frame_stride: int = 2, max_episodes: int | None = None) -> Path:
     if cfg.backbone != "tiny":
         raise HwmError("only the tiny encoder is pretrained here; a pretrained SigLIP is used as is "
                        "(save its config with `hwm train encoder --preset paper --steps 0`)")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    model = MaskedPatchAutoencoder(cfg)
-    if cfg.steps <= 0:
+    model = MaskedPatchAutoencoder(cfg, train)
+    if train.steps <= 0:
         return model.encoder.save(out / "model")
     frames = load_frames(datasets, frame_stride, max_episodes)
     n_params = sum(p.numel() for p in model.encoder.parameters())
     info = {"frames": len(frames), "datasets": [str(d) for d in datasets], "encoder_parameters": n_params,
-            "config": asdict(cfg)}
+            "config": {"model": asdict(cfg), "training": asdict(train)}}
     (out / "data_info.json").write_text(json.dumps(info, indent=2))
-    print(f"encoder: {n_params / 1e6:.2f}M parameters, {len(frames)} frames, {cfg.num_tokens} tokens x "
-          f"{cfg.hidden_size}")
+    log.info("encoder: %.2fM parameters, %d frames, %d tokens x %d", n_params / 1e6, len(frames),
+             model.encoder.num_tokens, model.encoder.dim)
     val = frames[torch.randperm(len(frames), generator=torch.Generator().manual_seed(123))[:128]]
-    tcfg = TrainConfig(steps=cfg.steps, lr=cfg.lr, warmup_steps=cfg.warmup_steps, seed=cfg.seed,
+    tcfg = TrainConfig(steps=train.steps, lr=train.lr, warmup_steps=train.warmup_steps, seed=train.seed,
                        checkpoint_every=checkpoint_every, max_minutes=max_minutes, log_every=10)
     trainer = Trainer(model, tcfg, out)
     if resume and trainer.resume():
-        print(f"resumed from step {trainer.step}")
+        log.info("resumed from step %d", trainer.step)
 
     def loss_fn(m, batch):
         return m.loss(batch)
@@ -81,9 +84,9 @@ def train_encoder(cfg: EncoderConfig, datasets: Sequence[str | Path], out: str |
             _, metrics = raw.loss(val, generator=torch.Generator().manual_seed(0))
         raw.train()
         tr.history[-1]["val_recon_masked"] = float(metrics["recon_masked"])
-        print(f"step {tr.step}: val masked-patch MSE {float(metrics['recon_masked']):.4f}")
+        log.info("step %d: val masked-patch MSE %.4f", tr.step, float(metrics["recon_masked"]))
         raw.encoder.save(out / "model")
 
-    trainer.fit(_batches(frames, cfg.batch_size, cfg.seed), loss_fn, on_checkpoint)
+    trainer.fit(_batches(frames, train.batch_size, train.seed), loss_fn, on_checkpoint)
     trainer.plot_curve()
     return out / "model"

@@ -4,8 +4,10 @@ import numpy as np
 import pytest
 import torch
 
+from hwm.configs import undocumented
 from hwm.data.lerobot_format import CAMERAS, Episode, finalize, stage_episode
 from hwm.models.encoder import EncoderOutput, VisionEncoder, load_frozen_encoder, preset
+from hwm.models.encoder.configuration_encoder import CLASSES, config_parts
 from hwm.models.encoder.features import FeatureCache, FeatureCacheError, cache_features
 from hwm.models.encoder.modeling_encoder import MaskedPatchAutoencoder, patchify
 from hwm.models.io import CheckpointError
@@ -56,8 +58,9 @@ def test_patchify_matches_patch_grid():
 
 
 def test_pretraining_loss_falls_and_frozen_round_trip(tmp_path, tiny_dataset):
-    cfg = preset("micro", steps=12, lr=3e-3, batch_size=4)
-    path = train_encoder(cfg, [tiny_dataset], tmp_path / "run", checkpoint_every=12)
+    parts = config_parts("micro", steps=12, lr=3e-3, batch_size=4)
+    cfg = parts["model"]
+    path = train_encoder(cfg, parts["training"], [tiny_dataset], tmp_path / "run", checkpoint_every=12)
     hist = [json.loads(line) for line in (tmp_path / "run/metrics.jsonl").read_text().splitlines()]
     assert hist[-1]["loss"] < hist[0]["loss"]
     enc = load_frozen_encoder(tmp_path / "run")  # the run folder works as well as run/model
@@ -65,6 +68,7 @@ def test_pretraining_loss_falls_and_frozen_round_trip(tmp_path, tiny_dataset):
     enc2 = load_frozen_encoder(path)
     x = torch.rand(2, 3, 32, 32)
     assert torch.equal(enc.encode(x).tokens, enc2.encode(x).tokens)
+    assert json.loads((path / "config.json").read_text())["training"]["steps"] == 12
     m = MaskedPatchAutoencoder(cfg)
     loss, metrics = m.loss(torch.randint(0, 256, (2, 3, 32, 32), dtype=torch.uint8))
     assert loss.ndim == 0 and "recon_masked" in metrics
@@ -104,10 +108,34 @@ def test_feature_cache_round_trip(tmp_path, tiny_dataset):
     frame = torch.from_numpy(DatasetReader(tiny_dataset).video(1, CAMERAS[1])[3]).permute(2, 0, 1)[None]
     direct = load_frozen_encoder(enc_dir).encode(frame).tokens[0]
     assert torch.allclose(tok, direct, atol=2e-2)
-    other = VisionEncoder(preset("micro", seed=1)).save(tmp_path / "enc2")
+    other = VisionEncoder(preset("micro")).save(tmp_path / "enc2")
     torch.manual_seed(5)
     VisionEncoder(preset("micro")).save(other)
     with pytest.raises(FeatureCacheError, match="made by encoder"):
         FeatureCache(out, encoder_path=other)
     with pytest.raises(FeatureCacheError, match="not a feature cache"):
         FeatureCache(tmp_path)
+
+
+def test_every_config_field_is_documented_and_overrides_reach_their_part():
+    for cls in CLASSES.values():
+        assert undocumented(cls) == [], cls.__name__
+    parts = config_parts("micro", hidden_size=48, mask_ratio=0.5)
+    assert parts["model"].hidden_size == 48 and parts["training"].mask_ratio == 0.5
+    from hwm.configs import ConfigError
+
+    with pytest.raises(ConfigError, match="did you mean mask_ratio"):
+        config_parts("micro", mask_rati=0.5)
+
+
+def test_a_format_1_encoder_still_loads(tmp_path):
+    enc = VisionEncoder(preset("micro")).eval()
+    enc.save(tmp_path / "enc")
+    flat = {"type": "encoder", "format_version": 1, "backbone": "tiny", "pretrained_path": None, "image_size": 32,
+            "patch_size": 8, "hidden_size": 32, "num_layers": 2, "num_heads": 2, "intermediate_size": 64,
+            "mask_ratio": 0.3, "steps": 4, "batch_size": 4, "lr": 1e-3, "warmup_steps": 1, "seed": 0}
+    (tmp_path / "enc/config.json").write_text(json.dumps(flat))
+    old = load_frozen_encoder(tmp_path / "enc")
+    assert old.training_cfg.steps == 4 and old.cfg.hidden_size == 32
+    x = torch.rand(2, 3, 32, 32)
+    assert torch.equal(old.encode(x).tokens, enc.encode(x).tokens)

@@ -1,11 +1,17 @@
-"""Named config presets (``micro`` / ``tiny`` / ``paper``) with typed, checked overrides, shared by every model."""
+"""Named config presets (``micro`` / ``tiny`` / ``paper``) with typed, checked overrides, shared by every model.
+
+A preset is one config dataclass (``pick_preset``) or a dict of config parts, ``model`` / ``training`` /
+``inference`` (``pick_parts``, which routes each override to the part that has the field)."""
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import difflib
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
-from hwm.configs import apply_overrides
+from hwm.configs import ConfigError, apply_overrides
 from hwm.errors import HwmError
 
 C = TypeVar("C")
@@ -15,4 +21,34 @@ def pick_preset(presets: Mapping[str, C], name: str, overrides: Mapping[str, Any
     """A copy of ``presets[name]`` with ``overrides`` applied; unknown presets, fields and wrong types are errors."""
     if name not in presets:
         raise HwmError(f"unknown {what} preset {name!r}; choose from {sorted(presets)}")
-    return apply_overrides(presets[name], overrides)
+    return apply_overrides(copy.deepcopy(presets[name]), overrides)
+
+
+def check_unique_fields(classes: Mapping[str, type]) -> None:
+    """Refuse config parts that share a field name: ``--set NAME=VALUE`` must name exactly one field."""
+    seen: dict[str, str] = {}
+    for part, cls in classes.items():
+        for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+            if f.name in seen:
+                raise TypeError(f"config field {f.name!r} is in both the {seen[f.name]} and the {part} part")
+            seen[f.name] = part
+
+
+def pick_parts(presets: Mapping[str, Mapping[str, Any]], name: str, overrides: Mapping[str, Any],
+               what: str) -> dict[str, Any]:
+    """Copies of the config parts of ``presets[name]`` with each override routed to the part that has the
+    field (names are unique across the parts); unknown presets, fields and wrong types are errors."""
+    if name not in presets:
+        raise HwmError(f"unknown {what} preset {name!r}; choose from {sorted(presets)}")
+    parts = dict(presets[name])
+    owner = {f.name: part for part, cfg in parts.items() for f in dataclasses.fields(cfg)}
+    unknown = [k for k in overrides if k not in owner]
+    if unknown:
+        names = sorted(owner)
+        close = difflib.get_close_matches(unknown[0], names, n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise ConfigError(f"the {what} config has no field {unknown[0]!r}{hint} (`hwm config show` lists them)")
+    for part, cfg in parts.items():
+        mine = {k: v for k, v in overrides.items() if owner[k] == part}
+        parts[part] = apply_overrides(copy.deepcopy(cfg), mine)
+    return parts

@@ -1,38 +1,38 @@
-"""Configuration of the frozen vision encoder φ (a SigLIP vision tower at every scale)."""
+"""Configuration of the frozen vision encoder φ (a SigLIP vision tower at every scale).
+
+``EncoderConfig`` is what rebuilding the network needs; ``EncoderTrainingConfig`` is the masked-patch
+pretraining of the tiny encoder (a pretrained SigLIP is used as is). The encoder has no run-time options.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from hwm.errors import HwmError
-from hwm.models.common.presets import pick_preset
+from hwm.models.common.presets import check_unique_fields, pick_parts, pick_preset
 
 
 @dataclass
 class EncoderConfig:
     type: ClassVar[str] = "encoder"
-    format_version: ClassVar[int] = 1
 
-    # "tiny": a random-init transformers SiglipVisionModel that our code pretrains on simulator frames;
-    # "pretrained": SigLIP weights from a local folder (the paper), used as is.
     backbone: str = "tiny"
+    """"tiny": a random-init SiglipVisionModel pretrained here on simulator frames; "pretrained": a local SigLIP."""
     pretrained_path: str | None = None
-    # 128 px frames with 16 px patches: 8 x 8 = 64 tokens. Objects are ~8-12 px across at 128 px, so we
-    # do not downsample (at 64 px they shrink to a few pixels); the token count, not the pixels, sets the cost.
+    """Local SigLIP folder of the pretrained backbone (nothing is downloaded)."""
     image_size: int = 128
+    """Input pixels per side; objects are ~8-12 px across at 128 px, so frames are not downsampled further."""
     patch_size: int = 16
+    """Pixels per patch side: 128 / 16 = 8 x 8 = 64 tokens (the token count, not the pixels, sets the cost)."""
     hidden_size: int = 128
+    """Width of the transformer and of every output token (the feature dimension D)."""
     num_layers: int = 4
+    """Transformer layers."""
     num_heads: int = 4
+    """Attention heads per layer."""
     intermediate_size: int = 256
-    # Pretraining (tiny only): masked-patch reconstruction, see modeling_encoder.MaskedPatchAutoencoder.
-    mask_ratio: float = 0.3
-    steps: int = 3000
-    batch_size: int = 48
-    lr: float = 1e-3
-    warmup_steps: int = 100
-    seed: int = 0
+    """Hidden width of each layer's MLP."""
 
     def __post_init__(self) -> None:
         if self.backbone not in ("tiny", "pretrained"):
@@ -41,26 +41,58 @@ class EncoderConfig:
             raise HwmError("the pretrained encoder needs pretrained_path (a local SigLIP folder)")
         if self.image_size % self.patch_size:
             raise HwmError(f"image_size {self.image_size} is not a multiple of patch_size {self.patch_size}")
-        if not 0.0 <= self.mask_ratio < 1.0:
-            raise HwmError(f"mask_ratio must be in [0, 1), got {self.mask_ratio}")
 
     @property
     def num_tokens(self) -> int:
         return (self.image_size // self.patch_size) ** 2
 
 
-PRESETS: dict[str, EncoderConfig] = {
+@dataclass
+class EncoderTrainingConfig:
+    mask_ratio: float = 0.3
+    """Fraction of patches hidden (set to grey) in the masked-patch pretraining (MaskedPatchAutoencoder)."""
+    steps: int = 3000
+    """Optimizer steps (0: only write the config, as for a pretrained SigLIP)."""
+    batch_size: int = 48
+    """Frames per step."""
+    lr: float = 1e-3
+    """Peak learning rate (AdamW, cosine decay)."""
+    warmup_steps: int = 100
+    """Linear warm-up steps of the learning rate."""
+    seed: int = 0
+    """Seed of the batch order and the masks."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.mask_ratio < 1.0:
+            raise HwmError(f"mask_ratio must be in [0, 1), got {self.mask_ratio}")
+
+
+CLASSES: dict[str, type] = {"model": EncoderConfig, "training": EncoderTrainingConfig}
+check_unique_fields(CLASSES)
+DERIVED = ("num_tokens", "dim")  # the token grid and width of the features, from the backbone itself
+REMOVED: dict[str, Any] = {}
+
+PRESETS: dict[str, dict[str, Any]] = {
     # For tests: a few steps in seconds on 32 px images.
-    "micro": EncoderConfig(image_size=32, patch_size=8, hidden_size=32, num_layers=2, num_heads=2,
-                           intermediate_size=64, steps=4, batch_size=4, warmup_steps=1),
+    "micro": {"model": EncoderConfig(image_size=32, patch_size=8, hidden_size=32, num_layers=2, num_heads=2,
+                                     intermediate_size=64),
+              "training": EncoderTrainingConfig(steps=4, batch_size=4, warmup_steps=1)},
     # CPU default: ~0.6M parameters, 64 tokens x 128 dims per image.
-    "tiny": EncoderConfig(),
+    "tiny": {"model": EncoderConfig(), "training": EncoderTrainingConfig()},
     # The paper: SigLIP (e.g. google/siglip-so400m-patch14-224) from a local folder; 256 tokens x 1152.
-    "paper": EncoderConfig(backbone="pretrained", pretrained_path="/path/to/siglip-so400m-patch14-224",
-                           image_size=224, patch_size=14, hidden_size=1152, num_layers=27, num_heads=16,
-                           intermediate_size=4304, steps=0),
+    "paper": {"model": EncoderConfig(backbone="pretrained", pretrained_path="/path/to/siglip-so400m-patch14-224",
+                                     image_size=224, patch_size=14, hidden_size=1152, num_layers=27, num_heads=16,
+                                     intermediate_size=4304),
+              "training": EncoderTrainingConfig(steps=0)},
 }
+PRESET_NAMES = tuple(PRESETS)
 
 
-def preset(name: str, **overrides) -> EncoderConfig:
-    return pick_preset(PRESETS, name, overrides, "encoder")
+def config_parts(preset: str = "tiny", **overrides: Any) -> dict[str, Any]:
+    """The config parts of a preset, each override routed to the part that has the field."""
+    return pick_parts(PRESETS, preset, overrides, "encoder")
+
+
+def preset(name: str, **overrides: Any) -> EncoderConfig:
+    """The model config of a preset (overrides: model fields only)."""
+    return pick_preset({k: v["model"] for k, v in PRESETS.items()}, name, overrides, "encoder")

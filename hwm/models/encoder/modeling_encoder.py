@@ -17,16 +17,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from hwm.models.encoder.configuration_encoder import EncoderConfig
-from hwm.models.io import (
-    CONFIG_FILE,
-    WEIGHTS_FILE,
-    CheckpointError,
-    load_config,
-    load_weights,
-    save_config,
-    save_weights,
-)
+from hwm.models.common.legacy import legacy_converter
+from hwm.models.encoder.configuration_encoder import CLASSES, DERIVED, REMOVED, EncoderConfig, EncoderTrainingConfig
+from hwm.models.io import CONFIG_FILE, WEIGHTS_FILE, CheckpointError, load_parts, load_weights, save_parts, save_weights
+
+_LEGACY = legacy_converter(CLASSES, DERIVED, REMOVED)
 
 
 @dataclass
@@ -36,20 +31,21 @@ class EncoderOutput:
 
 
 class VisionEncoder(nn.Module):
-    def __init__(self, cfg: EncoderConfig):
+    """φ. ``training``: how it was pretrained, kept so that a saved encoder records it."""
+
+    def __init__(self, cfg: EncoderConfig, training: EncoderTrainingConfig | None = None):
         super().__init__()
         from transformers import SiglipVisionConfig, SiglipVisionModel
 
         self.cfg = cfg
+        self.training_cfg = training or EncoderTrainingConfig()
         if cfg.backbone == "pretrained":
             path = Path(cfg.pretrained_path or "")
             if not (path / "config.json").is_file():
                 raise CheckpointError(f"no SigLIP checkpoint at {path} (config.json missing); "
                                       "set pretrained_path to a local folder, nothing is downloaded")
             self.backbone = SiglipVisionModel.from_pretrained(str(path), local_files_only=True)
-            vc = self.backbone.config
-            # The checkpoint, not the preset, decides the geometry.
-            cfg.image_size, cfg.patch_size, cfg.hidden_size = vc.image_size, vc.patch_size, vc.hidden_size
+            vc = self.backbone.config  # the checkpoint, not the preset, decides the geometry
         else:
             vc = SiglipVisionConfig(
                 hidden_size=cfg.hidden_size, intermediate_size=cfg.intermediate_size,
@@ -58,14 +54,11 @@ class VisionEncoder(nn.Module):
                 vision_use_head=False,  # the pooled vector is the token mean (no untrained MAP head)
             )
             self.backbone = SiglipVisionModel(vc)
+        self.image_size, self.patch_size, self.dim = int(vc.image_size), int(vc.patch_size), int(vc.hidden_size)
 
     @property
     def num_tokens(self) -> int:
-        return self.cfg.num_tokens
-
-    @property
-    def dim(self) -> int:
-        return self.cfg.hidden_size
+        return (self.image_size // self.patch_size) ** 2
 
     def preprocess(self, images: torch.Tensor) -> torch.Tensor:
         """(B, 3, H, W) uint8 or float in [0, 1] (or (B, H, W, 3) uint8) -> SigLIP input in [-1, 1]."""
@@ -76,8 +69,8 @@ class VisionEncoder(nn.Module):
         if images.shape[1] != 3:
             raise ValueError(f"expected 3 colour channels, got shape {tuple(images.shape)}")
         x = images.float().div(255.0) if images.dtype == torch.uint8 else images.float()
-        if x.shape[-1] != self.cfg.image_size or x.shape[-2] != self.cfg.image_size:
-            x = F.interpolate(x, size=(self.cfg.image_size, self.cfg.image_size), mode="bilinear",
+        if x.shape[-1] != self.image_size or x.shape[-2] != self.image_size:
+            x = F.interpolate(x, size=(self.image_size, self.image_size), mode="bilinear",
                               antialias=True, align_corners=False)
         dev = next(self.parameters()).device
         return (x * 2.0 - 1.0).to(dev)  # SigLIP's mean 0.5 / std 0.5
@@ -96,7 +89,8 @@ class VisionEncoder(nn.Module):
 
     def save(self, folder: str | Path) -> Path:
         folder = Path(folder)
-        save_config(folder, self.cfg)
+        save_parts(folder, self.cfg.type, {"model": self.cfg, "training": self.training_cfg},
+                   {"num_tokens": self.num_tokens, "dim": self.dim})
         if self.cfg.backbone == "tiny":  # a pretrained backbone is read from pretrained_path again
             save_weights(folder, self)
         return folder
@@ -116,10 +110,14 @@ def _model_folder(path: str | Path) -> Path:
 def load_frozen_encoder(path: str | Path, device: str | torch.device = "cpu") -> VisionEncoder:
     """The saved encoder, in eval mode, with no gradients; CheckpointError names what is wrong."""
     folder = _model_folder(path)
-    cfg = load_config(folder, EncoderConfig)
+    parts, derived = load_parts(folder, EncoderConfig.type, CLASSES, legacy=_LEGACY)
+    cfg = parts["model"]
     if cfg.backbone == "tiny" and not (folder / WEIGHTS_FILE).is_file():
         raise CheckpointError(f"{folder}: {WEIGHTS_FILE} is missing")
-    enc = VisionEncoder(cfg)
+    enc = VisionEncoder(cfg, parts["training"])
+    if derived and (derived.get("num_tokens"), derived.get("dim")) != (enc.num_tokens, enc.dim):
+        raise CheckpointError(f"{folder}: saved as {derived.get('num_tokens')} tokens x {derived.get('dim')}, the "
+                              f"backbone gives {enc.num_tokens} x {enc.dim}")
     if cfg.backbone == "tiny":
         load_weights(folder, enc)
     enc.eval().requires_grad_(False)
@@ -144,18 +142,19 @@ class MaskedPatchAutoencoder(nn.Module):
     exactly what they are trained to ignore. Masked patches count double in the loss.
     """
 
-    def __init__(self, cfg: EncoderConfig):
+    def __init__(self, cfg: EncoderConfig, training: EncoderTrainingConfig | None = None):
         super().__init__()
         self.cfg = cfg
-        self.encoder = VisionEncoder(cfg)
-        d, out = cfg.hidden_size, cfg.patch_size ** 2 * 3
+        self.encoder = VisionEncoder(cfg, training)
+        self.mask_ratio = self.encoder.training_cfg.mask_ratio
+        d, out = self.encoder.dim, self.encoder.patch_size ** 2 * 3
         self.decoder = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, 2 * d), nn.GELU(), nn.Linear(2 * d, out))
 
     def loss(self, images: torch.Tensor, generator: torch.Generator | None = None) -> tuple[torch.Tensor, dict]:
         x = self.encoder.preprocess(images)
-        p = self.cfg.patch_size
-        g = self.cfg.image_size // p
-        mask = torch.rand(x.shape[0], g, g, generator=generator, device=x.device) < self.cfg.mask_ratio
+        p = self.encoder.patch_size
+        g = self.encoder.image_size // p
+        mask = torch.rand(x.shape[0], g, g, generator=generator, device=x.device) < self.mask_ratio
         pix_mask = mask.repeat_interleave(p, 1).repeat_interleave(p, 2).unsqueeze(1)
         tokens = self.encoder.forward_pixels(x.masked_fill(pix_mask, 0.0)).tokens
         recon = self.decoder(tokens)
