@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from hwm import seeds
+from hwm.cli.args import default_threads, workers_help
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -31,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--detours", type=float, default=0.0,
                    help="probability per plan step of also writing records from an off-plan state (one random "
                    "other action away), labelled with an optimal step from there: teaches recovery in search")
-    t.add_argument("--workers", type=int, default=2)
+    t.add_argument("--workers", type=int, default=default_threads(), help=workers_help())
     t.set_defaults(func=cmd_traces)
 
     g = dsub.add_parser(
@@ -69,7 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "goes to the same corner), random (any spot as clear as the best, drawn per step: only "
                    "the subgoal image tells where, which H-WM's goal expert is given) or random-surface (random "
                    "on surfaces such as the tray, the rule in containers such as the basket and the drawer)")
-    g.add_argument("--workers", type=int, default=2)
+    g.add_argument("--workers", type=int, default=default_threads(), help=workers_help())
     g.set_defaults(func=cmd_generate)
 
     r = dsub.add_parser(
@@ -99,7 +100,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--cases", nargs="+", default=None, metavar="TASK:STEP",
                    help="the steps to run instead of the built-in grasp cases, as task:plan-step-index of the "
                    "task's reference plan (e.g. loho/t1:4 = its close-drawer); cases rotate over the episodes")
-    r.add_argument("--workers", type=int, default=2)
+    r.add_argument("--workers", type=int, default=default_threads(), help=workers_help())
     r.set_defaults(func=cmd_recover)
 
     a = dsub.add_parser(
@@ -178,17 +179,13 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
-    from hwm.models.vla.recovery_vla import (
-        AFTER_STEP_CASES,
-        RecoveryJob,
-        generate_recovery,
-        parse_cases,
-        takeover_counts,
-    )
+    from hwm.data.recovery import AFTER_STEP_CASES, RecoveryJob, generate_recovery, parse_cases, takeover_counts
+    from hwm.runtime.controller import COMPLETION_STEPS
 
     job = RecoveryJob(out=str(args.out), policy=str(args.policy), episodes=args.episodes,
                       seed_start=seeds.check_range(seeds.TRAIN.start + args.seed_offset, "train"),
-                      policy_steps=args.policy_steps, policy_prefix=args.policy_prefix, encoder=args.encoder)
+                      policy_steps=args.policy_steps, policy_prefix=args.policy_prefix, encoder=args.encoder,
+                      policy_loader="hwm.models.vla.policy_vla:load_for_recovery", completion_steps=COMPLETION_STEPS)
     if args.cases:
         job.cases = [list(c) for c in parse_cases(args.cases)]
     elif args.policy_prefix:

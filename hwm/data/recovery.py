@@ -18,7 +18,7 @@ as in HG-DAgger) from a state the *policy* produced:
 With ``policy_prefix`` the step *before* the grasp is also run by the policy, the way the runtime runs
 it (until the completion head has fired ``COMPLETION_STEPS`` steps in a row): in the hierarchical
 runtime a second pick starts where the policy's own put-in or place left the gripper, not where the
-expert's would, and those picks succeeded about half as often as first picks (session 7 LoHo traces).
+expert's would, and in LoHo traces those picks succeeded about half as often as first picks.
 If the policy's step fails, the expert's prefix is used instead (``meta.recovery.prefix``).
 
 Only the expert's part is recorded (the policy's actions are not labels), as a one-step episode in the
@@ -32,21 +32,26 @@ after), so the recorded states are the ones that policy reaches itself.
 
 Other steps can be given as cases (``--cases loho/t1:4``: its close-drawer after the policy's own put-in,
 ``loho/t3:3``: a tray place); there a takeover is ``stuck``, ``mid`` or (place / put-in) ``drop``.
+
+The data layer knows no model: ``RecoveryJob.policy_loader`` names (``module:function``) what loads the
+policy folder into an object with the :class:`RecoveryPolicy` interface; ``hwm data recover`` passes the
+guided VLA's loader.
 """
 
 from __future__ import annotations
 
+import importlib
 import random
 from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 from hwm.data.lerobot_format import Episode
 from hwm.errors import HwmError
 from hwm.logic.core import Atom
+from hwm.logic.primitives import is_grasp, is_place
 
 EMPTY_OPENING = 0.004  # m: fingers this close hold nothing (the thinnest grasp is wider)
 EMPTY_STEPS = 3  # consecutive control steps with empty closed fingers = a missed grasp
-GRASP_ACTIONS = ("pick", "take-out")
-RELEASE_ACTIONS = ("place", "put-in")
 STABLE_STEPS = 3  # consecutive steps with the effect holding = the policy succeeded
 SETTLE_STEPS = 15  # control steps after a release for the effect to hold before it counts as a drop
 HELD_SNAPSHOT_EVERY = 5  # control steps between saved states while the policy holds the object
@@ -82,6 +87,17 @@ def parse_cases(specs: list[str]) -> list[tuple[str, int]]:
     return cases
 
 
+class RecoveryPolicy(Protocol):
+    """What the recovery generator needs of a trained policy (the guided VLA's ``VlaPolicy`` has it)."""
+
+    uses_goal: bool  # conditioned on a subgoal: it gets the true f_goal of each step
+
+    def goal_from_image(self, image: Any) -> Any: ...
+    def reset(self, seed: int | None = None) -> None: ...
+    def set_command(self, command: Any) -> None: ...
+    def step(self, obs: dict, logic_action: str, goal_tokens: Any = None, instruction: str = "") -> Any: ...
+
+
 @dataclass
 class RecoveryJob:
     out: str
@@ -97,8 +113,11 @@ class RecoveryJob:
     image_size: int = 128
     cameras: list[str] = field(default_factory=lambda: ["agentview", "wrist"])
     policy_prefix: bool = False  # the step before the grasp is run by the policy, as the runtime runs it
-    prefix_steps: int = 250  # its step limit (the runtime's subtask_steps until session 20; since: 400, 600)
-    encoder: str | None = None  # frozen φ for a goal-conditioned policy (default: the policy's encoder_path)
+    prefix_steps: int = 250  # its step limit
+    encoder: str | None = None  # frozen φ for a goal-conditioned policy (default: the policy's own)
+    # "module:function" that loads ``policy`` (folder, encoder) into a RecoveryPolicy; the CLI passes the VLA's
+    policy_loader: str = ""
+    completion_steps: int = 10  # the runtime's COMPLETION_STEPS: consecutive head firings that end a step
 
     def record(self, index: int) -> Episode:
         return record_recovery(self, index)
@@ -107,57 +126,38 @@ class RecoveryJob:
 _POLICIES: dict = {}  # one loaded policy per worker process (the generator's workers use one thread)
 
 
-def _policy(path: str, encoder: str | None = None):
-    if path not in _POLICIES:
-        from hwm.models.vla.policy_vla import VlaPolicy
-
-        policy = VlaPolicy.load(path)
-        if policy.cfg.uses_goal:
-            from hwm.models.encoder.modeling_encoder import load_frozen_encoder
-
-            policy.attach_encoder(load_frozen_encoder(encoder or policy.cfg.encoder_path))
-        _POLICIES[path] = policy
-    return _POLICIES[path]
+def load_policy(job: RecoveryJob) -> RecoveryPolicy:
+    """The job's policy through its ``policy_loader`` (one per worker process)."""
+    if job.policy not in _POLICIES:
+        module, sep, name = job.policy_loader.partition(":")
+        if not sep or not module or not name:
+            raise HwmError(f"RecoveryJob.policy_loader must be 'module:function', got {job.policy_loader!r}")
+        try:
+            loader = getattr(importlib.import_module(module), name)
+        except (ImportError, AttributeError) as err:
+            raise HwmError(f"RecoveryJob.policy_loader {job.policy_loader!r}: {err}") from None
+        _POLICIES[job.policy] = loader(job.policy, job.encoder)
+    return _POLICIES[job.policy]
 
 
 def true_goal(env, policy, action):
     """The H-WM policy's f_goal for ``action`` from the current state: φ(agent view after the expert's
     execution of it), the simulator restored afterwards; None for a policy without a goal expert."""
-    if not policy.cfg.uses_goal:
+    if not policy.uses_goal:
         return None
-    from hwm.evaluation.vla import restore, snapshot
     from hwm.sim.expert import run_expert
 
     u = env.unwrapped
-    saved = snapshot(u)
+    saved = u.snapshot()
     result = run_expert(env, [action], reset=False, check_preconditions=False)
     image = (result.final_observation or u.observation())["observation.images.agentview"]
-    restore(u, saved)
+    u.restore(saved)
     return policy.goal_from_image(image)
-
-
-def check_policy(path: str, encoder: str | None = None) -> None:
-    """Fail before starting workers if the policy cannot drive this generator."""
-    from pathlib import Path
-
-    from hwm.models.vla.policy_vla import load_policy_parts
-
-    cfg = load_policy_parts(path)[0].cfg
-    encoder = encoder or cfg.encoder_path
-    if cfg.uses_goal and not encoder:
-        raise HwmError(f"{path} is a {cfg.variant} policy with a goal expert: pass the frozen encoder (--encoder) "
-                       "for its f_goal")
-    if cfg.uses_goal and not Path(encoder).is_dir():
-        raise HwmError(f"the encoder {encoder} of {path} is not a folder (pass --encoder)")
-    if not cfg.trains_on_segments:
-        raise HwmError(f"{path} is an unguided policy; recovery data is per subtask (use the logic variant)")
 
 
 def run_policy_until_takeover(env, policy, action, text: str, job: RecoveryJob, rng: random.Random
                               ) -> tuple[str, int]:
     """Run ``policy`` on ``action``; leave the simulator in the takeover state; return (kind, step)."""
-    from hwm.evaluation.vla import restore, snapshot
-
     u = env.unwrapped
     rewind_at = rng.randint(job.rewind_range[0], job.rewind_range[1])
     saved = None
@@ -166,16 +166,16 @@ def run_policy_until_takeover(env, policy, action, text: str, job: RecoveryJob, 
     policy.reset(seed=rng.randrange(2**31))
     policy.set_command(u.target)
     empty = stable = 0
-    grasp = action.name in GRASP_ACTIONS  # closed empty fingers mean a missed grasp only on a grasp step
-    held_atom = Atom("grasped", (action.args[0],)) if action.name in RELEASE_ACTIONS else None
+    grasp = is_grasp(action)  # closed empty fingers mean a missed grasp only on a grasp step
+    held_atom = Atom("grasped", (action.args[0],)) if is_place(action) else None
     held_snaps: list[tuple[int, dict]] = []  # (step, state) while the object to put down is held
     released_at: int | None = None
     state = u.logical_state
     for t in range(job.policy_steps):
         if t == rewind_at:
-            saved = snapshot(u)
+            saved = u.snapshot()
         if held_atom is not None and held_atom in state and t % HELD_SNAPSHOT_EVERY == 0:
-            held_snaps.append((t, snapshot(u)))
+            held_snaps.append((t, u.snapshot()))
         out = policy.step(obs, text, goal, instruction=u.task.instruction)
         obs, _, _, _, info = env.step(out.action)
         state = info["logic.state"]
@@ -187,23 +187,21 @@ def run_policy_until_takeover(env, policy, action, text: str, job: RecoveryJob, 
         if stable >= STABLE_STEPS:
             if saved is None:  # succeeded before the rewind point: the expert starts where the policy began
                 return "start", 0
-            restore(u, saved)
+            u.restore(saved)
             return "mid", rewind_at
         if held_atom is not None:
             released_at = None if held_atom in state else (t if released_at is None else released_at)
             if released_at is not None and t - released_at >= SETTLE_STEPS and held_snaps:
                 before = released_at - rng.randint(job.release_rewind[0], job.release_rewind[1])
                 at, snap = next(((a, s) for a, s in reversed(held_snaps) if a <= before), held_snaps[0])
-                restore(u, snap)
+                u.restore(snap)
                 return "drop", at
     return "stuck", job.policy_steps
 
 
 def run_step_like_runtime(env, policy, action, text: str, job: RecoveryJob, rng: random.Random) -> bool:
-    """Run ``policy`` on ``action`` until its head fires ``COMPLETION_STEPS`` times in a row (or the step
+    """Run ``policy`` on ``action`` until its head fires ``job.completion_steps`` times in a row (or the step
     limit); return whether the step's effect holds then."""
-    from hwm.runtime.controller import COMPLETION_STEPS
-
     u = env.unwrapped
     goal = true_goal(env, policy, action)
     obs = u.observation()
@@ -214,7 +212,7 @@ def run_step_like_runtime(env, policy, action, text: str, job: RecoveryJob, rng:
         out = policy.step(obs, text, goal, instruction=u.task.instruction)
         obs, _, _, _, _ = env.step(out.action)
         above = above + 1 if out.done_prob > 0.5 else 0
-        if above >= COMPLETION_STEPS:
+        if above >= job.completion_steps:
             break
     return bool(action.effect_holds(u.logical_state))
 
@@ -231,7 +229,7 @@ def _prefix(env, job: RecoveryJob, plan: list, step: int, seed: int, rng: random
     if job.policy_prefix:
         if step == 1 or run_expert(env, plan[: step - 1], seed=seed, reset=False).failed_step is None:
             prev = plan[step - 1]
-            if run_step_like_runtime(env, _policy(job.policy, job.encoder), prev, format_action(prev), job, rng):
+            if run_step_like_runtime(env, load_policy(job), prev, format_action(prev), job, rng):
                 return "policy"
         env.reset(seed=seed)  # the policy's step failed: fall back to the expert's prefix
     return "expert" if run_expert(env, plan[:step], seed=seed, reset=False).failed_step is None else "failed"
@@ -253,7 +251,7 @@ def record_recovery(job: RecoveryJob, index: int) -> Episode:
     prefix = _prefix(env, job, plan, step, seed, rng)
     kind, takeover_t = "prefix-failed", 0
     if prefix != "failed":  # (a failed prefix leaves a state the expert's step may not apply to: the fallback below)
-        kind, takeover_t = run_policy_until_takeover(env, _policy(job.policy, job.encoder), action,
+        kind, takeover_t = run_policy_until_takeover(env, load_policy(job), action,
                                                      format_action(action), job, rng)
 
     def expert_step(check_preconditions: bool):
@@ -286,7 +284,7 @@ def generate_recovery(job: RecoveryJob, workers: int = 2) -> dict:
     """Record ``job.episodes`` recovery episodes with the demonstrations' generator (staged, resumable)."""
     from hwm.data.generate import generate
 
-    check_policy(job.policy, job.encoder)
+    load_policy(job)  # fail here, before starting workers, if the policy cannot drive this generator
     return generate(job, workers=workers)
 
 
@@ -300,5 +298,5 @@ def takeover_counts(root: str) -> dict[str, int]:
     return kinds
 
 
-__all__ = ["AFTER_STEP_CASES", "DEFAULT_CASES", "RecoveryJob", "generate_recovery", "parse_cases",
-           "record_recovery", "takeover_counts"]
+__all__ = ["AFTER_STEP_CASES", "DEFAULT_CASES", "RecoveryJob", "RecoveryPolicy", "generate_recovery", "load_policy",
+           "parse_cases", "record_recovery", "takeover_counts"]
