@@ -26,3 +26,142 @@ def test_bad_input_is_an_error_not_a_traceback(capsys):
     assert "unknown task" in capsys.readouterr().err
     assert main(["check", "--task", "loho/t1", "--plan", "(pick buter_1 table)"]) == 2
     assert "did you mean 'butter_1'" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------- conventions
+import dataclasses  # noqa: E402
+import logging  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import types  # noqa: E402
+
+import pytest  # noqa: E402
+
+from hwm.cli import build_parser  # noqa: E402
+from hwm.cli.args import default_threads, typed_overrides  # noqa: E402
+from hwm.configs import ConfigError  # noqa: E402
+
+HEAVY = ("torch", "mujoco", "transformers", "matplotlib")
+
+
+def test_building_the_parser_imports_nothing_heavy():
+    code = ("import sys, hwm.cli; hwm.cli.build_parser(); "
+            f"print(sorted(m for m in {HEAVY!r} if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def _help(*argv) -> str:
+    with pytest.raises(SystemExit):
+        build_parser().parse_args([*argv, "--help"])
+    return ""
+
+
+def test_every_set_option_points_to_config_show(capsys):
+    for model in ("lwm", "vwm", "vwm-pixel", "encoder", "state"):
+        _help("train", model)
+        out = " ".join(capsys.readouterr().out.split())
+        assert f"hwm config show {model}" in out, model
+        assert f"{default_threads()} here" in out  # --threads defaults to the cores
+
+
+def test_inputs_are_required_not_lab_paths(capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["train", "vwm"])
+    assert "--data" in capsys.readouterr().err
+    args = build_parser().parse_args(["eval", "state", "--model", "m", "--data", "d"])
+    assert args.threads == default_threads()
+
+
+def test_benchmark_is_its_own_command(capsys):
+    assert main(["benchmark", "--list"]) == 0
+    assert "hwm" in capsys.readouterr().out
+    args = build_parser().parse_args(["benchmark", "--methods", "expert"])
+    assert args.methods == "expert" and args.workers == default_threads()
+
+
+def test_eval_with_benchmark_flags_points_to_benchmark(capsys):
+    for argv in (["eval", "--methods", "hwm"], ["eval", "--list"], ["eval", "--suite", "loho"]):
+        with pytest.raises(SystemExit) as err:
+            main(argv)
+        assert err.value.code == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and "hwm benchmark" in lines[0], lines
+    assert main(["eval"]) == 2
+    assert "hwm benchmark" in capsys.readouterr().err
+
+
+def test_eval_of_a_component_still_parses():
+    args = build_parser().parse_args(["eval", "lwm", "--model", "m"])
+    assert str(args.model) == "m" and args.func.__module__ == "hwm.cli.lwm"
+
+
+@dataclasses.dataclass
+class _FakeModel:
+    width: int = 8
+    """Hidden width."""
+    dropout: float = 0.1
+    """Dropout probability."""
+
+
+@dataclasses.dataclass
+class _FakeTraining:
+    lr: float = 1e-3
+    """Learning rate."""
+    steps: int = 100
+    """Optimizer steps."""
+    cameras: list[str] = dataclasses.field(default_factory=lambda: ["agentview"])
+    """Cameras | the policy sees."""
+
+
+@pytest.fixture
+def fake_model(monkeypatch):
+    from hwm.models import registry
+
+    module = types.ModuleType("hwm_fake_configuration")
+    module.PRESET_NAMES = ("tiny", "big")
+    module.config_parts = lambda preset: {"model": _FakeModel(width=8 if preset == "tiny" else 64),
+                                          "training": _FakeTraining()}
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+    monkeypatch.setitem(registry.CONFIG_MODULES, "fake", module.__name__)
+    return "fake"
+
+
+def test_config_show_lists_fields_types_values_and_docs(fake_model, capsys):
+    assert main(["config", "show"]) == 0
+    assert "fake" in capsys.readouterr().out
+    assert main(["config", "show", fake_model, "--markdown"]) == 0
+    out = capsys.readouterr().out
+    assert "### fake: model (`_FakeModel`, preset `tiny`)" in out and "### fake: training" in out
+    assert "| `width` | `int` | `8` | Hidden width. |" in out
+    assert "| `cameras` | `list[str]` | `[\"agentview\"]` | Cameras \\| the policy sees. |" in out
+    assert main(["config", "show", fake_model, "--preset", "big"]) == 0
+    out = capsys.readouterr().out
+    assert "width" in out and "64" in out and "Learning rate." in out
+    assert main(["config", "show", fake_model, "--preset", "huge"]) == 2
+    assert "choose from tiny, big" in capsys.readouterr().err
+    assert main(["config", "show", "nope"]) == 2
+    assert "unknown model" in capsys.readouterr().err
+
+
+def test_set_values_are_typed_by_the_field(fake_model):
+    out = typed_overrides(fake_model, "tiny", ["width=16", "lr=3e-4", "steps=5", "cameras=[\"wrist\"]"])
+    assert out == {"width": 16, "lr": 3e-4, "steps": 5, "cameras": ["wrist"]}
+    assert type(typed_overrides(fake_model, "tiny", ["dropout=0"])["dropout"]) is float
+    with pytest.raises(ConfigError, match="takes int, got 'wide'"):
+        typed_overrides(fake_model, "tiny", ["width=wide"])
+    with pytest.raises(ConfigError, match="did you mean width"):
+        typed_overrides(fake_model, "tiny", ["widht=3"])
+    assert typed_overrides(fake_model, "tiny", []) == {}
+
+
+def test_verbose_and_quiet_set_the_log_level(capsys):
+    log = logging.getLogger("hwm")
+    assert main(["--verbose", "tasks"]) == 0
+    assert log.getEffectiveLevel() == logging.DEBUG
+    assert main(["--quiet", "tasks"]) == 0
+    assert log.getEffectiveLevel() == logging.WARNING
+    assert main(["tasks"]) == 0
+    assert log.getEffectiveLevel() == logging.INFO
+    assert main(["plan", "--task", "loho/t1", "--quiet"]) == 0  # the command's own --quiet still works
+    assert log.getEffectiveLevel() == logging.INFO

@@ -1,19 +1,20 @@
-"""``hwm eval`` without a component name: the benchmark (methods × suites × held-out episodes)."""
+"""``hwm benchmark``: methods × suites × held-out episodes in the simulator (``hwm eval MODEL`` evaluates one
+component)."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from hwm.cli.args import parse_overrides
+from hwm.cli.args import default_threads, parse_overrides, workers_help
 from hwm.errors import HwmError
 
 EXAMPLE = """examples:
-  hwm eval --methods hwm,logic-guided,llm-guided,vla --suite loho --episodes 20
-  hwm eval --methods expert --suite short --episodes 5 --out runs/eval/expert
-  hwm eval --methods hwm --suite loho --set state=true      # plan from the true state
-  hwm eval --list                                            # the methods and what they run
-  hwm eval --methods hwm,logic-guided --out runs/eval/x --report-only   # the table so far
+  hwm benchmark --methods hwm,logic-guided,llm-guided,vla --suite loho --episodes 20
+  hwm benchmark --methods expert --suite short --episodes 5 --out runs/eval/expert
+  hwm benchmark --methods hwm --suite loho --set state=true      # plan from the true state
+  hwm benchmark --list                                            # the methods and what they run
+  hwm benchmark --methods hwm,logic-guided --out runs/eval/x --report-only   # the table so far
 """
 
 
@@ -27,7 +28,7 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
                    "options such as completion_steps without looking at the eval layouts)")
     p.add_argument("--first-seed", type=int, default=None,
                    help="first layout seed of the split (default: the split's first, 2000000 for eval)")
-    p.add_argument("--workers", type=int, default=2, help="parallel worker processes (default 2)")
+    p.add_argument("--workers", type=int, default=default_threads(), help=workers_help())
     p.add_argument("--videos", type=int, default=1, help="episodes per method and task with a video (default 1)")
     p.add_argument("--checkpoints", default="checkpoints/tiny", help="folder of trained components")
     p.add_argument("--out", type=Path, default=Path("runs/eval/benchmark"), help="output folder (resumable)")
@@ -41,6 +42,21 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--report-only", action="store_true",
                    help="run nothing: write the table, chart and results.json from the episodes already in --out "
                    "(an interrupted or still running evaluation; the caption gives the episodes per cell)")
+
+
+# The flags only the benchmark has: given to `hwm eval`, they mean the old spelling of `hwm benchmark`.
+BENCHMARK_ONLY_FLAGS = ("--methods", "--suite", "--list", "--report-only", "--videos", "--first-seed")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "benchmark", help="run methods x suites x held-out episodes in the simulator (Table 1)",
+        description="Run each method on each task of the suites for held-out layout seeds, in parallel and "
+                    "resumably, and write results.json, a Table-1 Markdown table and a chart. To evaluate one "
+                    "trained component instead, use `hwm eval MODEL`.",
+        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_benchmark_arguments(p)
+    p.set_defaults(func=run_benchmark_cli)
 
 
 

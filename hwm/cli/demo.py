@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--task", default="loho/t1", help="task to run (default: loho/t1)")
     p.add_argument("--seed", type=int, default=2_000_000, help="layout seed (default: the first EVAL seed)")
-    p.add_argument("--method", default="hwm", help="method to run (default: hwm; see `hwm eval --list`)")
+    p.add_argument("--method", default="hwm", help="method to run (default: hwm; see `hwm benchmark --list`)")
     p.add_argument("--checkpoints", default="checkpoints/tiny", help="folder of trained components")
     p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default: runs/demo)")
     p.set_defaults(func=run)

@@ -8,6 +8,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from hwm.cli.args import THREADS_HELP, default_threads
 from hwm.logic.codec import format_action, format_state, parse_plan
 from hwm.logic.metrics import q_score
 from hwm.logic.pddl_io import problem_to_pddl
@@ -34,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="print only the plan")
     p.add_argument("--model", type=Path, default=None,
                    help="plan with a trained logical world model (folder) instead of the classical planner")
+    p.add_argument("--threads", type=int, default=default_threads(), help="with --model: " + THREADS_HELP)
     p.add_argument("--greedy", action="store_true", help="with --model: greedy decoding, no search")
     p.add_argument("--verifier", action="store_true", help="with --model: symbolic verifier in the loop")
     p.add_argument("--strategy", choices=["beam", "best-first"], default=None,
@@ -158,7 +160,7 @@ def _plan_with_model(args, spec, problem, init, console: Console) -> int:
     from hwm.models.lwm.modeling_lwm import LogicalWorldModel
     from hwm.models.lwm.search_lwm import SearchConfig, plan_with_lwm
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     model = LogicalWorldModel.load(args.model)
     cfg = SearchConfig.greedy() if args.greedy else SearchConfig(verifier=args.verifier, seed=args.seed)
     if args.strategy and not args.greedy:

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 from pathlib import Path
 
-from hwm.cli.args import add_training_arguments, parse_overrides, set_threads
+from hwm.cli.args import add_training_arguments, default_threads, set_threads, typed_overrides, workers_help
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -15,26 +16,28 @@ def register_train(sub: argparse._SubParsersAction) -> None:
         description="Supervised fine-tuning of the logical world model (loss on the model's part of each "
         "trace). Resumes from the newest checkpoint in --out. The usable model is written to OUT/model.",
     )
-    p.add_argument("--traces", type=Path, default=Path("runs/traces/train"), help="folder of trace .jsonl files")
+    p.add_argument("--traces", type=Path, required=True, help="folder of trace .jsonl files (`hwm data traces`)")
     p.add_argument("--val-traces", type=Path, default=None, help="held-out traces for the validation loss")
     p.add_argument("--out", type=Path, default=Path("runs/lwm/tiny"))
     p.add_argument("--style", choices=("cot", "language"), default=None,
                    help="cot (H-WM) or language (the LLM-guided baseline)")
-    add_training_arguments(p, checkpoint_every=250)
+    add_training_arguments(p, checkpoint_every=250, model="lwm")
     p.set_defaults(func=cmd_train)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
     set_threads(args.threads)
-    from hwm.models.lwm.configuration_lwm import preset
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    from hwm.models.lwm.configuration_lwm import config_parts
     from hwm.training.lwm import train_lwm
 
-    overrides = parse_overrides(args.set)
+    overrides = typed_overrides("lwm", args.preset, args.set)
     if args.style:
         overrides["style"] = args.style
-    cfg = preset(args.preset, **overrides)
-    path = train_lwm(cfg, args.traces, args.out, args.val_traces, resume=not args.no_resume,
-                     max_minutes=args.max_minutes, checkpoint_every=args.checkpoint_every)
+    parts = config_parts(args.preset, **overrides)
+    path = train_lwm(parts["model"], parts["training"], args.traces, args.out, args.val_traces,
+                     resume=not args.no_resume, max_minutes=args.max_minutes, checkpoint_every=args.checkpoint_every,
+                     inference=parts["inference"])
     print(f"model saved to {path}")
     return 0
 
@@ -46,8 +49,8 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
         "held-out short tasks and random EVAL-seed problems; robustness to removed initial atoms vs the "
         "classical planner; ablations (greedy, no judge, symbolic verifier).",
     )
-    p.add_argument("--model", type=Path, default=Path("runs/lwm/tiny/model"))
-    p.add_argument("--out", type=Path, default=Path("runs/lwm/tiny/eval"))
+    p.add_argument("--model", type=Path, required=True, help="model folder (OUT/model of `hwm train lwm`)")
+    p.add_argument("--out", type=Path, default=Path("runs/lwm/eval"), help="output folder (default runs/lwm/eval)")
     p.add_argument("--random", type=int, default=30, help="random problems of 10-20 steps")
     p.add_argument("--loho-seeds", type=int, default=20, help="sampling seeds per LoHo task")
     p.add_argument("--no-ablations", action="store_true")
@@ -55,7 +58,7 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
                    help="fractions of initial atoms removed for the robustness rows ('' = none)")
     p.add_argument("--dropout-draws", type=int, default=1,
                    help="different random removals per problem and fraction")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=int, default=default_threads(), help=workers_help())
     p.add_argument("--language-model", type=Path, default=None,
                    help="also evaluate the language-decomposition baseline (a model trained with --style language)")
     p.add_argument("--search", nargs="*", default=[], metavar="KEY=VALUE",

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from hwm.cli.args import THREADS_HELP, add_training_arguments, parse_overrides, set_threads
+from hwm.cli.args import THREADS_HELP, add_training_arguments, default_threads, set_threads, typed_overrides
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -15,10 +15,11 @@ def register_train(sub: argparse._SubParsersAction) -> None:
         description="A small classifier over each scene's candidate atoms from the φ tokens of both cameras and q "
         "(needs `hwm data cache-features` for every dataset). The usable model is written to OUT/model.",
     )
-    p.add_argument("--data", type=Path, nargs="+", default=[Path("runs/data/short200")])
+    p.add_argument("--data", type=Path, nargs="+", required=True, help="dataset folder(s), with cached features")
     p.add_argument("--val-data", type=Path, default=None, help="held-out dataset: accuracy at subtask boundaries")
     p.add_argument("--out", type=Path, default=Path("runs/state/tiny"))
-    add_training_arguments(p, checkpoint_every=250, preset_help="micro or tiny (paper = a VLM, not trained here)")
+    add_training_arguments(p, checkpoint_every=250, model="state",
+                           preset_help="micro or tiny (paper = a VLM, not trained here)")
     p.set_defaults(func=cmd_train)
 
 
@@ -27,7 +28,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from hwm.models.state.configuration_state import preset
     from hwm.training.state import train_state
 
-    cfg = preset(args.preset, **parse_overrides(args.set))
+    cfg = preset(args.preset, **typed_overrides("state", args.preset, args.set))
     path = train_state(cfg, args.data, args.out, resume=not args.no_resume, max_minutes=args.max_minutes,
                        checkpoint_every=args.checkpoint_every, val_dataset=args.val_data)
     print(f"model saved to {path}")
@@ -38,10 +39,10 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("state", help="state estimator: per-atom F1 and exact-state accuracy at subtask boundaries",
                        description="Evaluate the tiny state estimator on the frames at subtask boundaries (first "
                        "frame of each subtask, keyframes, last frame) of a held-out dataset with cached features.")
-    p.add_argument("--model", type=Path, default=Path("runs/state/tiny/model"))
-    p.add_argument("--data", type=Path, default=Path("runs/data/loho_eval"))
+    p.add_argument("--model", type=Path, required=True, help="model folder (OUT/model of `hwm train state`)")
+    p.add_argument("--data", type=Path, required=True, help="held-out dataset, with cached features")
     p.add_argument("--all-frames", action="store_true", help="every frame, not only subtask boundaries")
-    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
+    p.add_argument("--threads", type=int, default=default_threads(), help=THREADS_HELP)
     p.set_defaults(func=cmd_eval)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hwm.cli.args import THREADS_HELP, add_training_arguments, parse_overrides, set_threads
+from hwm.cli.args import THREADS_HELP, add_training_arguments, default_threads, set_threads, typed_overrides
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -16,13 +16,13 @@ def register_train(sub: argparse._SubParsersAction) -> None:
         "`hwm data cache-features DATASET` first. Resumes from the newest checkpoint in --out; the usable model "
         "is written to OUT/model.",
     )
-    p.add_argument("--data", type=Path, nargs="+", default=[Path("runs/data/short200")],
+    p.add_argument("--data", type=Path, nargs="+", required=True,
                    help="one or more datasets, sampled as one (each with its DATA/features/phi cache)")
     p.add_argument("--cache", type=Path, default=None,
                    help="feature cache of a single --data (default DATA/features/phi)")
     p.add_argument("--val-data", type=Path, default=None, help="held-out dataset (with its feature cache)")
     p.add_argument("--out", type=Path, default=Path("runs/vwm/tiny"))
-    add_training_arguments(p, checkpoint_every=250)
+    add_training_arguments(p, checkpoint_every=250, model="vwm")
     p.set_defaults(func=cmd_train)
 
     x = sub.add_parser(
@@ -30,9 +30,9 @@ def register_train(sub: argparse._SubParsersAction) -> None:
         description="A small FiLM-conditioned U-Net that predicts the goal camera's subgoal image from obs_m, the "
         "action/next-state text and q (L1 loss); its φ features serve as the goal in `hwm eval vwm --pixel`.",
     )
-    x.add_argument("--data", type=Path, default=Path("runs/data/short200"))
+    x.add_argument("--data", type=Path, required=True, help="dataset folder")
     x.add_argument("--out", type=Path, default=Path("runs/vwm/pixel"))
-    add_training_arguments(x, checkpoint_every=250, preset_help="micro or tiny")
+    add_training_arguments(x, checkpoint_every=250, preset_help="micro or tiny", model="vwm-pixel")
     x.set_defaults(func=cmd_train_pixel)
 
 
@@ -41,7 +41,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from hwm.models.vwm.configuration_vwm import preset
     from hwm.training.vwm import train_vwm
 
-    cfg = preset(args.preset, **parse_overrides(args.set))
+    cfg = preset(args.preset, **typed_overrides("vwm", args.preset, args.set))
     path = train_vwm(cfg, args.data, args.out, args.cache, args.val_data, resume=not args.no_resume,
                      max_minutes=args.max_minutes, checkpoint_every=args.checkpoint_every)
     print(f"model saved to {path}")
@@ -52,7 +52,7 @@ def cmd_train_pixel(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     from hwm.models.vwm.pixel_vwm import pixel_preset, train_pixel
 
-    cfg = pixel_preset(args.preset, **parse_overrides(args.set))
+    cfg = pixel_preset(args.preset, **typed_overrides("vwm-pixel", args.preset, args.set))
     path = train_pixel(cfg, args.data, args.out, resume=not args.no_resume, max_minutes=args.max_minutes,
                        checkpoint_every=args.checkpoint_every)
     print(f"model saved to {path}")
@@ -68,15 +68,15 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
         "pixel-level variant; state-estimator per-atom F1 and exact-state accuracy at subtask boundaries; one "
         "query's latency; a PNG of obs_m / true subgoal / nearest keyframe to f_pred.",
     )
-    p.add_argument("--model", type=Path, default=Path("runs/vwm/tiny/model"))
-    p.add_argument("--data", type=Path, default=Path("runs/data/loho_eval"), help="held-out dataset (cached)")
-    p.add_argument("--train-data", type=Path, default=Path("runs/data/short200"),
+    p.add_argument("--model", type=Path, required=True, help="model folder (OUT/model of `hwm train vwm`)")
+    p.add_argument("--data", type=Path, required=True, help="held-out dataset (with its feature cache)")
+    p.add_argument("--train-data", type=Path, required=True,
                    help="training dataset (cached), for the mean-goal baseline")
     p.add_argument("--pixel", type=Path, default=None, help="pixel-level variant model folder")
     p.add_argument("--state", type=Path, default=None, help="state estimator model folder")
     p.add_argument("--encoder", type=Path, default=None, help="φ for the pixel variant (default: the cache's)")
     p.add_argument("--out", type=Path, default=Path("runs/vwm/eval"))
-    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
+    p.add_argument("--threads", type=int, default=default_threads(), help=THREADS_HELP)
     p.set_defaults(func=cmd_eval)
 
 

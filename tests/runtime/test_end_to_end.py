@@ -107,10 +107,12 @@ def test_the_lwm_planner_draws_each_episode_from_its_own_seed(micro_checkpoints)
 
 
 def test_method_options_reach_the_policy_and_unknown_ones_are_refused(micro_checkpoints):
-    from hwm.evaluation.vla import INFERENCE_FIELDS
+    import dataclasses
+
+    from hwm.models.vla.configuration_vla import VlaInferenceConfig
     from hwm.runtime.methods import POLICY_KEYS, build_method
 
-    assert set(POLICY_KEYS) == set(INFERENCE_FIELDS)
+    assert set(POLICY_KEYS) == {f.name for f in dataclasses.fields(VlaInferenceConfig)}
     policy = build_method("oracle-plan", str(micro_checkpoints), action_samples=3).policy.policy
     assert policy.cfg.action_samples == 3 and policy.model.cfg.action_samples == 3
     with pytest.raises(HwmError, match="unknown method option"):
