@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hwm.cli.args import THREADS_HELP, add_training_arguments, parse_overrides, set_threads
+from hwm.cli.args import THREADS_HELP, add_training_arguments, default_threads, set_threads, typed_overrides
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -16,25 +16,26 @@ def register_train(sub: argparse._SubParsersAction) -> None:
         "from the newest checkpoint in --out; the frozen encoder is written to OUT/model. With --preset paper "
         "it only writes the config that points at a local SigLIP folder (--set pretrained_path=...).",
     )
-    p.add_argument("--data", type=Path, nargs="+", default=[Path("runs/data/short200")], help="dataset folder(s)")
+    p.add_argument("--data", type=Path, nargs="+", required=True, help="dataset folder(s)")
     p.add_argument("--out", type=Path, default=Path("runs/encoder/tiny"))
     p.add_argument("--frame-stride", type=int, default=2, help="use every n-th frame")
     p.add_argument("--max-episodes", type=int, default=None)
-    add_training_arguments(p, checkpoint_every=200)
+    add_training_arguments(p, checkpoint_every=200, model="encoder")
     p.set_defaults(func=cmd_train)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
     set_threads(args.threads)
-    from hwm.models.encoder.configuration_encoder import preset
+    from hwm.models.encoder.configuration_encoder import config_parts
     from hwm.models.encoder.modeling_encoder import VisionEncoder
     from hwm.training.encoder import train_encoder
 
-    cfg = preset(args.preset, **parse_overrides(args.set))
+    parts = config_parts(args.preset, **typed_overrides("encoder", args.preset, args.set))
+    cfg, train = parts["model"], parts["training"]
     if cfg.backbone == "pretrained":
-        path = VisionEncoder(cfg).save(args.out / "model")  # loads the checkpoint once: fails early if absent
+        path = VisionEncoder(cfg, train).save(args.out / "model")  # loads the checkpoint once: fails early if absent
     else:
-        path = train_encoder(cfg, args.data, args.out, resume=not args.no_resume, max_minutes=args.max_minutes,
+        path = train_encoder(cfg, train, args.data, args.out, resume=not args.no_resume, max_minutes=args.max_minutes,
                              checkpoint_every=args.checkpoint_every, frame_stride=args.frame_stride,
                              max_episodes=args.max_episodes)
     print(f"encoder saved to {path}")
@@ -45,10 +46,10 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("encoder", help="reconstruction error of the tiny encoder and a PNG of reconstructions",
                        description="Masked-patch reconstruction error of a pretrained tiny encoder on a dataset's "
                        "frames, and a PNG of (masked input, reconstruction, original) rows.")
-    p.add_argument("--model", type=Path, default=Path("runs/encoder/tiny"), help="run folder (with checkpoints/)")
-    p.add_argument("--data", type=Path, default=Path("runs/data/short200"))
+    p.add_argument("--model", type=Path, required=True, help="run folder (with checkpoints/), the --out of training")
+    p.add_argument("--data", type=Path, required=True, help="dataset folder")
     p.add_argument("--episodes", type=int, default=5)
-    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
+    p.add_argument("--threads", type=int, default=default_threads(), help=THREADS_HELP)
     p.set_defaults(func=cmd_eval)
 
 
@@ -68,10 +69,11 @@ def register_cache(sub: argparse._SubParsersAction) -> None:
         "hwm.models.encoder.features.FeatureCache(path).tokens(episode, frame, camera).",
     )
     p.add_argument("dataset", type=Path, help="dataset folder")
-    p.add_argument("--encoder", type=Path, default=Path("runs/encoder/tiny/model"))
+    p.add_argument("--encoder", type=Path, required=True,
+                   help="frozen encoder folder (OUT/model of `hwm train encoder`)")
     p.add_argument("--out", type=Path, default=None, help="default: DATASET/features/phi")
-    p.add_argument("--batch-size", type=int, default=256)
-    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
+    p.add_argument("--batch-size", type=int, default=256, help="frames per forward pass (default 256)")
+    p.add_argument("--threads", type=int, default=default_threads(), help=THREADS_HELP)
     p.set_defaults(func=cmd_cache)
 
 
