@@ -1,4 +1,4 @@
-"""Disjoint seed ranges, so that "held out" is checkable (DESIGN §5).
+"""Disjoint seed ranges, so that "held out" is checkable (docs/architecture.md).
 
 Data generation and training draw from TRAIN, model selection from VALID, benchmark evaluation
 from EVAL, and unit tests from TEST. :func:`check_range` refuses a seed outside its range.

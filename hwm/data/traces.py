@@ -224,7 +224,7 @@ def traces_for_plan(
     action other than the plan's is taken, and a search record and an "ok" judge record are written
     from the state it reaches, labelled with the first step of an optimal plan from there. A search
     visits such off-plan states all the time (a sampled detour, a beam's second choice); a model
-    trained only on states of optimal plans has never seen them and wanders (session 6 diagnosis).
+    trained only on states of optimal plans has never seen them and wanders (seen in its searches).
     """
     dist = _Distances(problem)
     state = problem.init

@@ -9,6 +9,7 @@ same numbers. Aggregation writes ``results.json``, ``table.md`` (the paper's Tab
 from __future__ import annotations
 
 import json
+import logging
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,6 +17,8 @@ from typing import Any
 
 from hwm.errors import HwmError
 from hwm.seeds import EVAL, RANGES
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -123,7 +126,7 @@ def run_benchmark(cfg: BenchmarkConfig, out: str | Path) -> dict[str, Any]:
     jobs = cfg.jobs(out)
     todo = [j for j in jobs if not j.path.is_file()]
     if len(todo) < len(jobs):
-        print(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} episodes already done in {out}")
+        log.info("resuming: %d of %d episodes already done in %s", len(jobs) - len(todo), len(jobs), out)
     # Interleave methods and tasks so a partial run already covers every row.
     todo.sort(key=lambda j: (j.seed, j.task, j.method))
     for _ in parallel_map(run_job, todo, workers=cfg.workers, desc="episodes", initializer=_worker_init):

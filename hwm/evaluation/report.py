@@ -76,7 +76,7 @@ def write_chart(results: dict[str, Any], path: str | Path) -> None:
 
 def _trace_events(path: str | Path) -> list[dict]:
     """The events of one JSON-lines trace, parsed once per file version: the report's tables all read the
-    same traces, which hold every step's gripper pose since session 22."""
+    same traces, which hold every step's gripper pose (newer traces only)."""
     st = Path(path).stat()
     return _parse_trace(str(path), st.st_mtime_ns, st.st_size)
 
@@ -108,7 +108,7 @@ def _primitive(event: dict) -> str:
     from hwm.errors import CodecError
     from hwm.logic.codec import parse_action_ref
 
-    try:  # traces before session 10 log the text only
+    try:  # older traces log the text only
         name, args = parse_action_ref(event.get("action") or event["text"])
     except CodecError:  # an unmapped sentence, or the unguided policy's whole instruction
         return "(no logical action)"
@@ -160,7 +160,7 @@ GRASP_ENDINGS = ("object pushed away", "stalled away from it", "hovered above it
 
 def grasp_ending(event: dict) -> str | None:
     """How a failed pick / take-out ended, from its per-step gripper poses (x, y, z, yaw, opening) and the
-    object's position before and after (traces since session 22; None for older traces and other steps):
+    object's position before and after (newer traces; None for older traces and other steps):
     - "object pushed away": the object moved more than NEAR in xy during the step (knocked or dragged);
     - "stalled away from it": the gripper moved less than 1 cm in the last 100 steps, more than NEAR from it
       (pressed against something, e.g. under the cabinet's top after a put-in);
@@ -213,7 +213,7 @@ PLACE_ENDINGS = ("the step before failed", "still held", "on another object", "d
 
 def place_ending(event: dict, prev_ok: bool = True) -> str | None:
     """Where the object of a failed place / put-in ended, from the true state and the objects it touches at the
-    end of the step (traces since session 23; None for older traces and other steps):
+    end of the step (newer traces; None for older traces and other steps):
     - "the step before failed": the pick before it did not hold, so the place started without the object;
     - "still held": the gripper never let it go;
     - "on another object": it lies on (or against) another object, e.g. put down where an earlier one stands;

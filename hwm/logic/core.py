@@ -1,4 +1,4 @@
-"""Atoms, states, action schemas and ground actions (DESIGN §1.1).
+"""Atoms, states, action schemas and ground actions (docs/architecture.md).
 
 A logical state X is a frozenset of ground atoms. A ground action a is applicable in X iff its
 positive preconditions are in X and its negative ones are not; then X' = (X \\ Del) ∪ Add.

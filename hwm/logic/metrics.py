@@ -1,4 +1,4 @@
-"""Benchmark metrics as functions of a sequence of logical states X_0 .. X_T (DESIGN §1.7).
+"""Benchmark metrics as functions of a sequence of logical states X_0 .. X_T (docs/architecture.md).
 
 - Success: every goal atom holds in the final state.
 - Q-Score: the fraction of the reference plan's steps achieved in order. Step j counts at the

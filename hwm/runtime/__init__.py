@@ -1,4 +1,4 @@
-"""The hierarchical runtime: one controller that runs H-WM and its baselines (DESIGN §1)."""
+"""The hierarchical runtime: one controller that runs H-WM and its baselines (docs/architecture.md)."""
 
 from hwm.runtime.components import (
     ClassicalPlanner,

@@ -1,4 +1,4 @@
-"""The hierarchical controller: H-WM's two time scales in one loop (DESIGN §1).
+"""The hierarchical controller: H-WM's two time scales in one loop (docs/architecture.md).
 
 Once per task: estimate the logical state from the image and plan (logical world model). Once per
 subtask: ask the visual world model for the latent subgoal f_pred^{m+1} and condition the policy.
@@ -51,35 +51,35 @@ class Method:
     # subtask goes on for a few frames after its effect first holds (a pick lifts, a put-in backs
     # off), and those frames are the completion head's positives; advancing on the first of them
     # hands the next policy a state it never saw at the start of a segment (a pick barely lifted:
-    # the place policy opens the gripper). 10 was chosen on VALID layouts (session 7: average
+    # the place policy opens the gripper). 10 was chosen on VALID layouts (measured: average
     # Q-Score 26.8 with 2, 42.1 with 6, 44.0 with 10; `hwm eval --split valid`).
     completion_steps: int = COMPLETION_STEPS
     replan: bool = False
     max_replans: int = 3
     # Which subtask ends may trigger a replan: "step-limit" (only those the completion head did not end),
     # "hand-empty" (those too, and every subtask that should leave the gripper empty: a place, put-in, open or
-    # close, whose scene is at rest when the head fires) or "any". In session-13 LoHo traces with "any", 61 of
+    # close, whose scene is at rest when the head fires) or "any". In LoHo traces with "any", 61 of
     # 125 replans followed a subtask that had succeeded and that the head had ended; in 51 the object was barely
     # lifted and the state estimator still saw it on the table: "hand-empty" leaves exactly those (picks) out.
     replan_on: str = "step-limit"
     # What a replan starts from: "estimate" (the state estimate, whole) or "step" (the plan's predicted state
     # with the estimate's atoms about the subtask's own object, e.g. the pick's object or the opened drawer).
-    # Right after a subtask the gripper still hides part of the scene: in session-21 LoHo traces 15 of 18
+    # Right after a subtask the gripper still hides part of the scene: in LoHo traces 15 of 18
     # mismatches after a successful place / put-in were misreadings of another object or of the gripper, and a
     # replan from such a state re-picks an object already in place or stops at a goal that does not hold.
     replan_from: str = "estimate"
     # Control steps a subtask may take before the runtime moves on; the episode's own limit (250 x the
     # reference plan's length) still bounds the whole, so a slow step spends time the fast ones saved.
-    # Chosen on VALID seeds with the shipped checkpoints (50 LoHo episodes, Q-Score / success): 400 in session 20
-    # (82.8 / 48.0% against 71.1 / 36.0% with 250: the struggling picks often grasp on a later approach), 600 in
-    # session 22 (83.6 / 54.0% against 81.2 / 52.0% with 400 on that machine; loho/t5 71.4 / 30 -> 84.3 / 50).
+    # Chosen on VALID seeds with the shipped checkpoints (50 LoHo episodes, Q-Score / success): first 400
+    # (82.8 / 48.0% against 71.1 / 36.0% with 250: the struggling picks often grasp on a later approach), then
+    # 600 (83.6 / 54.0% against 81.2 / 52.0% with 400 on that machine; loho/t5 71.4 / 30 -> 84.3 / 50).
     subtask_steps: int = SUBTASK_STEPS
     # Not in the paper: a subtask that starts with the hand empty (pick, take-out, open, close) whose completion
     # head has not fired after ``retry_after`` policy steps is started over: the scripted motion of
     # ``Expert.return_to`` takes the gripper to the episode's first pose (``retry_from="home"``) or back to where
     # the subtask started (``"start"``), fingers as they were at the subtask's start, and the policy begins the
     # subtask afresh, at most ``max_retries`` times, inside the same ``subtask_steps`` budget. 0 = off (the paper's
-    # runtime; the ``hwm-retry`` method turns it on). Session 24, VALID LoHo, retry_after=200: a pick still going
+    # runtime; the ``hwm-retry`` method turns it on). Measured on VALID LoHo, retry_after=200: a pick still going
     # after 200 steps held in the end in 32 of 43 from "home", 22 of 41 from "start", 23 of 41 without retries.
     retry_after: int = 0
     max_retries: int = 2

@@ -41,13 +41,12 @@ def component(root: str | Path, name: str) -> Path:
     return path
 
 
-# The runtime plans once per episode, so it can afford the shortest of three searches (session 10, `hwm eval
+# The runtime plans once per episode, so it can afford the shortest of three searches (measured with `hwm eval
 # lwm --search best_of=3`: LoHo optimality gap 22.9% against 51.1% for one search; median latency 11 s, not
 # 1.8 s). Every extra step is one more subtask the policy can fail. `--set best_of=1` for the plain search.
 RUNTIME_BEST_OF = 3
-# And 8 proposals per beam, the search's default since session 12 (session 11: with 4, the loho/t3 and t5 plans
-# reached the goal in 26 of 40 episodes, with 8 in 39 of 40). `--set proposals=4` for the planner the runtime
-# rows before session 11 were measured with.
+# And 8 proposals per beam, the search's default (with 4, the loho/t3 and t5 plans reached the goal in 26 of 40
+# episodes, with 8 in 39 of 40). `--set proposals=4` for the planner of the earliest runtime rows.
 RUNTIME_PROPOSALS = 8  # = SearchConfig().proposals (a test checks; importing it here costs 4 s of imports)
 
 
@@ -133,7 +132,7 @@ def _hwm_replan(root: str | Path, **opts: Any) -> Method:
 
 
 # hwm-retry: a subtask the completion head has not ended after 200 policy steps starts over from the episode's first
-# pose (Method.retry_after). Chosen on VALID seeds (session 24, 50 LoHo episodes, Q-Score / success): 87.9 / 56.0%
+# pose (Method.retry_after). Chosen on VALID seeds (50 LoHo episodes, Q-Score / success): 87.9 / 56.0%
 # against hwm's 83.6 / 54.0% and 83.6 / 48.0% with retry_from="start".
 RUNTIME_RETRY = {"retry_after": 200, "retry_from": "home"}
 

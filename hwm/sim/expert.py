@@ -97,11 +97,11 @@ class Imperfections:
     ``aim_offset`` (m, min/max) in a random direction, to just above the object's top; then (no longer
     injected) it re-aims sideways at that height and grasps. Clean demonstrations descend straight
     down once above the object, so a policy that ends up low and off-centre has never seen the
-    correction (session 11: failed picks descended 2-5 cm off and closed there).
+    correction (measured: failed picks descended 2-5 cm off and closed there).
     ``aim_height``: where that off-target descent stops, drawn uniformly in (min, max) as a fraction of
     the way from just above the object's top (0) back up to the transfer height (1). (0, 0) always comes
     down low; higher stops show the sideways correction at the heights where a policy that slowed down
-    2-5 cm short of the object starts its descent (session 12: its grounding head reads such offsets as 0).
+    2-5 cm short of the object starts its descent (measured: its grounding head reads such offsets as 0).
     ``place_spot`` (not a mistake): where a place / put-in into anything but the table puts its object.
     ``"best"`` takes the spot with most clearance farthest from the region's centre (packing towards the
     edges), a function of what already stands there; ``"random"`` draws uniformly among the spots as clear
@@ -109,7 +109,7 @@ class Imperfections:
     is given it (H-WM's goal expert) has to read it; with ``"best"`` it can be ignored. ``"random-surface"``
     draws on surfaces (the tray, the cabinet's top) and keeps the rule in containers (basket, drawer): in
     the basket three objects leave little room, and the rule, read from the views, is more precise there
-    than a policy's reading of the subgoal (session 26).
+    than a policy's reading of the subgoal (measured on the policies' LoHo rollouts).
     """
 
     missed_grasp: float = 0.0
@@ -472,7 +472,7 @@ def _grid(cx: float, cy: float, hx: float, hy: float, step: float) -> np.ndarray
 # ---------------------------------------------------------------------- the plan runner
 @dataclass
 class StepRecord:
-    """One control step of a rollout, in the dataset's terms (DESIGN §5).
+    """One control step of a rollout, in the dataset's terms (docs/architecture.md).
 
     ``observation`` is the observation the action was chosen from; ``logic_state`` is the
     classified logical state of that same moment. ``keyframe`` marks the last frame of a subtask.
@@ -492,7 +492,7 @@ class StepRecord:
     target_position: np.ndarray | None = None  # world xyz of the action's first argument, this moment
 
     def as_frame(self) -> dict[str, Any]:
-        """The record as LeRobot-style columns (DESIGN §5 keys)."""
+        """The record as LeRobot-style columns (the keys docs/architecture.md lists)."""
         return {**self.observation, "action": self.action, "logic.state": self.logic_state_text,
                 "logic.action": self.logic_action, "logic.subtask_index": self.subtask_index,
                 "logic.keyframe": self.keyframe, "task.instruction": self.instruction}
