@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import random
 from collections.abc import Iterator
 from dataclasses import asdict
@@ -12,9 +13,11 @@ import torch
 
 from hwm.data.traces import TraceRecord, read_jsonl, with_missing
 from hwm.errors import HwmError
-from hwm.models.lwm.configuration_lwm import LwmConfig
+from hwm.models.lwm.configuration_lwm import LwmConfig, LwmInferenceConfig, LwmTrainingConfig
 from hwm.models.lwm.modeling_lwm import LogicalWorldModel
 from hwm.training.loop import TrainConfig, Trainer
+
+log = logging.getLogger(__name__)
 
 
 def load_records(folder: str | Path, style: str) -> list[TraceRecord]:
@@ -43,18 +46,17 @@ def _batches(examples: list, batch_size: int, seed: int, collate, skip: int = 0)
             yield collate([examples[i] for i in b])
 
 
-def train_lwm(cfg: LwmConfig, traces: str | Path, out: str | Path, val_traces: str | Path | None = None,
-              resume: bool = True, max_minutes: float | None = None, checkpoint_every: int = 250) -> Path:
+def train_lwm(cfg: LwmConfig, train: LwmTrainingConfig, traces: str | Path, out: str | Path,
+              val_traces: str | Path | None = None, resume: bool = True, max_minutes: float | None = None,
+              checkpoint_every: int = 250, inference: LwmInferenceConfig | None = None) -> Path:
     from hwm.models.lwm.tokenizer_lwm import load_tokenizer, object_vocabulary, train_tokenizer
 
     out = Path(out)
     records = load_records(traces, cfg.style)
-    if cfg.skip_dropped_states:
-        records = [r for r in records if not r.meta.get("dropped")]
     if not records:
         raise HwmError(f"no {cfg.style} records in {traces}")
-    if cfg.search_repeats > 1:
-        records += [r for r in records if r.kind == "search"] * (cfg.search_repeats - 1)
+    if train.search_repeats > 1:
+        records += [r for r in records if r.kind == "search"] * (train.search_repeats - 1)
     tok_dir = out / "tokenizer"
     if cfg.backbone == "tiny":
         if (tok_dir / "tokenizer.json").is_file():
@@ -67,8 +69,7 @@ def train_lwm(cfg: LwmConfig, traces: str | Path, out: str | Path, val_traces: s
         from transformers import AutoTokenizer
 
         tokenizer = AutoTokenizer.from_pretrained(cfg.pretrained_path)
-    cfg.vocab_size = len(tokenizer)
-    model = LogicalWorldModel(cfg, tokenizer)
+    model = LogicalWorldModel(cfg, tokenizer, training=train, inference=inference)
     encoded = [model.encode(r.prompt, r.completion) for r in records]
     examples = [e for e in encoded if e is not None]
     dropped = len(encoded) - len(examples)
@@ -80,16 +81,17 @@ def train_lwm(cfg: LwmConfig, traces: str | Path, out: str | Path, val_traces: s
         val = val[:256]
     n_tokens = sum(len(x) for x, _ in examples)
     info = {"records": len(records), "dropped_too_long": dropped, "tokens": n_tokens,
-            "parameters": model.num_parameters, "vocab": len(tokenizer), "config": asdict(cfg)}
+            "parameters": model.num_parameters, "vocab": len(tokenizer),
+            "config": {"model": asdict(cfg), "training": asdict(train)}}
     out.mkdir(parents=True, exist_ok=True)
     (out / "data_info.json").write_text(json.dumps(info, indent=2))
-    print(f"lwm: {model.num_parameters / 1e6:.2f}M parameters, {len(examples)} records "
-          f"({n_tokens / 1e6:.1f}M tokens, {dropped} too long), vocab {len(tokenizer)}")
-    tcfg = TrainConfig(steps=cfg.steps, lr=cfg.lr, warmup_steps=cfg.warmup_steps, seed=cfg.seed,
+    log.info("lwm: %.2fM parameters, %d records (%.1fM tokens, %d too long), vocab %d", model.num_parameters / 1e6,
+             len(examples), n_tokens / 1e6, dropped, len(tokenizer))
+    tcfg = TrainConfig(steps=train.steps, lr=train.lr, warmup_steps=train.warmup_steps, seed=train.seed,
                        checkpoint_every=checkpoint_every, max_minutes=max_minutes, log_every=10)
     trainer = Trainer(model, tcfg, out)
     if resume and trainer.resume():
-        print(f"resumed from step {trainer.step}")
+        log.info("resumed from step %d", trainer.step)
 
     def loss_fn(m, batch):
         return m.loss(batch), {}
@@ -102,10 +104,10 @@ def train_lwm(cfg: LwmConfig, traces: str | Path, out: str | Path, val_traces: s
                 losses = [raw.loss(raw.collate(val[i:i + 32])).item() for i in range(0, len(val), 32)]
             raw.train()
             tr.history[-1]["val_loss"] = sum(losses) / len(losses)
-            print(f"step {tr.step}: val loss {tr.history[-1]['val_loss']:.4f}")
+            log.info("step %d: val loss %.4f", tr.step, tr.history[-1]["val_loss"])
         raw.save(out / "model")  # the latest usable model, also mid-training
 
-    trainer.fit(_batches(examples, cfg.batch_size, cfg.seed, model.collate, skip=trainer.step), loss_fn,
+    trainer.fit(_batches(examples, train.batch_size, train.seed, model.collate, skip=trainer.step), loss_fn,
                 on_checkpoint)
     trainer.plot_curve()
     return out / "model"

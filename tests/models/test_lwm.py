@@ -5,11 +5,12 @@ import random
 import pytest
 import torch
 
+from hwm.configs import undocumented
 from hwm.data.traces import traces_for_plan, write_jsonl
 from hwm.errors import HwmError
 from hwm.logic import check_plan, plan
 from hwm.models.io import CheckpointError
-from hwm.models.lwm.configuration_lwm import preset
+from hwm.models.lwm.configuration_lwm import CLASSES, config_parts, preset
 from hwm.models.lwm.modeling_lwm import LogicalWorldModel
 from hwm.models.lwm.search_lwm import SearchConfig, parse_proposal, plan_with_lwm
 from hwm.models.lwm.tokenizer_lwm import split_word, train_tokenizer
@@ -25,8 +26,8 @@ def trained(tmp_path_factory):
         g = random_problem(seed, 2, 4)
         records += traces_for_plan(g.spec.problem(), g.solution.actions, random.Random(seed))
     write_jsonl(records, root / "traces" / "t.jsonl")
-    cfg = preset("micro", steps=40, lr=3e-3)
-    path = train_lwm(cfg, root / "traces", root / "run", checkpoint_every=20)
+    parts = config_parts("micro", steps=40, lr=3e-3)
+    path = train_lwm(parts["model"], parts["training"], root / "traces", root / "run", checkpoint_every=20)
     return root, path
 
 
@@ -47,7 +48,9 @@ def test_training_lowers_the_loss_and_saves_a_loadable_model(trained):
     assert history[-1]["loss"] < history[0]["loss"] * 0.8
     assert (root / "run" / "curve.png").is_file()
     model = LogicalWorldModel.load(path)
-    assert model.cfg.hidden_size == 48 and len(model.tokenizer) == model.cfg.vocab_size
+    saved = json.loads((path / "config.json").read_text())
+    assert model.cfg.hidden_size == 48 and len(model.tokenizer) == saved["derived"]["vocab_size"]
+    assert saved["training"]["steps"] == 40 and model.training_cfg.lr == 3e-3
 
 
 def test_the_model_reads_the_missing_line_it_was_trained_with(trained):
@@ -66,8 +69,8 @@ def test_the_model_reads_the_missing_line_it_was_trained_with(trained):
 
 def test_resume_continues_from_the_checkpoint(trained):
     root, _ = trained
-    cfg = preset("micro", steps=50, lr=3e-3)
-    train_lwm(cfg, root / "traces", root / "run", checkpoint_every=20)
+    parts = config_parts("micro", steps=50, lr=3e-3)
+    train_lwm(parts["model"], parts["training"], root / "traces", root / "run", checkpoint_every=20)
     steps = [json.loads(line)["step"] for line in (root / "run" / "metrics.jsonl").open()]
     assert steps[-1] == 50 and steps.count(10) == 1  # the first 40 steps were not redone
 
@@ -101,9 +104,12 @@ def test_loading_a_broken_checkpoint_names_the_problem(trained, tmp_path):
     broken = tmp_path / "m"
     shutil.copytree(path, broken)
     cfg = json.loads((broken / "config.json").read_text())
-    cfg["hidden_size"] = 64
+    cfg["model"]["hidden_size"] = 64
     (broken / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(CheckpointError, match="shape mismatch"):
+        LogicalWorldModel.load(broken)
+    (broken / "config.json").write_text(json.dumps({**cfg, "derived": {"vocab_size": 7}}))
+    with pytest.raises(CheckpointError, match="config says 7"):
         LogicalWorldModel.load(broken)
     cfg["type"] = "vla"
     (broken / "config.json").write_text(json.dumps(cfg))
@@ -116,8 +122,9 @@ def test_loading_a_broken_checkpoint_names_the_problem(trained, tmp_path):
 def test_paper_preset_needs_a_local_path():
     with pytest.raises(HwmError, match="unknown lwm preset"):
         preset("huge")
-    cfg = preset("paper", pretrained_path="/nonexistent/qwen3")
-    assert cfg.lora_rank == 16 and cfg.lr == 1e-5 and cfg.steps == 10_000
+    parts = config_parts("paper", pretrained_path="/nonexistent/qwen3")
+    cfg = parts["model"]
+    assert cfg.lora_rank == 16 and parts["training"].lr == 1e-5 and parts["training"].steps == 10_000
     with pytest.raises(CheckpointError, match="nothing is downloaded"):
         LogicalWorldModel(cfg, train_tokenizer(["x"]))
 
@@ -179,8 +186,8 @@ def test_language_baseline_trains_and_is_scored_by_mapping_sentences(trained, tm
     from hwm.runtime.planners import LanguagePlanner
 
     root, _ = trained
-    cfg = preset("micro", steps=30, lr=3e-3, style="language")
-    path = train_lwm(cfg, root / "traces", tmp_path / "lang", checkpoint_every=30)
+    parts = config_parts("micro", steps=30, lr=3e-3, style="language")
+    path = train_lwm(parts["model"], parts["training"], root / "traces", tmp_path / "lang", checkpoint_every=30)
     planner = LanguagePlanner(path, max_new_tokens=24)
     problem = load_task("short/alphabet_soup_in_basket").problem()
     out = planner.plan(problem, problem.init)
@@ -202,7 +209,7 @@ def test_decoding_never_names_an_object_the_problem_lacks(trained):
     _, path = trained
     problem = load_task("short/alphabet_soup_in_basket").problem()
     fast, slow = LogicalWorldModel.load(path), LogicalWorldModel.load(path)
-    slow.cfg.fast_decode = False
+    slow.inference.fast_decode = False
     banned = fast.absent_object_tokens(sorted(problem.objects))
     vocab = {i: t for t, i in fast.tokenizer.get_vocab().items()}
     classes = {vocab[b[0]] for b in banned if len(b) == 1}
@@ -394,7 +401,7 @@ def test_fast_decoder_matches_generate(trained):
     """Our KV-cached loop gives generate()'s greedy continuations and judge scores, on a left-padded batch."""
     _, path = trained
     fast, slow = LogicalWorldModel.load(path), LogicalWorldModel.load(path)
-    slow.cfg.fast_decode = False
+    slow.inference.fast_decode = False
     assert fast._fast_decoder() is not None and slow._fast_decoder() is None
     from hwm.data.traces import search_prompt
 
@@ -434,7 +441,7 @@ def test_judging_with_the_shared_state_read_once_gives_the_same_scores(trained):
     """Judge prompts split at <action>: the (objects, goal, state) head is read once per beam state."""
     _, path = trained
     fast, slow = LogicalWorldModel.load(path), LogicalWorldModel.load(path)
-    slow.cfg.fast_decode = False
+    slow.inference.fast_decode = False
     from hwm.data.traces import judge_prompt
     from hwm.logic.codec import format_action
 
@@ -532,7 +539,7 @@ def test_grounded_decoding_writes_only_true_reasons(trained):
     problem = load_task("loho/t2").problem()
     state = sorted(problem.init)
     fast, slow = LogicalWorldModel.load(path), LogicalWorldModel.load(path)
-    slow.cfg.fast_decode = False
+    slow.inference.fast_decode = False
 
     def reasons(model, grounded):
         outs = model.generate([search_prompt(problem, problem.init)], num_samples=24, temperature=0.6,
@@ -606,3 +613,30 @@ def test_best_first_search_leaves_a_branch_that_goes_nowhere():
     assert not junk.reached_goal and junk.reason == "search space exhausted"
     with pytest.raises(HwmError, match="strategy"):
         SearchConfig(strategy="astar")
+
+
+def test_every_config_field_is_documented():
+    for cls in CLASSES.values():
+        assert undocumented(cls) == [], cls.__name__
+    assert preset("micro").prompt_missing and not preset("paper").prompt_missing
+
+
+def test_a_format_1_lwm_still_loads(trained, tmp_path):
+    import shutil
+
+    _, path = trained
+    shutil.copytree(path, tmp_path / "old")
+    new = json.loads((path / "config.json").read_text())
+    flat = {**new["model"], **new["training"], **new["inference"], "vocab_size": new["derived"]["vocab_size"],
+            "type": "lwm", "format_version": 1, "skip_dropped_states": False}
+    del flat["prompt_missing"]  # flat configs from before the <missing> line lack the key
+    (tmp_path / "old/config.json").write_text(json.dumps(flat))
+    old, model = LogicalWorldModel.load(tmp_path / "old"), LogicalWorldModel.load(path)
+    assert not old.cfg.prompt_missing and old.training_cfg == model.training_cfg
+    old.cfg.prompt_missing = True
+    ids = torch.tensor([model.prompt_ids("<state> (handempty) <propose>")])
+    with torch.no_grad():
+        assert torch.equal(old.lm(input_ids=ids).logits, model.lm(input_ids=ids).logits)
+    (tmp_path / "old/config.json").write_text(json.dumps({**flat, "skip_dropped_states": True}))
+    with pytest.raises(CheckpointError, match="skip_dropped_states=True, an option this hwm no longer has"):
+        LogicalWorldModel.load(tmp_path / "old")

@@ -1,60 +1,57 @@
-"""Configuration of the logical world model (a causal LM over CoT traces)."""
+"""Configuration of the logical world model (a causal LM over CoT traces).
+
+``LwmConfig``: what rebuilding the network and its prompts needs; ``LwmTrainingConfig``: the fine-tuning;
+``LwmInferenceConfig``: how it decodes. The vocabulary size comes from the tokenizer and is stored under
+``derived`` in ``config.json``. The search over its proposals is configured per call
+(``hwm.models.lwm.search_lwm.SearchConfig``).
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from hwm.errors import HwmError
-from hwm.models.common.presets import pick_preset
+from hwm.models.common.presets import check_unique_fields, pick_parts, pick_preset
 
 
 @dataclass
 class LwmConfig:
     type: ClassVar[str] = "lwm"
-    format_version: ClassVar[int] = 1
 
-    # Backbone: "tiny" = a random-init Qwen3 architecture with our tokenizer; "pretrained" = a
-    # Hugging Face checkpoint from a local path (the paper: Qwen3-4B-Instruct) with LoRA.
     backbone: str = "tiny"
+    """"tiny": a random-init Qwen3 with our tokenizer; "pretrained": a local Hugging Face checkpoint (the paper)."""
     pretrained_path: str | None = None
+    """Local folder of the pretrained backbone (the paper: Qwen3-4B-Instruct); nothing is downloaded."""
     hidden_size: int = 192
+    """Width of the tiny Qwen3."""
     num_layers: int = 4
+    """Decoder layers of the tiny Qwen3."""
     num_heads: int = 4
+    """Query heads per layer."""
     num_kv_heads: int = 2
+    """Key/value heads per layer (grouped-query attention; divides num_heads)."""
     head_dim: int = 48
+    """Width of one attention head."""
     intermediate_size: int = 512
-    max_length: int = 448  # records longer than this are dropped from training (and counted)
-    vocab_size: int = 0  # set from the tokenizer
-    chat_format: bool = False  # wrap prompt/completion in the backbone's chat template
-    # Decode the tiny backbone with our KV-cached loop (hwm/models/lwm/decode_lwm.py) instead of
-    # transformers' generate(): same greedy output, several times less Python overhead per token.
-    fast_decode: bool = True
-    # LoRA (pretrained backbones only; rank 0 = full fine-tuning)
+    """Hidden width of each layer's MLP."""
+    max_length: int = 448
+    """Longest prompt + completion in tokens; longer training records are dropped (and counted)."""
+    chat_format: bool = False
+    """Wrap each prompt in the backbone's chat template (pretrained instruction-tuned backbones)."""
     lora_rank: int = 0
+    """LoRA rank of a pretrained backbone (0: full fine-tuning)."""
     lora_alpha: int = 32
+    """LoRA scaling numerator (the update is scaled by lora_alpha / lora_rank)."""
     lora_dropout: float = 0.05
+    """Dropout on the LoRA input."""
     lora_targets: list[str] = field(default_factory=lambda: [
         "q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj"])
-    # What the model is trained on: "cot" (search + judge records) or "language" (the baseline:
-    # natural-language subtask lists, no states).
+    """Modules of the backbone that get LoRA adapters."""
     style: str = "cot"
-    # Leave out search records whose prompt state had atoms removed (trace --state-dropout): paired with
-    # the true step, they teach the model to ignore preconditions (measured: docs/lwm.md).
-    skip_dropped_states: bool = False
-    # Each step has one search record and several judge records (ok + negatives); repeating the search
-    # records keeps the proposer from being starved by the judge's data.
-    search_repeats: int = 2
-    # Give every prompt a ``<missing>`` line, the goal atoms its state lacks (hwm.data.traces.with_missing),
-    # added in ``prompt_ids`` so that training and search read the same text. Off for checkpoints saved
-    # before session 14 (their config lacks the key); the tiny preset turns it on.
-    prompt_missing: bool = False
-    # Training
-    steps: int = 2400
-    batch_size: int = 32
-    lr: float = 2e-3
-    warmup_steps: int = 100
-    seed: int = 0
+    """What the model reads and writes: "cot" (search + judge records) or "language" (the baseline's subtask lists)."""
+    prompt_missing: bool = True
+    """Add a <missing> line (the goal atoms the state lacks) to every prompt, in training and search alike."""
 
     def __post_init__(self) -> None:
         if self.backbone not in ("tiny", "pretrained"):
@@ -67,19 +64,58 @@ class LwmConfig:
             raise HwmError("num_heads must be a multiple of num_kv_heads")
 
 
-PRESETS: dict[str, LwmConfig] = {
+@dataclass
+class LwmTrainingConfig:
+    search_repeats: int = 2
+    """Copies of each search record: every step has one search and several judge records, so the proposer
+    is not starved by the judge's data."""
+    steps: int = 2400
+    """Optimizer steps."""
+    batch_size: int = 32
+    """Records per step (batched by similar length)."""
+    lr: float = 2e-3
+    """Peak learning rate (AdamW, cosine decay)."""
+    warmup_steps: int = 100
+    """Linear warm-up steps of the learning rate."""
+    seed: int = 0
+    """Seed of the initial weights and of the batch order."""
+
+
+@dataclass
+class LwmInferenceConfig:
+    fast_decode: bool = True
+    """Decode the tiny backbone with our KV-cached loop (decode_lwm.py) instead of transformers' generate():
+    the same greedy output with several times less Python overhead per token."""
+
+
+CLASSES: dict[str, type] = {"model": LwmConfig, "training": LwmTrainingConfig, "inference": LwmInferenceConfig}
+check_unique_fields(CLASSES)
+DERIVED = ("vocab_size",)  # the tokenizer's size
+REMOVED: dict[str, Any] = {"skip_dropped_states": False}  # no preset or shipped checkpoint set it
+ABSENT = {"prompt_missing": False}  # flat configs from before the <missing> line lack the key
+
+PRESETS: dict[str, dict[str, Any]] = {
     # For tests: trains a few steps in seconds.
-    "micro": LwmConfig(hidden_size=48, num_layers=2, num_heads=2, num_kv_heads=1, head_dim=24,
-                       intermediate_size=96, max_length=384, steps=20, batch_size=8, warmup_steps=2,
-                       prompt_missing=True),
+    "micro": {"model": LwmConfig(hidden_size=48, num_layers=2, num_heads=2, num_kv_heads=1, head_dim=24,
+                                 intermediate_size=96, max_length=384),
+              "training": LwmTrainingConfig(steps=20, batch_size=8, warmup_steps=2),
+              "inference": LwmInferenceConfig()},
     # CPU default: ~2M parameters, trains within an hour on 2 cores.
-    "tiny": LwmConfig(prompt_missing=True),
+    "tiny": {"model": LwmConfig(), "training": LwmTrainingConfig(), "inference": LwmInferenceConfig()},
     # The paper: Qwen3-4B-Instruct + LoRA, lr 1e-5, 10k steps (path supplied by the user).
-    "paper": LwmConfig(backbone="pretrained", pretrained_path="/path/to/Qwen3-4B-Instruct-2507",
-                       chat_format=True, lora_rank=16, lr=1e-5, steps=10_000, batch_size=16,
-                       warmup_steps=100, max_length=2048),
+    "paper": {"model": LwmConfig(backbone="pretrained", pretrained_path="/path/to/Qwen3-4B-Instruct-2507",
+                                 chat_format=True, lora_rank=16, max_length=2048, prompt_missing=False),
+              "training": LwmTrainingConfig(lr=1e-5, steps=10_000, batch_size=16, warmup_steps=100),
+              "inference": LwmInferenceConfig()},
 }
+PRESET_NAMES = tuple(PRESETS)
 
 
-def preset(name: str, **overrides) -> LwmConfig:
-    return pick_preset(PRESETS, name, overrides, "lwm")
+def config_parts(preset: str = "tiny", **overrides: Any) -> dict[str, Any]:
+    """The config parts of a preset, each override routed to the part that has the field."""
+    return pick_parts(PRESETS, preset, overrides, "lwm")
+
+
+def preset(name: str, **overrides: Any) -> LwmConfig:
+    """The model config of a preset (overrides: model fields only)."""
+    return pick_preset({k: v["model"] for k, v in PRESETS.items()}, name, overrides, "lwm")

@@ -17,8 +17,17 @@ from torch import nn
 from transformers import PreTrainedTokenizerBase, Qwen3Config, Qwen3ForCausalLM
 
 from hwm.data.traces import with_missing
-from hwm.models.io import CheckpointError, load_config, load_weights, save_config, save_weights
-from hwm.models.lwm.configuration_lwm import LwmConfig
+from hwm.models.common.legacy import legacy_converter
+from hwm.models.io import CheckpointError, load_parts, load_weights, save_parts, save_weights
+from hwm.models.lwm.configuration_lwm import (
+    ABSENT,
+    CLASSES,
+    DERIVED,
+    REMOVED,
+    LwmConfig,
+    LwmInferenceConfig,
+    LwmTrainingConfig,
+)
 
 VERDICT_WORDS = ("ok", "detour", "inapplicable", "inconsistent")
 IGNORE = -100
@@ -32,17 +41,26 @@ class Judgement:
     text: str
 
 
+_LEGACY = legacy_converter(CLASSES, DERIVED, REMOVED, ABSENT)
+
+
 class LogicalWorldModel(nn.Module):
-    def __init__(self, cfg: LwmConfig, tokenizer: PreTrainedTokenizerBase, lm: nn.Module | None = None):
+    """``training`` is kept so that a saved model records how it was trained (its seed also seeds the
+    initial weights); ``inference``: how it decodes."""
+
+    def __init__(self, cfg: LwmConfig, tokenizer: PreTrainedTokenizerBase, lm: nn.Module | None = None,
+                 training: LwmTrainingConfig | None = None, inference: LwmInferenceConfig | None = None):
         super().__init__()
         self.cfg, self.tokenizer = cfg, tokenizer
+        self.training_cfg = training or LwmTrainingConfig()
+        self.inference = inference or LwmInferenceConfig()
         if lm is None:
-            lm = self._build_lm(cfg, tokenizer)
+            lm = self._build_lm(cfg, tokenizer, self.training_cfg.seed)
         self.lm = lm
 
     # ------------------------------------------------------------------ construction
     @staticmethod
-    def _build_lm(cfg: LwmConfig, tokenizer: PreTrainedTokenizerBase) -> nn.Module:
+    def _build_lm(cfg: LwmConfig, tokenizer: PreTrainedTokenizerBase, seed: int) -> nn.Module:
         if cfg.backbone == "tiny":
             qcfg = Qwen3Config(
                 vocab_size=len(tokenizer), hidden_size=cfg.hidden_size, intermediate_size=cfg.intermediate_size,
@@ -52,7 +70,7 @@ class LogicalWorldModel(nn.Module):
                 pad_token_id=tokenizer.pad_token_id, eos_token_id=tokenizer.eos_token_id,
                 bos_token_id=tokenizer.bos_token_id,
             )
-            torch.manual_seed(cfg.seed)
+            torch.manual_seed(seed)
             return Qwen3ForCausalLM(qcfg)
         from transformers import AutoModelForCausalLM
 
@@ -132,8 +150,8 @@ class LogicalWorldModel(nn.Module):
         (``[butter, ##_2]`` when only ``butter_1`` is there).
 
         Constrained decoding in the spirit of the strict codec: a tiny model otherwise names objects
-        of other scenes it saw in training (session 14: half the proposals in some states of the long
-        random problems named a ``black_bowl_2`` the scene did not have). Only for our tokenizer, where an
+        of other scenes it saw in training (measured on the long random problems: in some states half the
+        proposals named a ``black_bowl_2`` the scene did not have). Only for our tokenizer, where an
         object's class name is one token (``butter`` ``##_1``); a pretrained tokenizer is left unconstrained.
         """
         if self.cfg.backbone != "tiny":
@@ -260,9 +278,9 @@ class LogicalWorldModel(nn.Module):
         return [list(h) for h in heads], owners, suffixes
 
     def _fast_decoder(self):
-        """Our KV-cached loop (``decode_lwm``) for the tiny float32 backbone when ``fast_decode``; None for
-        a pretrained / LoRA backbone, which goes through ``generate``."""
-        if not self.cfg.fast_decode or self.cfg.backbone != "tiny" or not isinstance(self.lm, Qwen3ForCausalLM):
+        """Our KV-cached loop (``decode_lwm``) for the tiny float32 backbone when ``inference.fast_decode``;
+        None for a pretrained / LoRA backbone, which goes through ``generate``."""
+        if not self.inference.fast_decode or self.cfg.backbone != "tiny" or not isinstance(self.lm, Qwen3ForCausalLM):
             return None
         if getattr(self, "_fast", None) is None:
             from hwm.models.lwm.decode_lwm import FastDecoder
@@ -276,7 +294,8 @@ class LogicalWorldModel(nn.Module):
     # ------------------------------------------------------------------ save / load
     def save(self, folder: str | Path) -> None:
         folder = Path(folder)
-        save_config(folder, self.cfg)
+        save_parts(folder, self.cfg.type, {"model": self.cfg, "training": self.training_cfg,
+                                           "inference": self.inference}, {"vocab_size": len(self.tokenizer)})
         self.tokenizer.save_pretrained(str(folder))
         if self.cfg.backbone == "tiny":
             save_weights(folder, self.lm)
@@ -288,13 +307,15 @@ class LogicalWorldModel(nn.Module):
         from hwm.models.lwm.tokenizer_lwm import load_tokenizer
 
         folder = Path(folder)
-        cfg = load_config(folder, LwmConfig)
+        parts, derived = load_parts(folder, LwmConfig.type, CLASSES, legacy=_LEGACY)
+        cfg = parts["model"]
         if not (folder / "tokenizer.json").is_file():
             raise CheckpointError(f"{folder}: tokenizer.json is missing")
         tokenizer = load_tokenizer(folder)
-        if cfg.vocab_size and len(tokenizer) != cfg.vocab_size:
-            raise CheckpointError(f"{folder}: tokenizer has {len(tokenizer)} tokens, config says {cfg.vocab_size}")
-        model = cls(cfg, tokenizer)
+        vocab = derived.get("vocab_size")
+        if vocab and len(tokenizer) != vocab:
+            raise CheckpointError(f"{folder}: tokenizer has {len(tokenizer)} tokens, config says {vocab}")
+        model = cls(cfg, tokenizer, training=parts["training"], inference=parts["inference"])
         if cfg.backbone == "tiny":
             load_weights(folder, model.lm)
         else:
