@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import logging
 from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
@@ -16,9 +17,11 @@ from hwm.errors import HwmError
 from hwm.logic.codec import format_atom, parse_state
 from hwm.models.encoder.features import FeatureCache, default_cache_dir
 from hwm.models.state.atoms import candidate_atoms
-from hwm.models.state.configuration_state import StateConfig
+from hwm.models.state.configuration_state import StateConfig, StateTrainingConfig
 from hwm.models.state.modeling_state import StateClassifier
 from hwm.training.loop import TrainConfig, Trainer
+
+log = logging.getLogger(__name__)
 
 
 def boundary_frames(reader: DatasetReader, ep: int) -> list[int]:
@@ -63,31 +66,36 @@ def load_frames(dataset: str | Path, cache: str | Path | None, cfg: StateConfig,
     return {"obs": torch.cat(obs), "q": torch.cat(qs), "y": torch.stack(ys), "mask": torch.stack(masks), "ids": ids}
 
 
-def train_state(cfg: StateConfig, datasets: Sequence[str | Path], out: str | Path, resume: bool = True,
-                max_minutes: float | None = None, checkpoint_every: int = 250,
+def train_state(cfg: StateConfig, train: StateTrainingConfig, datasets: Sequence[str | Path], out: str | Path,
+                resume: bool = True, max_minutes: float | None = None, checkpoint_every: int = 250,
                 val_dataset: str | Path | None = None) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    model = StateClassifier(cfg)
-    parts = [load_frames(d, None, cfg, model, cfg.frame_stride) for d in datasets]
+    sizes = {(FeatureCache(default_cache_dir(d)).num_tokens, FeatureCache(default_cache_dir(d)).dim) for d in datasets}
+    if len(sizes) != 1:
+        raise HwmError(f"the feature caches of {list(map(str, datasets))} hold φ tokens of different sizes {sizes}")
+    ((tokens, dim),) = sizes
+    model = StateClassifier(cfg, feature_dim=dim, feature_tokens=tokens, training=train)
+    parts = [load_frames(d, None, cfg, model, train.frame_stride) for d in datasets]
     data = {k: torch.cat([p[k] for p in parts]) for k in ("obs", "q", "y", "mask")}
-    sample = data["obs"][torch.randperm(len(data["obs"]))[:2000]].float().reshape(-1, cfg.feature_dim)
+    sample = data["obs"][torch.randperm(len(data["obs"]))[:2000]].float().reshape(-1, dim)
     model.set_stats(sample.mean(0), sample.std(0).clamp(min=1e-4), data["q"].mean(0), data["q"].std(0) + 1e-3)
     val = load_frames(val_dataset, None, cfg, model, 1, boundaries_only=True) if val_dataset else None
     n = len(data["obs"])
-    print(f"state estimator: {sum(p.numel() for p in model.parameters()) / 1e6:.2f}M parameters, {n} frames")
+    log.info("state estimator: %.2fM parameters, %d frames", sum(p.numel() for p in model.parameters()) / 1e6, n)
     (out / "data_info.json").write_text(json.dumps({"frames": n, "datasets": [str(d) for d in datasets],
-                                                    "config": asdict(cfg)}, indent=2))
-    tcfg = TrainConfig(steps=cfg.steps, lr=cfg.lr, warmup_steps=cfg.warmup_steps, seed=cfg.seed,
+                                                    "config": {"model": asdict(cfg), "training": asdict(train)}},
+                                                   indent=2))
+    tcfg = TrainConfig(steps=train.steps, lr=train.lr, warmup_steps=train.warmup_steps, seed=train.seed,
                        checkpoint_every=checkpoint_every, max_minutes=max_minutes, log_every=10)
     trainer = Trainer(model, tcfg, out)
     if resume and trainer.resume():
-        print(f"resumed from step {trainer.step}")
+        log.info("resumed from step %d", trainer.step)
 
     def batches():
-        g = torch.Generator().manual_seed(cfg.seed)
+        g = torch.Generator().manual_seed(train.seed)
         while True:
-            idx = torch.randint(n, (cfg.batch_size,), generator=g)
+            idx = torch.randint(n, (train.batch_size,), generator=g)
             yield {k: data[k][idx] for k in ("obs", "q", "y", "mask")}
 
     def loss_fn(m, b):
@@ -101,8 +109,8 @@ def train_state(cfg: StateConfig, datasets: Sequence[str | Path], out: str | Pat
         if val is not None:
             r = evaluate_frames(raw, val)
             tr.history[-1]["val_exact"] = r["exact_structured"]
-            print(f"step {tr.step}: held-out boundary frames exact {r['exact_structured']:.3f} "
-                  f"(threshold {r['exact_threshold']:.3f}), macro F1 {r['macro_f1']:.3f}")
+            log.info("step %d: held-out boundary frames exact %.3f (threshold %.3f), macro F1 %.3f", tr.step,
+                     r["exact_structured"], r["exact_threshold"], r["macro_f1"])
         raw.save(out / "model")
 
     trainer.fit(batches(), loss_fn, on_checkpoint)

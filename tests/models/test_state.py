@@ -32,7 +32,7 @@ def test_structured_decoding_is_consistent():
 
 
 def test_classifier_shapes_and_candidates():
-    clf = StateClassifier(preset("micro")).eval()
+    clf = StateClassifier(preset("micro"), feature_dim=32, feature_tokens=16).eval()
     logits = clf(torch.randn(3, 2, 16, 32), torch.randn(3, 5))
     assert logits.shape == (3, len(global_atoms()))
     cands = candidate_atoms("loho/t4")
@@ -43,7 +43,7 @@ def test_classifier_shapes_and_candidates():
 
 
 def test_checkpoint_round_trip_and_errors(tmp_path):
-    clf = StateClassifier(preset("micro"))
+    clf = StateClassifier(preset("micro"), feature_dim=32, feature_tokens=16)
     clf.save(tmp_path / "m")
     again = StateClassifier.load(tmp_path / "m")
     x, q = torch.randn(2, 2, 16, 32), torch.randn(2, 5)
@@ -68,3 +68,28 @@ def test_vlm_prompt_and_answer_parsing(tmp_path):
     assert parse_answer(ans, cands) == ["(handempty)", "(in tomato_sauce_1 basket_1)", "(on butter_1 table)"]
     with pytest.raises(CheckpointError, match="no vision-language model"):
         VlmStateEstimator(tmp_path / "qwen")
+
+
+def test_every_config_field_is_documented():
+    from hwm.configs import undocumented
+    from hwm.models.state.configuration_state import CLASSES
+
+    for cls in CLASSES.values():
+        assert undocumented(cls) == [], cls.__name__
+
+
+def test_a_format_1_state_estimator_still_loads(tmp_path):
+    import json
+
+    clf = StateClassifier(preset("micro"), feature_dim=32, feature_tokens=16).eval()
+    clf.save(tmp_path / "m")
+    flat = {"type": "state_estimator", "format_version": 1, "backbone": "tiny", "pretrained_path": None,
+            "encoder_path": "runs/encoder/tiny/model", "cameras": list(clf.cfg.cameras), "feature_dim": 32,
+            "feature_tokens": 16, "state_dim": 5, "hidden_size": 32, "num_layers": 1, "num_heads": 2, "dropout": 0.1,
+            "steps": 40, "batch_size": 8, "lr": 1e-3, "warmup_steps": 2, "frame_stride": 2, "seed": 0,
+            "max_new_tokens": 128}
+    (tmp_path / "m/config.json").write_text(json.dumps(flat))
+    old = StateClassifier.load(tmp_path / "m")
+    assert (old.feature_dim, old.feature_tokens, old.training_cfg.steps) == (32, 16, 40)
+    x, q = torch.randn(2, 2, 16, 32), torch.randn(2, 5)
+    assert torch.equal(clf(x, q), old(x, q))

@@ -1,41 +1,42 @@
-"""Configuration of the logical state estimator."""
+"""Configuration of the logical state estimator.
+
+``StateConfig``: what rebuilding the estimator needs; ``StateTrainingConfig``: the training of the tiny
+classifier. The size of the φ tokens it reads (``feature_tokens`` x ``feature_dim``) comes from the feature
+cache at training time and is stored under ``derived`` in ``config.json``.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from hwm.errors import HwmError
-from hwm.models.common.presets import pick_preset
+from hwm.models.common.presets import check_unique_fields, pick_parts, pick_preset
 
 
 @dataclass
 class StateConfig:
     type: ClassVar[str] = "state_estimator"
-    format_version: ClassVar[int] = 1
 
-    # "tiny": a small classifier on frozen φ tokens; "vlm": a local vision-language model (the paper:
-    # Qwen3-VL-2B) prompted one-shot, see vlm_state.py.
     backbone: str = "tiny"
+    """"tiny": a small classifier on frozen φ tokens; "vlm": a local vision-language model prompted one-shot."""
     pretrained_path: str | None = None
-    encoder_path: str = "runs/encoder/tiny/model"  # φ, for estimating from raw images
+    """Local folder of the vision-language model (the paper: Qwen3-VL-2B); nothing is downloaded."""
+    encoder_path: str = "runs/encoder/tiny/model"
+    """φ, to estimate from raw images at run time."""
     cameras: list[str] = field(default_factory=lambda: ["observation.images.agentview",
                                                         "observation.images.wrist"])
-    feature_dim: int = 128
-    feature_tokens: int = 64
+    """Cameras whose φ tokens the classifier reads."""
     state_dim: int = 5
+    """Size of the robot state q (observation.state)."""
     hidden_size: int = 128
+    """Width of the classifier's transformer."""
     num_layers: int = 2
+    """Transformer layers over the image tokens and q."""
     num_heads: int = 4
+    """Attention heads (also of the atom queries' cross-attention)."""
     dropout: float = 0.1
-    # Training (tiny)
-    steps: int = 3000
-    batch_size: int = 64
-    lr: float = 1e-3
-    warmup_steps: int = 100
-    frame_stride: int = 2
-    seed: int = 0
-    max_new_tokens: int = 128  # vlm
+    """Dropout in the transformer and the cross-attention."""
 
     def __post_init__(self) -> None:
         if self.backbone not in ("tiny", "vlm"):
@@ -44,13 +45,42 @@ class StateConfig:
             raise HwmError("the vlm state estimator needs pretrained_path (a local Qwen-VL folder)")
 
 
-PRESETS: dict[str, StateConfig] = {
-    "micro": StateConfig(feature_dim=32, feature_tokens=16, hidden_size=32, num_layers=1, num_heads=2, steps=40,
-                         batch_size=8, warmup_steps=2),
-    "tiny": StateConfig(),
-    "paper": StateConfig(backbone="vlm", pretrained_path="/path/to/Qwen3-VL-2B-Instruct"),
+@dataclass
+class StateTrainingConfig:
+    steps: int = 3000
+    """Optimizer steps."""
+    batch_size: int = 64
+    """Frames per step."""
+    lr: float = 1e-3
+    """Peak learning rate (AdamW, cosine decay)."""
+    warmup_steps: int = 100
+    """Linear warm-up steps of the learning rate."""
+    frame_stride: int = 2
+    """Train on every n-th frame (plus every subtask-boundary frame)."""
+    seed: int = 0
+    """Seed of the batch order."""
+
+
+CLASSES: dict[str, type] = {"model": StateConfig, "training": StateTrainingConfig}
+check_unique_fields(CLASSES)
+DERIVED = ("feature_dim", "feature_tokens")  # of the φ features it was trained on
+REMOVED: dict[str, Any] = {"max_new_tokens": 128}  # never read: the vlm estimator takes it as an argument
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "micro": {"model": StateConfig(hidden_size=32, num_layers=1, num_heads=2),
+              "training": StateTrainingConfig(steps=40, batch_size=8, warmup_steps=2)},
+    "tiny": {"model": StateConfig(), "training": StateTrainingConfig()},
+    "paper": {"model": StateConfig(backbone="vlm", pretrained_path="/path/to/Qwen3-VL-2B-Instruct"),
+              "training": StateTrainingConfig()},
 }
+PRESET_NAMES = tuple(PRESETS)
 
 
-def preset(name: str, **overrides) -> StateConfig:
-    return pick_preset(PRESETS, name, overrides, "state estimator")
+def config_parts(preset: str = "tiny", **overrides: Any) -> dict[str, Any]:
+    """The config parts of a preset, each override routed to the part that has the field."""
+    return pick_parts(PRESETS, preset, overrides, "state estimator")
+
+
+def preset(name: str, **overrides: Any) -> StateConfig:
+    """The model config of a preset (overrides: model fields only)."""
+    return pick_preset({k: v["model"] for k, v in PRESETS.items()}, name, overrides, "state estimator")

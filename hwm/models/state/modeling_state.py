@@ -16,10 +16,13 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from hwm.models.io import CheckpointError, load_config, load_weights, save_config, save_weights
+from hwm.models.common.legacy import legacy_converter
+from hwm.models.io import CheckpointError, load_parts, load_weights, save_parts, save_weights
 from hwm.models.state.atoms import global_atoms, structured_decode
-from hwm.models.state.configuration_state import StateConfig
-from hwm.models.vwm.text_vwm import _WORD, SymbolTokenizer
+from hwm.models.state.configuration_state import CLASSES, DERIVED, REMOVED, StateConfig, StateTrainingConfig
+from hwm.models.vwm.text_vwm import WORD, SymbolTokenizer
+
+_LEGACY = legacy_converter(CLASSES, DERIVED, REMOVED)
 
 
 @dataclass
@@ -33,15 +36,21 @@ class StateEstimate:
 
 
 class StateClassifier(nn.Module):
-    def __init__(self, cfg: StateConfig):
+    """``feature_tokens`` x ``feature_dim``: the φ tokens per camera it reads (from the feature cache);
+    ``training`` is kept so that a saved model records how it was trained."""
+
+    def __init__(self, cfg: StateConfig, *, feature_dim: int, feature_tokens: int,
+                 training: StateTrainingConfig | None = None):
         super().__init__()
         self.cfg = cfg
+        self.feature_dim, self.feature_tokens = feature_dim, feature_tokens
+        self.training_cfg = training or StateTrainingConfig()
         self.tokenizer = SymbolTokenizer()
         self.atoms = list(global_atoms())
         self.atom_index = {a: i for i, a in enumerate(self.atoms)}
         h = cfg.hidden_size
-        self.in_proj = nn.Linear(cfg.feature_dim, h)
-        self.pos = nn.Parameter(torch.randn(len(cfg.cameras), cfg.feature_tokens, h) * 0.02)
+        self.in_proj = nn.Linear(feature_dim, h)
+        self.pos = nn.Parameter(torch.randn(len(cfg.cameras), feature_tokens, h) * 0.02)
         self.q_proj = nn.Linear(cfg.state_dim, h)
         layer = nn.TransformerEncoderLayer(h, cfg.num_heads, 2 * h, cfg.dropout, batch_first=True, norm_first=True)
         self.body = nn.TransformerEncoder(layer, cfg.num_layers, enable_nested_tensor=False)
@@ -52,11 +61,11 @@ class StateClassifier(nn.Module):
         self.out = nn.Sequential(nn.Linear(2 * h, h), nn.GELU(), nn.Linear(h, 1))
         ids = torch.zeros(len(self.atoms), 3, dtype=torch.long)
         for i, a in enumerate(self.atoms):
-            words = [w for w in _WORD.findall(a) if w not in "()"]
+            words = [w for w in WORD.findall(a) if w not in "()"]
             for j, w in enumerate(words[:3]):
                 ids[i, j] = self.tokenizer.ids.get(w, self.tokenizer.unk_id)
         self.register_buffer("atom_ids", ids, persistent=False)
-        for name, size in (("feat_mean", cfg.feature_dim), ("feat_std", cfg.feature_dim),
+        for name, size in (("feat_mean", feature_dim), ("feat_std", feature_dim),
                            ("q_mean", cfg.state_dim), ("q_std", cfg.state_dim)):
             self.register_buffer(name, torch.zeros(size) if "mean" in name else torch.ones(size))
 
@@ -103,7 +112,8 @@ class StateClassifier(nn.Module):
 
     def save(self, folder: str | Path) -> Path:
         folder = Path(folder)
-        save_config(folder, self.cfg)
+        save_parts(folder, self.cfg.type, {"model": self.cfg, "training": self.training_cfg},
+                   {"feature_dim": self.feature_dim, "feature_tokens": self.feature_tokens})
         save_weights(folder, self, metadata={"atoms": " ".join(self.atoms)})
         return folder
 
@@ -114,8 +124,12 @@ class StateClassifier(nn.Module):
             raise CheckpointError(f"no state estimator at {folder} (train one with `hwm train state`)")
         if not (folder / "config.json").is_file() and (folder / "model/config.json").is_file():
             folder = folder / "model"
-        cfg = load_config(folder, StateConfig)
-        model = cls(cfg)
+        parts, derived = load_parts(folder, StateConfig.type, CLASSES, legacy=_LEGACY)
+        missing = [k for k in DERIVED if k not in derived]
+        if missing:
+            raise CheckpointError(f"{folder}/config.json: derived lacks {missing}")
+        model = cls(parts["model"], feature_dim=int(derived["feature_dim"]),
+                    feature_tokens=int(derived["feature_tokens"]), training=parts["training"])
         from safetensors import safe_open
 
         weights = folder / "model.safetensors"

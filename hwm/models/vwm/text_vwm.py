@@ -12,7 +12,8 @@ import re
 from functools import lru_cache
 
 SPECIALS = ("[PAD]", "[UNK]", "[ACT]", "[STATE]", "(", ")")
-_WORD = re.compile(r"\(|\)|[^\s()]+")
+WORD = re.compile(r"\(|\)|[^\s()]+")
+"""One token of canonical text: a parenthesis or a name."""
 
 
 @lru_cache(maxsize=1)
@@ -40,5 +41,5 @@ class SymbolTokenizer:
 
     def encode(self, action: str, state: str, max_len: int) -> list[int]:
         """``[ACT] ( pick butter_1 table ) [STATE] ( on ... ) ...`` truncated to max_len."""
-        words = ["[ACT]", *_WORD.findall(action), "[STATE]", *_WORD.findall(state)]
+        words = ["[ACT]", *WORD.findall(action), "[STATE]", *WORD.findall(state)]
         return [self.ids.get(w, self.unk_id) for w in words][:max_len]
