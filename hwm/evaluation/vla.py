@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from hwm import seeds
-from hwm.models.vla.configuration_vla import INFERENCE_FIELDS
+from hwm.errors import HwmError
 from hwm.runtime.controller import COMPLETION_STEPS
 
 # Primitive type -> (task, step index) cases; layouts rotate over the cases.
@@ -65,19 +65,6 @@ _ENCODER = None
 _VWM = None
 
 
-def inference_config(cfg, overrides: dict | None):
-    """``cfg`` with inference-only fields replaced; a clear error for any other field."""
-    import dataclasses
-
-    from hwm.errors import HwmError
-
-    bad = sorted(set(overrides or {}) - set(INFERENCE_FIELDS))
-    if bad:
-        raise HwmError(f"--set: {bad} change the trained policy, not how it acts; "
-                       f"settable here: {list(INFERENCE_FIELDS)}")
-    return dataclasses.replace(cfg, **(overrides or {}))  # __post_init__ checks the values
-
-
 def _init_worker(model: str, encoder_path: str | None, threads: int = 1, vwm_path: str | None = None,
                  overrides: dict | None = None) -> None:
     import torch
@@ -86,8 +73,7 @@ def _init_worker(model: str, encoder_path: str | None, threads: int = 1, vwm_pat
 
     torch.set_num_threads(threads)
     global _POLICY, _ENCODER
-    _POLICY = VlaPolicy.load(model)
-    _POLICY.cfg = _POLICY.model.cfg = inference_config(_POLICY.cfg, overrides)
+    _POLICY = VlaPolicy.load(model, overrides=overrides)
     if encoder_path:
         from hwm.models.encoder.modeling_encoder import load_frozen_encoder
 
@@ -98,24 +84,6 @@ def _init_worker(model: str, encoder_path: str | None, threads: int = 1, vwm_pat
 
         global _VWM
         _VWM = VisualWorldModel.load(vwm_path)
-
-
-def snapshot(u) -> dict:
-    d = u.data
-    return {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "act": d.act.copy(), "ctrl": d.ctrl.copy(),
-            "qacc_warmstart": d.qacc_warmstart.copy(), "time": d.time, "target": u.target.copy(), "t": u.t,
-            "states": list(u._states), "state": u._state}
-
-
-def restore(u, s: dict) -> None:
-    import mujoco
-
-    d = u.data
-    d.qpos[:], d.qvel[:], d.act[:], d.ctrl[:] = s["qpos"], s["qvel"], s["act"], s["ctrl"]
-    d.qacc_warmstart[:] = s["qacc_warmstart"]
-    d.time = s["time"]
-    u.target, u.t, u._states, u._state, u._q_cache = s["target"].copy(), s["t"], list(s["states"]), s["state"], None
-    mujoco.mj_forward(u.model, d)
 
 
 def run_job(job: Job) -> dict:
@@ -139,11 +107,11 @@ def run_job(job: Job) -> dict:
 
     def on_subtask(out) -> None:
         if out.index == job.step - 1 and out.ok:
-            snaps["pre"] = snapshot(u)
+            snaps["pre"] = u.snapshot()
 
     if job.step == 0:
         env.reset(seed=job.seed)
-        snaps["pre"] = snapshot(u)
+        snaps["pre"] = u.snapshot()
         gt = run_expert(env, [action], reset=False)
     else:
         gt = run_expert(env, plan[: job.step + 1], seed=job.seed, on_subtask=on_subtask)
@@ -156,7 +124,7 @@ def run_job(job: Job) -> dict:
     snap = snaps["pre"]
     goal_image = gt.final_observation["observation.images.agentview"]
     expert_steps = gt.n_steps - snap["t"]
-    restore(u, snap)
+    u.restore(snap)
     obs = u.observation()
     goal = None
     if policy.cfg.uses_goal and job.goal_source == "vwm":
@@ -202,22 +170,18 @@ def run_job(job: Job) -> dict:
 
 
 def _predict_goal(u, obs: dict, action):
-    if _VWM is None:
-        raise ValueError("goal_source 'vwm' needs a visual world model (--vwm)")
-    return predict_goal(_VWM, _ENCODER, u, obs, action)
-
-
-def predict_goal(vwm, encoder, u, obs: dict, action):
     """f_pred^{m+1} = VWM(phi(obs_m) per camera, q_m, a_{m+1}, X_{m+1}), X_{m+1} from the true X_m."""
     import torch
 
     from hwm.logic.codec import format_action, format_state
 
+    if _VWM is None:
+        raise HwmError("goal_source 'vwm' needs a visual world model (--vwm)")
     with torch.no_grad():
-        toks = {c: encoder.encode(torch.from_numpy(obs[c]).permute(2, 0, 1)[None]).tokens[0]
-                for c in vwm.cfg.obs_cameras}
+        toks = {c: _ENCODER.encode(torch.from_numpy(obs[c]).permute(2, 0, 1)[None]).tokens[0]
+                for c in _VWM.cfg.obs_cameras}
     nxt = action.apply(u.logical_state)
-    return vwm.query(toks, obs["observation.state"], format_action(action), format_state(nxt))
+    return _VWM.query(toks, obs["observation.state"], format_action(action), format_state(nxt))
 
 
 def make_jobs(layouts: int, max_steps: int, primitives: list[str] | None = None, goal_source: str = "true",
@@ -277,19 +241,20 @@ def evaluate(model: str | Path, out: str | Path, layouts: int = 50, max_steps: i
              encoder_path: str | None = None, primitives: list[str] | None = None,
              video_dir: str | Path | None = None, vwm_path: str | None = None,
              overrides: dict | None = None, split: str = "eval") -> dict:
-    """``overrides``: inference-only VlaConfig fields (INFERENCE_FIELDS), e.g. {"n_action_steps": 2}.
+    """``overrides``: inference settings (``VlaInferenceConfig`` fields), e.g. {"n_action_steps": 2}.
     ``split``: the layout seeds, "eval" (reported figures) or "valid" (choosing settings)."""
-    from hwm.models.vla.policy_vla import load_policy_parts
+    from hwm.models.vla.policy_vla import load_policy_parts, with_inference
     from hwm.parallel import parallel_map
 
-    model_cfg = inference_config(load_policy_parts(model)[0].cfg, overrides)  # fail fast, before starting workers
-    if model_cfg.uses_goal and not (encoder_path or model_cfg.encoder_path):
-        raise ValueError("the hwm policy needs the frozen encoder for f_goal: pass --encoder")
-    encoder_path = encoder_path or model_cfg.encoder_path
+    if split not in ("eval", "valid"):
+        raise HwmError(f"split must be 'eval' or 'valid', got {split!r}")
+    net = load_policy_parts(model)[0]
+    with_inference(net.inference, overrides)  # fail fast, before starting workers
+    encoder_path = encoder_path or net.derived.encoder_path
+    if net.cfg.uses_goal and not encoder_path:
+        raise HwmError("the hwm policy needs the frozen encoder for f_goal: pass --encoder")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    if split not in ("eval", "valid"):
-        raise ValueError(f"split must be 'eval' or 'valid', got {split!r}")
     jobs = make_jobs(layouts, max_steps, primitives, "vwm" if vwm_path else "true", split)
     if video_dir:
         seen = set()

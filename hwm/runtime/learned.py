@@ -143,14 +143,11 @@ class VlaSubtaskPolicy:
 
     def __init__(self, folder: str | Path, encoder: str | Path | None = None, seed: int = 0,
                  inference: dict[str, Any] | None = None):
-        """``inference``: settings of how the trained policy acts (eval_vla.INFERENCE_FIELDS), e.g.
-        {"action_samples": 4}."""
-        from hwm.evaluation.vla import inference_config
+        """``inference``: settings of how the trained policy acts (``VlaInferenceConfig`` fields), e.g.
+        {"n_action_steps": 2}; the checkpoint's own settings otherwise."""
         from hwm.models.vla.policy_vla import VlaPolicy
 
-        self.policy = VlaPolicy.load(folder, seed=seed)
-        if inference:
-            self.policy.cfg = self.policy.model.cfg = inference_config(self.policy.cfg, inference)
+        self.policy = VlaPolicy.load(folder, seed=seed, overrides=inference)
         if encoder is not None:
             from hwm.models.encoder import load_frozen_encoder
 
@@ -172,11 +169,6 @@ class VlaSubtaskPolicy:
         self._instruction = env.unwrapped.task.instruction
         # The language variant reads a sentence: keep the planner's own words when they map to no action.
         self._text = format_action(action) if action is not None else text
-
-    def subtask_info(self) -> dict[str, Any]:
-        """What the policy decided about the current subtask, for the trace (the destination head's point)."""
-        dest = self.policy.destination
-        return {} if dest is None else {"destination": [round(float(v), 4) for v in dest]}
 
     def step(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, float]:
         raw = self._text if self.variant == "language" and not self._text.startswith("(") else None

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -17,12 +18,20 @@ import torch
 
 from hwm.errors import HwmError
 from hwm.models.io import CheckpointError
-from hwm.models.vla.configuration_vla import VlaConfig
+from hwm.models.vla.configuration_vla import (
+    VlaConfig,
+    VlaDerived,
+    VlaInferenceConfig,
+    VlaTrainingConfig,
+    check_fits,
+)
 from hwm.models.vla.data_vla import BatchSampler, VlaData, build_data, build_datasets, encode_goals
 from hwm.models.vla.modeling_vla import GuidedVLA
 from hwm.models.vla.policy_vla import save_policy
 from hwm.models.vla.text_vla import build_vocab, parse_action_text, suite_texts
 from hwm.training.loop import TrainConfig, Trainer
+
+log = logging.getLogger(__name__)
 
 
 def prf(pred: np.ndarray, label: np.ndarray) -> dict[str, float]:
@@ -33,39 +42,35 @@ def prf(pred: np.ndarray, label: np.ndarray) -> dict[str, float]:
 
 
 @torch.no_grad()
-def validate(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor | None, max_frames: int = 2048,
-             seed: int = 0, features=None) -> dict[str, float]:
+def validate(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor | None, training: VlaTrainingConfig,
+             max_frames: int = 2048, seed: int = 0, features=None) -> dict[str, float]:
     """Flow loss (fixed noise), completion-head precision/recall/F1 at p > 0.5 on held-out frames, and the
-    grounding and destination heads' errors (cm) where the policy has them."""
+    grounding head's error (cm) where the data has the target column."""
     was = model.training
     model.eval()
-    cfg = model.cfg
-    sampler = BatchSampler(data, cfg, goal_tokens, seed=seed, train=False, features=features)
+    sampler = BatchSampler(data, model.cfg, training, model.derived.vocab, goal_tokens, seed=seed, train=False,
+                           features=features)
     rng = np.random.default_rng(seed)
     idx = np.arange(len(data)) if len(data) <= max_frames else np.sort(rng.choice(len(data), max_frames, False))
     gen = torch.Generator().manual_seed(seed)
-    losses, ground, preds, dest = [], [], [], []
+    losses, ground, preds = [], [], []
+    weight = training.grounding_weight if data.target is not None else 0.0
     for i in range(0, len(idx), 256):
         b = sampler.batch(idx[i:i + 256])
-        _, m = model.loss(b, generator=gen)
+        _, m = model.loss(b, training.completion_weight, weight, generator=gen)
         losses.append(float(m["flow"]) * len(b["state"]))
         if "ground_cm" in m:
             ground.append(float(m["ground_cm"]) * len(b["state"]))
-        if "dest_cm" in m:  # over the places and put-ins only
-            n = float(b["destination_mask"].sum())
-            dest.append((float(m["dest_cm"]) * n, n))
         preds.append(model.completion_logit(b).numpy() > 0)
     model.train(was)
     out = prf(np.concatenate(preds), data.done[idx])
     extra = {"val_ground_cm": sum(ground) / len(idx)} if ground else {}
-    if dest and sum(n for _, n in dest):
-        extra["val_dest_cm"] = sum(e for e, _ in dest) / sum(n for _, n in dest)
     return {"val_flow": sum(losses) / len(idx), **{f"val_done_{k}": v for k, v in out.items()}, **extra}
 
 
 @torch.no_grad()
-def grounding_errors(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor | None = None,
-                     features=None) -> dict[str, dict[str, float]]:
+def grounding_errors(model: GuidedVLA, data: VlaData, training: VlaTrainingConfig,
+                     goal_tokens: torch.Tensor | None = None, features=None) -> dict[str, dict[str, float]]:
     """Grounding-head error (cm) at the first frame of every subtask, per primitive: the moment the
     target is farthest away and must be found in the image. Also the error of always answering the
     training mean offset of that primitive, the chance level."""
@@ -73,7 +78,8 @@ def grounding_errors(model: GuidedVLA, data: VlaData, goal_tokens: torch.Tensor 
         raise HwmError("the dataset has no logic.target_position column")
     was = model.training
     model.eval()
-    sampler = BatchSampler(data, model.cfg, goal_tokens, train=False, features=features)
+    sampler = BatchSampler(data, model.cfg, training, model.derived.vocab, goal_tokens, train=False,
+                           features=features)
     acts = np.asarray(data.logic_action[:data.n_frames])  # the frames' own rows, not lead-in rows
     first = np.flatnonzero(np.r_[True, (data.episode[1:] != data.episode[:-1]) | (acts[1:] != acts[:-1])])
     preds, kps = [], []
@@ -109,7 +115,8 @@ def _init_vocab(folder: str | Path) -> list[str]:
     folder = Path(folder)
     for cfg_file in (folder / "config.json", folder.parent.parent / "run_config.json"):
         if cfg_file.is_file():
-            return list(json.loads(cfg_file.read_text()).get("vocab") or [])
+            d = json.loads(cfg_file.read_text())
+            return list(d.get("derived", d).get("vocab") or [])  # format 2, or a format-1 flat config
     return []
 
 
@@ -156,90 +163,111 @@ def _warm_start_one(model: GuidedVLA, folder: str | Path) -> set[str]:
             same[WIDENED_INPUT] = w
     misfits = sorted(k for k in src if k in own and own[k].shape != src[k].shape and k not in same)
     if misfits:
-        print(f"warm start: {len(misfits)} tensors change shape and start fresh: {', '.join(misfits[:6])}")
+        log.warning("warm start: %d tensors change shape and start fresh: %s", len(misfits), ", ".join(misfits[:6]))
     model.load_state_dict(same, strict=False)
     return set(same)
 
 
-def _check_run_config(out: Path, cfg: VlaConfig) -> None:
+def _check_run_config(out: Path, cfg: VlaConfig, training: VlaTrainingConfig, derived: VlaDerived) -> None:
     """Resuming a run with another config is a silent failure waiting to happen: refuse it."""
     saved = out / "run_config.json"
-    mine = dataclasses.asdict(cfg)
+    mine = {f"model.{k}": v for k, v in dataclasses.asdict(cfg).items()}
+    mine |= {f"training.{k}": v for k, v in dataclasses.asdict(training).items()}
+    mine |= {f"derived.{k}": v for k, v in dataclasses.asdict(derived).items()}
     if saved.is_file():
         old = json.loads(saved.read_text())
-        ignore = {"steps"}  # extending a run is fine
+        old = {f"{p}.{k}": v for p, part in old.items() for k, v in part.items()}
+        ignore = {"training.steps"}  # extending a run is fine
         diff = sorted(k for k in set(old) | set(mine) if k not in ignore and old.get(k) != mine.get(k))
         if diff:
             raise CheckpointError(f"{out} was trained with another config (differs in {diff}); use another --out "
                                   "or --no-resume")
     out.mkdir(parents=True, exist_ok=True)
-    saved.write_text(json.dumps(mine, indent=1, sort_keys=True))
+    parts = {"model": dataclasses.asdict(cfg), "training": dataclasses.asdict(training),
+             "derived": dataclasses.asdict(derived)}
+    saved.write_text(json.dumps(parts, indent=1, sort_keys=True))
 
 
-def train_vla(cfg: VlaConfig, dataset: str | Path | list, out: str | Path, val_dataset: str | Path | None = None,
-              resume: bool = True, max_minutes: float | None = None, checkpoint_every: int = 500,
-              cache_dir: str | Path | None = "runs/vla_cache", max_episodes: int | None = None) -> Path:
-    out = Path(out)
-    datasets = [dataset] if isinstance(dataset, str | Path) else list(dataset)
-    if not cfg.vocab and cfg.init_from:  # a warm start keeps its word embeddings' rows: keep its vocabulary
-        cfg.vocab = _init_vocab(init_sources(cfg.init_from)[-1])
-    if not cfg.vocab:
-        from hwm.data.lerobot_format import DatasetReader
+def derive(cfg: VlaConfig, training: VlaTrainingConfig, datasets: list, encoder_path: str | Path | None
+           ) -> VlaDerived:
+    """What the network needs from the data and the encoder: the vocabulary (a warm start keeps its source's,
+    so its word embeddings' rows mean the same words), the cameras' geometry, phi's token shape."""
+    from hwm.data.lerobot_format import DatasetReader
 
-        cfg.vocab = build_vocab(suite_texts() + [e["tasks"][0] for d in datasets
-                                                 for e in DatasetReader(d).episodes])
-    if cfg.triangulate_target and not cfg.camera_geometry:  # the cameras of base.xml: the same in every scene
-        from hwm.data.lerobot_format import DatasetReader
+    vocab = _init_vocab(init_sources(training.init_from)[-1]) if training.init_from else []
+    if not vocab:
+        vocab = build_vocab(suite_texts() + [e["tasks"][0] for d in datasets for e in DatasetReader(d).episodes])
+    geometry = None
+    if cfg.triangulate_target:  # the cameras of base.xml: the same in every scene
         from hwm.sim.env import camera_geometry
 
-        cfg.camera_geometry = camera_geometry(DatasetReader(datasets[0]).episodes[0]["hwm"]["task"], cfg.cameras)
-    encoder, enc_fp = None, ""
+        geometry = camera_geometry(DatasetReader(datasets[0]).episodes[0]["hwm"]["task"], cfg.cameras)
+    derived = VlaDerived(vocab=vocab, camera_geometry=geometry)
     if cfg.uses_goal or cfg.image_tokenizer == "phi":
-        if not cfg.encoder_path:
-            raise HwmError(f"the {cfg.variant} variant with image_tokenizer={cfg.image_tokenizer} needs encoder_path "
-                           "(the frozen phi, e.g. runs/encoder/tiny)")
+        if not encoder_path:
+            raise HwmError(f"the {cfg.variant} variant with image_tokenizer={cfg.image_tokenizer} needs the frozen "
+                           "encoder (--encoder, e.g. checkpoints/tiny/encoder)")
+        from hwm.models.encoder.modeling_encoder import load_frozen_encoder
+
+        encoder = load_frozen_encoder(encoder_path)
+        derived.goal_dim, derived.goal_tokens = encoder.dim, encoder.num_tokens
+        derived.encoder_path = str(encoder_path)
+    return derived
+
+
+def train_vla(cfg: VlaConfig, training: VlaTrainingConfig, dataset: str | Path | list, out: str | Path,
+              val_dataset: str | Path | None = None, encoder_path: str | Path | None = None,
+              inference: VlaInferenceConfig | None = None, resume: bool = True, max_minutes: float | None = None,
+              checkpoint_every: int = 500, cache_dir: str | Path | None = "runs/vla_cache",
+              max_episodes: int | None = None) -> Path:
+    """Train a policy; the usable one (EMA weights) is written to ``OUT/model`` at every checkpoint with
+    ``inference`` as its run-time settings."""
+    out = Path(out)
+    inference = inference or VlaInferenceConfig()
+    check_fits(cfg, inference)
+    datasets = [dataset] if isinstance(dataset, str | Path) else list(dataset)
+    if cfg.triangulate_target and training.grounding_weight <= 0:
+        raise HwmError("triangulate_target needs grounding_weight > 0 (the grounding loss puts keypoint 0 on the "
+                       "target)")
+    training.camera_shifts(cfg.cameras)  # one shift per camera, or one for all
+    derived = derive(cfg, training, datasets, encoder_path)
+    encoder, enc_fp = None, ""
+    if derived.encoder_path:
         from hwm.models.encoder.features import encoder_fingerprint
         from hwm.models.encoder.modeling_encoder import load_frozen_encoder
 
-        encoder = load_frozen_encoder(cfg.encoder_path)
-        enc_fp = encoder_fingerprint(cfg.encoder_path)
-        cfg.goal_dim, cfg.goal_tokens = encoder.dim, encoder.num_tokens
-    _check_run_config(out, cfg)
-    data = build_datasets(datasets, cfg, cache_dir=cache_dir, max_episodes=max_episodes)
-    val = (build_data(val_dataset, cfg, normalizer=data.normalizer, cache_dir=cache_dir, lead_in=False)
+        encoder = load_frozen_encoder(derived.encoder_path)
+        enc_fp = encoder_fingerprint(derived.encoder_path)
+    _check_run_config(out, cfg, training, derived)
+    need_target = training.grounding_weight > 0
+    data = build_datasets(datasets, cfg, cache_dir=cache_dir, max_episodes=max_episodes,
+                          lead_in_frames=training.lead_in_frames, need_target=need_target)
+    val = (build_data(val_dataset, cfg, normalizer=data.normalizer, cache_dir=cache_dir, need_target=need_target)
            if val_dataset else None)
     goals = encode_goals(data.goal_images, encoder) if cfg.uses_goal else None
-    pred_goals = None
-    if cfg.goal_pred_mix > 0:  # the VWM's f_pred per training segment, once
-        from hwm.models.vla.data_vla import predict_goals
-        from hwm.models.vwm.modeling_vwm import VisualWorldModel
-
-        pred_goals = predict_goals(data.pred_queries, goals, encoder, VisualWorldModel.load(cfg.vwm_path))
-        data.pred_queries = None  # the first-frame images are no longer needed
     val_goals = encode_goals(val.goal_images, encoder) if (cfg.uses_goal and val is not None) else None
     features = val_features = None
     if cfg.image_tokenizer == "phi":
         from hwm.models.encoder.features import FeatureCache, default_cache_dir
 
-        features = FeatureCache(default_cache_dir(datasets[0]), cfg.encoder_path)
-        val_features = FeatureCache(default_cache_dir(val_dataset), cfg.encoder_path) if val_dataset else None
-    model = GuidedVLA(cfg)
-    if cfg.init_from:
-        print(f"warm start from {cfg.init_from}: {warm_start(model, cfg.init_from)} tensors copied")
-    tc = TrainConfig(steps=cfg.steps, lr=cfg.lr, weight_decay=cfg.weight_decay, warmup_steps=cfg.warmup_steps,
-                     ema_decay=cfg.ema_decay, checkpoint_every=checkpoint_every, seed=cfg.seed,
-                     max_minutes=max_minutes, log_every=20)
-    # The destination head starts from scratch in a warm-started policy: it learns at its own pace.
-    trainer = Trainer(model, tc, out, lr_scales={"destination_": cfg.destination_lr_scale}
-                      if cfg.goal_destination else None)
+        features = FeatureCache(default_cache_dir(datasets[0]), derived.encoder_path)
+        val_features = FeatureCache(default_cache_dir(val_dataset), derived.encoder_path) if val_dataset else None
+    model = GuidedVLA(cfg, derived)
+    if training.init_from:
+        log.info("warm start from %s: %d tensors copied", training.init_from, warm_start(model, training.init_from))
+    t = training
+    tc = TrainConfig(steps=t.steps, lr=t.lr, weight_decay=t.weight_decay, warmup_steps=t.warmup_steps,
+                     ema_decay=t.ema_decay, checkpoint_every=checkpoint_every, seed=t.seed, max_minutes=max_minutes,
+                     log_every=20)
+    trainer = Trainer(model, tc, out)
     if resume and trainer.resume():
-        print(f"resumed from step {trainer.step}")
-    sampler = BatchSampler(data, cfg, goals, seed=cfg.seed + trainer.step, features=features, pred_tokens=pred_goals)
-    print(f"vla {cfg.variant}: {model.num_parameters / 1e6:.2f}M parameters, {len(data)} frames "
-          f"({len(set(data.episode.tolist()))} episodes), val {len(val) if val else 0} frames")
+        log.info("resumed from step %d", trainer.step)
+    sampler = BatchSampler(data, cfg, training, derived.vocab, goals, seed=t.seed + trainer.step, features=features)
+    log.info("vla %s: %.2fM parameters, %d frames (%d episodes), val %d frames", cfg.variant,
+             model.num_parameters / 1e6, len(data), len(set(data.episode.tolist())), len(val) if val else 0)
 
     def loss_fn(m, batch):
-        return m.loss(batch)
+        return m.loss(batch, t.completion_weight, t.grounding_weight)
 
     def on_checkpoint(tr: Trainer) -> None:
         raw = tr._raw()
@@ -247,14 +275,14 @@ def train_vla(cfg: VlaConfig, dataset: str | Path | list, out: str | Path, val_d
         if val is not None:
             live = {k: v.clone() for k, v in raw.state_dict().items()}
             raw.load_state_dict(state)
-            metrics = validate(raw, val, val_goals, features=val_features)
+            metrics = validate(raw, val, val_goals, training, features=val_features)
             raw.load_state_dict(live)
             if tr.history:
                 tr.history[-1].update(metrics)  # for curve.png
             with (out / "metrics.jsonl").open("a") as f:
                 f.write(json.dumps({"step": tr.step, **metrics}) + "\n")
-            print(f"step {tr.step}: " + ", ".join(f"{k} {v:.4f}" for k, v in metrics.items()))
-        save_policy(out / "model", raw, data.normalizer, state, enc_fp)
+            log.info("step %d: %s", tr.step, ", ".join(f"{k} {v:.4f}" for k, v in metrics.items()))
+        save_policy(out / "model", raw, data.normalizer, training, inference, state, enc_fp)
 
     trainer.fit(sampler, loss_fn, on_checkpoint)
     return out / "model"

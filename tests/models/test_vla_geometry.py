@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from hwm.errors import HwmError
-from hwm.models.vla.configuration_vla import preset
+from hwm.models.vla.configuration_vla import VlaDerived, preset
 from hwm.models.vla.geometry_vla import FEATURES, target_features
 from hwm.models.vla.modeling_vla import GuidedVLA
 from hwm.models.vla.text_vla import build_vocab, suite_texts
@@ -39,21 +39,26 @@ def test_the_rays_of_a_points_true_image_positions_meet_at_the_point():
 
 def test_a_triangulating_policy_reads_the_pose_and_needs_its_cameras_geometry():
     vocab = build_vocab(suite_texts())
-    cfg = preset("micro", variant="logic", vocab=vocab, triangulate_target=True,
-                 camera_geometry=camera_geometry(TASK, CAMS))
+    cfg = preset("micro", variant="logic", triangulate_target=True)
     assert cfg.state_input_dim == cfg.state_dim + FEATURES
     torch.manual_seed(0)
-    model = GuidedVLA(cfg).eval()
-    from hwm.models.vla.text_vla import WordTokenizer
-
-    ids, mask = WordTokenizer(vocab, cfg.max_text_tokens)(["(pick butter_1 table)"] * 2)
-    batch = {"images": torch.rand(2, 2, 3, cfg.image_size, cfg.image_size), "state": torch.randn(2, 5),
-             "text_ids": ids, "text_mask": mask, "pose": torch.tensor([[0.0, 0.0, 0.2, 0.0], [0.1, 0.0, 0.2, 1.0]])}
+    with pytest.raises(HwmError, match="camera geometry"):
+        GuidedVLA(cfg, VlaDerived(vocab=vocab)).eval().completion_logit(_batch(cfg, vocab))
+    model = GuidedVLA(cfg, VlaDerived(vocab=vocab, camera_geometry=camera_geometry(TASK, CAMS))).eval()
+    batch = _batch(cfg, vocab)
     a = model.completion_logit(batch)
     batch["pose"] = torch.tensor([[0.0, 0.0, 0.3, 0.0], [0.1, 0.0, 0.2, 1.0]])
     b = model.completion_logit(batch)
     assert a[1] == b[1] and a[0] != b[0]  # the pose reaches the policy through the geometry only
     with pytest.raises(HwmError, match="pose"):
         model.completion_logit({k: v for k, v in batch.items() if k != "pose"})
-    with pytest.raises(HwmError, match="grounding_weight"):
-        preset("micro", variant="logic", vocab=vocab, triangulate_target=True, grounding_weight=0.0)
+    with pytest.raises(HwmError, match="two cameras"):
+        preset("micro", variant="logic", triangulate_target=True, cameras=["observation.images.agentview"])
+
+
+def _batch(cfg, vocab) -> dict:
+    from hwm.models.vla.text_vla import WordTokenizer
+
+    ids, mask = WordTokenizer(vocab, cfg.max_text_tokens)(["(pick butter_1 table)"] * 2)
+    return {"images": torch.rand(2, 2, 3, cfg.image_size, cfg.image_size), "state": torch.randn(2, 5),
+            "text_ids": ids, "text_mask": mask, "pose": torch.tensor([[0.0, 0.0, 0.2, 0.0], [0.1, 0.0, 0.2, 1.0]])}

@@ -25,12 +25,10 @@ from hwm.data.dataset import DEFAULT_MODES
 from hwm.data.lerobot_format import DatasetReader
 from hwm.data.normalize import Normalizer
 from hwm.errors import HwmError
-from hwm.models.vla.configuration_vla import VlaConfig
+from hwm.models.vla.configuration_vla import VlaConfig, VlaTrainingConfig
 from hwm.models.vla.text_vla import WordTokenizer, conditioning_text, parse_action_text
 
 GOAL_CAMERA = "observation.images.agentview"
-PLACE_PRIMITIVES = ("(place ", "(put-in ")  # the subtasks whose subgoal says where an object goes (goal_destination)
-PRED_CAMERAS = (GOAL_CAMERA, "observation.images.wrist")  # what the VWM reads (goal_pred_mix)
 TARGET_KEY = "logic.target_position"
 
 
@@ -38,23 +36,6 @@ def primitive_type(logic_action: str) -> str:
     """'(put-in butter_1 drawer_1)' -> 'put-in drawer_1': the primitive and its target region."""
     name, args = parse_action_text(logic_action)
     return f"{name} {args[-1]}" if args else name
-
-
-def destination_targets(world: np.ndarray, subtask_index: np.ndarray, logic_actions: list[str]) -> np.ndarray:
-    """Per-frame target positions [F, 3] with every frame of a place / put-in segment set to the segment's last
-    one: where the demonstration left the held object (VlaConfig.place_target="destination")."""
-    place = np.array([parse_action_text(a)[0] in ("place", "put-in") for a in logic_actions])
-    return np.where(place[:, None], segment_ends(world, subtask_index), world)
-
-
-def segment_ends(world: np.ndarray, subtask_index: np.ndarray) -> np.ndarray:
-    """Per-frame [F, 3]: where the subtask's object is at its segment's last frame, for every primitive (what the
-    destination head of VlaConfig.goal_destination learns to read from the subgoal)."""
-    out = np.empty_like(world)
-    for m in np.unique(subtask_index):
-        frames = np.flatnonzero(subtask_index == m)
-        out[frames] = world[frames[-1]]
-    return out
 
 
 def resize_frames(frames: np.ndarray, size: int) -> np.ndarray:
@@ -113,23 +94,15 @@ class VlaData:
     text: list[str]  # [F] conditioning text
     logic_action: list[str]  # [F]
     goal_index: np.ndarray  # [F] row in goal_images
-    # [G, 3, H, W] uint8 keyframes at the dataset's resolution (phi input); with goal_delta / goal_destination
-    # each segment's first frame follows its keyframe (row goal_index + 1)
-    goal_images: np.ndarray
+    goal_images: np.ndarray  # [G, 3, H, W] uint8 keyframes at the dataset's resolution (phi input)
     normalizer: Normalizer
     target: np.ndarray | None = None  # [F, 3] target offset from the gripper / grounding_scale (or None)
     target_px: np.ndarray | None = None  # [F, C, 2] the target in each camera's image, [-1, 1] (built-in scenes)
-    # [F, 3] where the subtask's object ends (its segment's last frame), world / grounding_scale (goal_destination)
-    destination: np.ndarray | None = None
-    # goal_pred_mix: the VWM query of each segment (its goal row; first frame per camera, q, a_{m+1}, X_{m+1})
-    pred_queries: dict | None = None
     # Sample rows: rows 0..F-1 are the frames themselves; rows after them (``lead_in_frames``) reuse a
     # frame with another subtask's conditioning. ``row_frame`` maps a row to its frame (None: no extra
-    # rows). Per-row fields: done, subtask_done, seg_end, text, logic_action, goal_index, target, target_px,
-    # destination.
+    # rows). Per-row fields: done, subtask_done, seg_end, text, logic_action, goal_index, target, target_px.
     row_frame: np.ndarray | None = None
     injected: np.ndarray | None = None  # [F] bool: the expert was acting out a deliberate mistake (None: no column)
-    row_weight: np.ndarray | None = None  # [rows] sampling weight of the row's dataset (None: 1 each)
 
     def __len__(self) -> int:
         """Sample rows (= frames unless there are lead-in rows)."""
@@ -174,10 +147,8 @@ class VlaData:
             keep = keep & ~self.injected[self.frames_of(np.arange(len(self)))]
         types = np.array([primitive_type(a) for a in self.logic_action])
         names, inv = np.unique(types, return_inverse=True)
-        # A dataset of weight k counts as k copies of itself, in the balancing too.
-        rw = np.ones(len(self)) if self.row_weight is None else self.row_weight
-        kept = np.bincount(inv, weights=keep * rw, minlength=len(names))  # a type's frames that can be drawn
-        w = rw * (np.maximum(kept[inv], 1e-12) ** -0.5 if balance else 1.0)
+        kept = np.bincount(inv, weights=keep.astype(float), minlength=len(names))  # a type's frames that can be drawn
+        w = np.ones(len(self)) * (np.maximum(kept[inv], 1e-12) ** -0.5 if balance else 1.0)
         if primitive_weights:
             unknown = sorted(set(primitive_weights) - set(names))
             if unknown:
@@ -225,19 +196,19 @@ def load_frames(reader: DatasetReader, cfg: VlaConfig, cache_dir: Path | None, n
 
 def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None = None,
                cache_dir: str | Path | None = "runs/vla_cache", max_episodes: int | None = None,
-               lead_in: bool = True) -> VlaData:
-    """``lead_in=False`` leaves out the lead-in rows (validation and evaluation score real segments)."""
+               lead_in_frames: int = 0, need_target: bool = False) -> VlaData:
+    """``lead_in_frames``: extra rows per segment from the previous subtask's retreat (training only; see
+    ``VlaTrainingConfig.lead_in_frames``); ``need_target``: the grounding losses need logic.target_position."""
     reader = DatasetReader(root)
     norm = normalizer or Normalizer(reader.stats, DEFAULT_MODES)
     episodes = range(len(reader) if max_episodes is None else min(max_episodes, len(reader)))
     images = load_frames(reader, cfg, Path(cache_dir) if cache_dir else None, len(episodes))
     has_target = TARGET_KEY in reader.info["features"]
-    if cfg.grounding_weight > 0 and not has_target:
-        raise HwmError(f"{reader.root} has no {TARGET_KEY} column, which the grounding head (grounding_weight="
-                       f"{cfg.grounding_weight}) learns from: regenerate it with `hwm data generate`, "
-                       "or train with --set grounding_weight=0")
+    if need_target and not has_target:
+        raise HwmError(f"{reader.root} has no {TARGET_KEY} column, which the grounding losses learn from: "
+                       "regenerate it with `hwm data generate`, or train with --set grounding_weight=0")
     state, action, done, sdone, epi, fidx, seg_end, text, acts, goal_index = ([] for _ in range(10))
-    target, target_px, injected, dest = [], [], [], []
+    target, target_px, injected = [], [], []
     has_injected = "logic.injected" in reader.info["features"]
     projectors = None
     if has_target:
@@ -250,9 +221,8 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
     if cfg.command_input:
         from hwm.sim.env import WINDUP, command_leads
     goal_images = []
-    queries: dict[str, list] = {k: [] for k in ("row", "images", "q", "action", "state")}
-    lead_frames = cfg.lead_in_frames if (lead_in and cfg.trains_on_segments) else 0
-    lead: dict[str, list] = {k: [] for k in ("frame", "seg_end", "text", "act", "goal", "target", "px", "dest")}
+    lead_frames = lead_in_frames if cfg.trains_on_segments else 0
+    lead: dict[str, list] = {k: [] for k in ("frame", "seg_end", "text", "act", "goal", "target", "px")}
     at = 0
     for ep in episodes:
         n = reader.episodes[ep]["length"]
@@ -261,7 +231,7 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
         la = reader.column(ep, "logic.action")
         d = np.asarray(reader.column(ep, "logic.subtask_done"), dtype=bool)
         instr = reader.episodes[ep]["tasks"][0]
-        video = wrist = states = None
+        video = None
         q = np.asarray(reader.column(ep, "observation.state"), dtype=np.float32)
         state.append(norm.normalize("observation.state", q))
         if cfg.command_input:  # replayed from the recorded actions (see VlaConfig.command_input)
@@ -269,10 +239,6 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
             state[-1] = np.concatenate([state[-1], lead_cmd.astype(np.float32)], 1)
         if has_target:  # offset from the TCP (q[:3]), so the head's answer is also the reach direction
             world = np.asarray(reader.column(ep, TARGET_KEY), dtype=np.float32)
-            ends = segment_ends(world, sub)
-            dest.append(ends / cfg.grounding_scale)
-            if cfg.place_target == "destination":
-                world = destination_targets(world, sub, la)
             target.append((world - q[:, :3]) / cfg.grounding_scale)
             if projectors is not None:
                 target_px.append(np.stack([p(world, q) for p in projectors], 1))
@@ -294,7 +260,6 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                 if has_target:  # the new subtask's target (it does not move during the retreat)
                     w0 = np.repeat(world[f0][None], len(tail), 0)
                     lead["target"].append((w0 - q[tail, :3]) / cfg.grounding_scale)
-                    lead["dest"].append(np.repeat(ends[f0][None], len(tail), 0) / cfg.grounding_scale)
                     if projectors is not None:
                         lead["px"].append(np.stack([p(w0, q[tail]) for p in projectors], 1))
             prev_frames = frames
@@ -305,16 +270,6 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                 if video is None:
                     video = reader.video(ep, GOAL_CAMERA)
                 goal_images.append(np.ascontiguousarray(video[g].transpose(2, 0, 1)))
-                if cfg.uses_goal_start:  # the segment's first frame, right after its goal row (goal_index + 1)
-                    goal_images.append(np.ascontiguousarray(video[frames[0]].transpose(2, 0, 1)))
-                if cfg.goal_pred_mix > 0:  # the VWM's run-time query for this segment (train_vla answers it)
-                    if wrist is None:
-                        wrist, states = reader.video(ep, PRED_CAMERAS[1]), reader.column(ep, "logic.state")
-                    queries["row"].append(int(goal_index[-1][0]))
-                    queries["images"].append(np.stack([video[frames[0]], wrist[frames[0]]]))
-                    queries["q"].append(q[frames[0]])
-                    queries["action"].append(la[frames[0]])
-                    queries["state"].append(states[frames[-1]])
             else:
                 goal_images.append(None)
             end = at + (frames[-1] + 1 if cfg.trains_on_segments else n)
@@ -341,7 +296,6 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
         acts += lead["act"]
         target += lead["target"]
         target_px += lead["px"]
-        dest += lead["dest"]
     return VlaData(images=images[:total], state=np.concatenate(state).astype(np.float32),
                    action=np.concatenate(action).astype(np.float32), done=np.concatenate(done),
                    subtask_done=np.concatenate(sdone), episode=np.concatenate(epi), frame=np.concatenate(fidx),
@@ -350,33 +304,27 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
                    goal_images=(np.stack(goal_images) if cfg.uses_goal
                                 else np.zeros((len(goal_images), 3, 1, 1), np.uint8)),
                    normalizer=norm, target=np.concatenate(target).astype(np.float32) if has_target else None,
-                   target_px=np.concatenate(target_px).astype(np.float32) if target_px else None,
-                   destination=np.concatenate(dest).astype(np.float32) if has_target else None,
-                   pred_queries=queries if cfg.goal_pred_mix > 0 else None, row_frame=row_frame,
+                   target_px=np.concatenate(target_px).astype(np.float32) if target_px else None, row_frame=row_frame,
                    injected=np.concatenate(injected) if has_injected else None)
 
 
 def build_datasets(roots: str | Path | list, cfg: VlaConfig, normalizer: Normalizer | None = None,
-                   cache_dir: str | Path | None = "runs/vla_cache", max_episodes: int | None = None) -> VlaData:
+                   cache_dir: str | Path | None = "runs/vla_cache", max_episodes: int | None = None,
+                   lead_in_frames: int = 0, need_target: bool = False) -> VlaData:
     """One dataset or several (e.g. demonstrations + `hwm data recover` episodes) as one :class:`VlaData`.
 
     Every part is normalized with the first one's statistics (or ``normalizer``), the one stored with
-    the policy; ``max_episodes`` applies to each part; ``cfg.data_weights`` weighs each part's rows.
+    the policy; ``max_episodes`` applies to each part.
     """
     roots = [roots] if isinstance(roots, str | Path) else list(roots)
     if not roots:
         raise HwmError("no dataset given")
-    if cfg.data_weights is not None and len(cfg.data_weights) != len(roots):
-        raise HwmError(f"data_weights has {len(cfg.data_weights)} values for {len(roots)} datasets "
-                       f"({', '.join(str(r) for r in roots)})")
     if len(roots) > 1 and cfg.image_tokenizer == "phi":
         raise HwmError("image_tokenizer='phi' reads one dataset's feature cache: train on a single dataset")
-    first = build_data(roots[0], cfg, normalizer, cache_dir, max_episodes)
-    parts = [first] + [build_data(r, cfg, first.normalizer, cache_dir, max_episodes) for r in roots[1:]]
-    data = concat_data(parts) if len(parts) > 1 else first
-    if cfg.data_weights is not None:  # rows are stacked part by part (concat_data)
-        data.row_weight = np.repeat(np.asarray(cfg.data_weights, dtype=float), [len(p) for p in parts])
-    return data
+    first = build_data(roots[0], cfg, normalizer, cache_dir, max_episodes, lead_in_frames, need_target)
+    parts = [first] + [build_data(r, cfg, first.normalizer, cache_dir, max_episodes, lead_in_frames, need_target)
+                       for r in roots[1:]]
+    return concat_data(parts) if len(parts) > 1 else first
 
 
 def concat_data(parts: list[VlaData]) -> VlaData:
@@ -401,32 +349,8 @@ def concat_data(parts: list[VlaData]) -> VlaData:
         goal_images=np.concatenate([p.goal_images for p in parts]), normalizer=parts[0].normalizer,
         target=np.concatenate([p.target for p in parts]) if with_target else None,
         target_px=np.concatenate([p.target_px for p in parts]) if with_px else None, row_frame=row_frame,
-        destination=np.concatenate([p.destination for p in parts]) if with_target else None,
-        pred_queries=({k: [x + g for p, g in zip(parts, goals, strict=True) for x in p.pred_queries[k]] if k == "row"
-                       else [x for p in parts for x in p.pred_queries[k]] for k in parts[0].pred_queries}
-                      if all(p.pred_queries is not None for p in parts) else None),
         injected=(np.concatenate([p.injected if p.injected is not None else np.zeros(p.n_frames, bool)
                                   for p in parts]) if any(p.injected is not None for p in parts) else None))
-
-
-@torch.no_grad()
-def predict_goals(queries: dict, goal_tokens: torch.Tensor, encoder, vwm, batch: int = 64,
-                  seed: int = 0) -> torch.Tensor:
-    """``goal_tokens`` with each queried segment's goal row replaced by the VWM's f_pred for it (goal_pred_mix)."""
-    if list(vwm.cfg.obs_cameras) != list(PRED_CAMERAS):
-        raise HwmError(f"the visual world model reads {vwm.cfg.obs_cameras}, goal_pred_mix feeds it {PRED_CAMERAS}")
-    out = goal_tokens.clone()
-    gen = torch.Generator().manual_seed(seed)
-    n = len(queries["row"])
-    for i in tqdm(range(0, n, batch), desc="f_pred", dynamic_ncols=True):
-        imgs = torch.from_numpy(np.stack(queries["images"][i:i + batch]))  # [B, 2, H, W, 3]
-        b = imgs.shape[0]
-        tok = encoder.encode(imgs.flatten(0, 1).permute(0, 3, 1, 2)).tokens.float()
-        obs = tok.reshape(b, len(PRED_CAMERAS), *tok.shape[1:])
-        q = torch.as_tensor(np.stack(queries["q"][i:i + batch]), dtype=torch.float32)
-        text = vwm.encode_text(queries["action"][i:i + batch], queries["state"][i:i + batch])
-        out[torch.as_tensor(queries["row"][i:i + batch])] = vwm.predict(obs, q, text, generator=gen).float()
-    return out
 
 
 @torch.no_grad()
@@ -438,14 +362,15 @@ def encode_goals(goal_images: np.ndarray, encoder, batch: int = 128) -> torch.Te
     return torch.cat(out)
 
 
-def augment(images: torch.Tensor, cfg: VlaConfig, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+def augment(images: torch.Tensor, shifts: list[int], color_jitter: float, gen: torch.Generator
+            ) -> tuple[torch.Tensor, torch.Tensor]:
     """Random shift (pad + crop, per sample and camera) and colour jitter. [B, C, 3, S, S] in [0, 1].
 
     Also returns how far the content moved, [B, C, 2] in image coordinates (x, y in [-1, 1] units)."""
     b, c, _, s, _ = images.shape
     x = images.clone()
     moved = torch.zeros(b, c, 2)
-    for cam, p in enumerate(cfg.camera_shifts):  # the config checks there is one per camera
+    for cam, p in enumerate(shifts):  # one per camera (VlaTrainingConfig.camera_shifts)
         if not p:
             continue
         padded = F.pad(images[:, cam], (p, p, p, p), mode="replicate")
@@ -454,7 +379,7 @@ def augment(images: torch.Tensor, cfg: VlaConfig, gen: torch.Generator) -> tuple
         x[:, cam] = torch.stack([padded[i, :, dy[i]:dy[i] + s, dx[i]:dx[i] + s] for i in range(b)])
         moved[:, cam] = torch.stack([p - dx, p - dy], -1).float() * 2 / s
     x = x.reshape(b * c, 3, s, s)
-    j = cfg.color_jitter
+    j = color_jitter
     if j:
         def factor() -> torch.Tensor:
             return (1 + (torch.rand(b * c, 1, 1, 1, generator=gen) * 2 - 1) * j)
@@ -470,22 +395,20 @@ def augment(images: torch.Tensor, cfg: VlaConfig, gen: torch.Generator) -> tuple
 class BatchSampler:
     """Endless batches (dicts of tensors in the model's input format) drawn from ``data``."""
 
-    def __init__(self, data: VlaData, cfg: VlaConfig, goal_tokens: torch.Tensor | None = None,
-                 seed: int = 0, train: bool = True, features=None, pred_tokens: torch.Tensor | None = None):
-        """``pred_tokens``: goal tokens with the VWM's f_pred in the segments' goal rows (predict_goals); in
-        training, ``cfg.goal_pred_mix`` of the rows read them instead of ``goal_tokens``."""
-        self.data, self.cfg, self.goal_tokens, self.train = data, cfg, goal_tokens, train
-        self.pred_tokens = pred_tokens
-        if train and cfg.goal_pred_mix > 0 and pred_tokens is None:
-            raise HwmError("goal_pred_mix > 0 needs the VWM's f_pred per segment (data_vla.predict_goals)")
+    def __init__(self, data: VlaData, cfg: VlaConfig, training: VlaTrainingConfig, vocab: list[str],
+                 goal_tokens: torch.Tensor | None = None, seed: int = 0, train: bool = True, features=None):
+        """``train``: augment the images (validation and evaluation read them as they are)."""
+        self.data, self.cfg, self.training, self.goal_tokens, self.train = data, cfg, training, goal_tokens, train
         self.features = features  # a FeatureCache of phi tokens per frame (image_tokenizer="phi")
         if cfg.image_tokenizer == "phi" and features is None:
             raise HwmError("image_tokenizer='phi' trains on cached phi features: run `hwm data cache-features`")
         self.rng = np.random.default_rng(seed)
         self.gen = torch.Generator().manual_seed(seed)
-        self.weights = data.sample_weights(cfg.balance_primitives, cfg.primitive_weights, cfg.max_segment_frames,
-                                           cfg.skip_injected, cfg.correction_weight, cfg.correction_frames)
-        self.tokenizer = WordTokenizer(cfg.vocab, cfg.max_text_tokens)
+        t = training
+        self.weights = data.sample_weights(t.balance_primitives, t.primitive_weights, t.max_segment_frames,
+                                           t.skip_injected, t.correction_weight, t.correction_frames)
+        self.shifts = training.camera_shifts(cfg.cameras)
+        self.tokenizer = WordTokenizer(vocab, cfg.max_text_tokens)
         if cfg.uses_goal and goal_tokens is None:
             raise HwmError("the hwm variant trains on goal tokens: pass the phi features of the keyframes")
 
@@ -502,14 +425,14 @@ class BatchSampler:
                "done": torch.from_numpy(d.done[idx]).float()}
         if d.target is not None:
             out["target"] = torch.from_numpy(d.target[idx])
-        if cfg.triangulate_target or cfg.goal_destination:  # the raw TCP pose: the normalized q, unnormalized
+        if cfg.triangulate_target:  # the raw TCP pose: the normalized q, unnormalized
             q = d.normalizer.unnormalize("observation.state", d.state[f][:, : cfg.state_dim])
             out["pose"] = torch.as_tensor(np.asarray(q, dtype=np.float32)[:, :4])
         if cfg.image_tokenizer == "conv":
             images = torch.from_numpy(d.images[f]).float().div_(255.0)
             moved = torch.zeros(len(idx), images.shape[1], 2)
             if self.train:
-                images, moved = augment(images, cfg, self.gen)
+                images, moved = augment(images, self.shifts, self.training.color_jitter, self.gen)
             out["images"] = images
             if d.target_px is not None:
                 out["target_px"] = torch.from_numpy(d.target_px[idx]) + moved  # [B, C, 2]
@@ -517,29 +440,12 @@ class BatchSampler:
             out["image_tokens"] = torch.stack([torch.stack([
                 self.features.tokens(int(d.episode[i]), int(d.frame[i]), cam) for cam in cfg.cameras]) for i in f])
         if cfg.uses_goal:
-            g = self.goal_tokens[torch.from_numpy(d.goal_index[idx])]
-            if self.train and cfg.goal_pred_mix > 0:
-                use = torch.from_numpy(self.rng.random(len(idx)) < cfg.goal_pred_mix)
-                g[use] = self.pred_tokens[torch.from_numpy(d.goal_index[idx][use.numpy()])]
-            if self.train and cfg.goal_noise:
-                g = g + cfg.goal_noise * g.std() * torch.randn(g.shape, generator=self.gen)
-            out["goal_tokens"] = g
-            if cfg.uses_goal_start:  # the subtask's first frame is stored right after its goal (build_data)
-                out["goal_start_tokens"] = self.goal_tokens[torch.from_numpy(d.goal_index[idx] + 1)]
-            if cfg.goal_destination:
-                if d.destination is None:
-                    raise HwmError("goal_destination learns from the target column (logic.target_position): "
-                                   "regenerate the data with `hwm data generate`")
-                out["destination"] = torch.from_numpy(d.destination[idx])
-                out["destination_mask"] = torch.tensor([d.logic_action[i].startswith(PLACE_PRIMITIVES) for i in idx])
-                if self.train and cfg.destination_input == "demo":  # the teacher's point (VlaConfig)
-                    noise = torch.randn(len(idx), 3, generator=self.gen) * (cfg.destination_noise / cfg.grounding_scale)
-                    out["destination_input"] = out["destination"] + noise
+            out["goal_tokens"] = self.goal_tokens[torch.from_numpy(d.goal_index[idx])]
         return out
 
     def __iter__(self):
         return self
 
     def __next__(self) -> dict:
-        idx = self.rng.choice(len(self.data), size=self.cfg.batch_size, p=self.weights)
+        idx = self.rng.choice(len(self.data), size=self.training.batch_size, p=self.weights)
         return self.batch(idx)

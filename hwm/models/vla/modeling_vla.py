@@ -7,20 +7,20 @@ Token layout (one row per sample)::
     action         k noisy actions, each fused with the flow time t     ar = 1 0 ... 0
 
 Token i attends to token j iff cumsum(ar)[j] <= cumsum(ar)[i] (and both are real, not padding), so
-understanding sees only itself, goal sees understanding + goal, action sees everything (DESIGN §2).
+understanding sees only itself, goal sees understanding + goal, action sees everything
+(``make_att_2d_masks``, the one place the mask is built; docs/architecture.md).
 Each expert has its own weights (norms, Q/K/V/O, MLP); per layer the experts' Q/K/V are concatenated
 along the sequence and attend jointly. Because the prefix (understanding + goal) never attends to
 actions, its keys/values are computed once per chunk and reused by every Euler step.
 
 Time conditioning: concatenation (pi0): each action token is MLP([W a_i, sincos(t)]).
 Completion head: an MLP on the final [CLS] state, logit of "is a_{m+1} done?".
-Grounding head (training only): an MLP on [CLS] regressing where a_{m+1}'s object is, relative to
-the gripper; it forces the understanding expert to find the named object in the image.
+Grounding head: an MLP on [CLS] regressing where a_{m+1}'s object is, relative to the gripper; its loss
+forces the understanding expert to find the named object in the image.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
@@ -32,7 +32,7 @@ from transformers.models.gemma.modeling_gemma import apply_rotary_pos_emb
 
 from hwm.errors import HwmError
 from hwm.models.common.flow import flow_loss, noisy_input, sample_time
-from hwm.models.vla.configuration_vla import VlaConfig
+from hwm.models.vla.configuration_vla import VlaConfig, VlaDerived
 
 
 # ----------------------------------------------------------------------------- attention mask
@@ -145,18 +145,6 @@ def pool_tokens(tokens: torch.Tensor, max_tokens: int) -> torch.Tensor:
     return F.adaptive_avg_pool2d(x, out).flatten(2).transpose(1, 2)
 
 
-def space_to_depth(tokens: torch.Tensor, cells: int) -> torch.Tensor:
-    """A square grid of N tokens [B, N, D] as ``cells`` tokens [B, cells, (N / cells) * D]: each output token
-    holds the unpooled tokens of the block that :func:`pool_tokens` would average into it."""
-    b, n, d = tokens.shape
-    g, p = math.isqrt(n), math.isqrt(cells)
-    if g * g != n or p * p != cells or g % p:
-        raise HwmError(f"cannot split a grid of {n} goal tokens into {cells} square blocks")
-    f = g // p
-    x = tokens.reshape(b, p, f, p, f, d).permute(0, 1, 3, 2, 4, 5)
-    return x.reshape(b, cells, f * f * d)
-
-
 def sincos_time(t: torch.Tensor, dim: int, min_period: float = 4e-3, max_period: float = 4.0) -> torch.Tensor:
     """openpi's sine-cosine embedding of the flow time t in [0, 1] -> [B, dim]."""
     frac = torch.linspace(0.0, 1.0, dim // 2, device=t.device)
@@ -185,18 +173,18 @@ class PrefixCache:
     pad: torch.Tensor
     ar: torch.Tensor
     completion_logit: torch.Tensor
-    action_cond: torch.Tensor | None = None  # destination_action: added to every action token [B, 1, Wa]
 
 
 # ----------------------------------------------------------------------------- the policy network
 class GuidedVLA(nn.Module):
-    def __init__(self, cfg: VlaConfig):
+    def __init__(self, cfg: VlaConfig, derived: VlaDerived):
         super().__init__()
-        self.cfg = cfg
-        if cfg.uses_goal and (cfg.goal_dim <= 0 or cfg.goal_tokens <= 0):
-            raise HwmError("the hwm variant needs goal_dim and goal_tokens (set from the frozen encoder)")
+        self.cfg, self.derived = cfg, derived
+        if (cfg.uses_goal or cfg.image_tokenizer == "phi") and (derived.goal_dim <= 0 or derived.goal_tokens <= 0):
+            raise HwmError(f"the {cfg.variant} variant with image_tokenizer={cfg.image_tokenizer!r} needs goal_dim and "
+                           "goal_tokens (the frozen encoder's token shape)")
         wu, wg, wa = cfg.width_understanding, cfg.width_goal, cfg.width_action
-        self.understanding = _gemma(cfg, wu, cfg.mlp_understanding, len(cfg.vocab))
+        self.understanding = _gemma(cfg, wu, cfg.mlp_understanding, len(derived.vocab))
         self.goal = _gemma(cfg, wg, cfg.mlp_goal, 0) if cfg.uses_goal else None
         self.action = _gemma(cfg, wa, cfg.mlp_action, 0)
         self.rotary = self.understanding.rotary_emb
@@ -208,40 +196,22 @@ class GuidedVLA(nn.Module):
             self.image_tok = nn.ModuleList(ConvTokenizer(cfg, wu) for _ in cfg.cameras)
             self.n_img = self.image_tok[0].num_tokens
         else:  # frozen phi tokens, projected (the encoder runs outside, so it can be cached)
-            if cfg.goal_dim <= 0 or cfg.goal_tokens <= 0:
-                raise HwmError("image_tokenizer='phi' needs goal_dim/goal_tokens (the encoder's token shape)")
-            self.image_proj = nn.ModuleList(nn.Linear(cfg.goal_dim, wu) for _ in cfg.cameras)
-            self.n_img = min(cfg.goal_tokens, cfg.goal_pool)
+            self.image_proj = nn.ModuleList(nn.Linear(derived.goal_dim, wu) for _ in cfg.cameras)
+            self.n_img = min(derived.goal_tokens, cfg.goal_pool)
             self.image_pos = nn.Parameter(torch.randn(len(cfg.cameras), self.n_img, wu) * 0.02)
         self.state_proj = nn.Linear(cfg.state_input_dim, wu)
         # Goal inputs
         if cfg.uses_goal:
-            self.n_goal = min(cfg.goal_tokens, cfg.goal_pool)
-            self.goal_proj = nn.Linear(cfg.goal_dim, wg)
+            self.n_goal = min(derived.goal_tokens, cfg.goal_pool)
+            self.goal_proj = nn.Linear(derived.goal_dim, wg)
             self.goal_pos = nn.Parameter(torch.randn(self.n_goal, wg) * 0.02)
-            if cfg.goal_delta:
-                cell = cfg.goal_tokens // self.n_goal  # unpooled tokens per pooled one
-                self.goal_delta_proj = nn.Linear(cell * cfg.goal_dim, wg)
-                nn.init.zeros_(self.goal_delta_proj.weight)  # a warm start acts as it did
-                nn.init.zeros_(self.goal_delta_proj.bias)
-            if cfg.goal_destination:  # per phi cell of [f_goal, f_goal - start]: a logit and a position estimate
-                self.destination_head = nn.Sequential(nn.Linear(2 * cfg.goal_dim, wg), nn.SiLU(), nn.Linear(wg, 4))
-                self.destination_pos = nn.Parameter(torch.randn(cfg.goal_tokens, 2 * cfg.goal_dim) * 0.02)
-                self.destination_proj = nn.Linear(6, wg)
-                nn.init.zeros_(self.destination_proj.weight)  # a warm start acts as it did
-                nn.init.zeros_(self.destination_proj.bias)
-                if cfg.destination_action:  # the point's offset from the gripper, into every action token
-                    self.destination_action_proj = nn.Linear(3, wa)
-                    nn.init.zeros_(self.destination_action_proj.weight)
-                    nn.init.zeros_(self.destination_action_proj.bias)
         # Action inputs/outputs (time by concatenation)
         self.action_in = nn.Linear(cfg.action_dim, wa)
         self.action_time_in = nn.Linear(2 * wa, wa)
         self.action_time_out = nn.Linear(wa, wa)
         self.action_out = nn.Linear(wa, cfg.action_dim)
         self.completion_head = nn.Sequential(nn.Linear(wu, wu), nn.SiLU(), nn.Linear(wu, 1))
-        self.grounding_head = (nn.Sequential(nn.Linear(wu, wu), nn.SiLU(), nn.Linear(wu, 3))
-                               if cfg.grounding_weight > 0 else None)
+        self.grounding_head = nn.Sequential(nn.Linear(wu, wu), nn.SiLU(), nn.Linear(wu, 3))
 
     def _load_paligemma(self, path: str | None) -> None:
         """Initialise the understanding expert from a local PaliGemma checkpoint (no downloads)."""
@@ -268,12 +238,12 @@ class GuidedVLA(nn.Module):
         """The triangulated target (geometry_vla) from the keypoints the image tokenizers just computed."""
         from hwm.models.vla.geometry_vla import target_features
 
-        if self.cfg.camera_geometry is None:
-            raise HwmError("triangulate_target needs camera_geometry in the config (set when training starts)")
+        if self.derived.camera_geometry is None:
+            raise HwmError("triangulate_target needs the camera geometry in the checkpoint (set when training starts)")
         if "pose" not in batch:
             raise HwmError("triangulate_target needs the raw TCP pose (x, y, z, yaw) in the batch as 'pose'")
         # Detached: keypoint 0 stays what the grounding loss makes it, the object's image position.
-        return target_features(self.cfg.camera_geometry, list(self.cfg.cameras), self.target_keypoints().detach(),
+        return target_features(self.derived.camera_geometry, list(self.cfg.cameras), self.target_keypoints().detach(),
                                batch["pose"].float(), self.cfg.grounding_scale)
 
     def target_keypoints(self) -> torch.Tensor:
@@ -310,67 +280,20 @@ class GuidedVLA(nn.Module):
         pad[:, -emb.shape[1]:] = batch["text_mask"]
         return tokens, pad
 
-    def predict_destination(self, batch: dict) -> torch.Tensor:
-        """Where the subgoal puts the subtask's object, [B, 3] world / grounding_scale (goal_destination): a
-        softmax over phi's cells of [f_goal, f_goal - start] weighs each cell's own position estimate."""
-        g, start = batch["goal_tokens"], self._goal_start(batch)
-        x = torch.cat([g, g - start], -1) + self.destination_pos
-        out = self.destination_head(x)  # [B, N, 4]
-        w = out[..., 0].softmax(-1)
-        return (w[..., None] * out[..., 1:]).sum(1)
-
-    def _goal_start(self, batch: dict) -> torch.Tensor:
-        g, start = batch["goal_tokens"], batch.get("goal_start_tokens")
-        if start is None or start.shape != g.shape:
-            raise HwmError("goal_delta / goal_destination need goal_start_tokens (phi of the subtask's first "
-                           f"agent-view frame) shaped like goal_tokens {list(g.shape)}, got "
-                           f"{None if start is None else list(start.shape)}")
-        return start
-
-    def embed_goal(self, batch: dict, point: tuple[torch.Tensor, ...] | None = None
-                   ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``point``: destination_point(batch), when the caller has it already (goal_destination)."""
+    def embed_goal(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
         g = batch.get("goal_tokens")
         if g is None:
             raise HwmError("the hwm variant needs goal_tokens (phi features of the subgoal) in its input")
-        if g.shape[-1] != self.cfg.goal_dim:
-            raise HwmError(f"goal tokens have dimension {g.shape[-1]}, this policy was trained on {self.cfg.goal_dim}")
+        if g.shape[-1] != self.derived.goal_dim:
+            raise HwmError(f"goal tokens have dimension {g.shape[-1]}, this policy was trained on "
+                           f"{self.derived.goal_dim}")
         tokens = self.goal_proj(pool_tokens(g, self.cfg.goal_pool)) + self.goal_pos
-        if self.cfg.goal_delta:
-            tokens = tokens + self.goal_delta_proj(space_to_depth(g - self._goal_start(batch), self.n_goal))
-        if self.cfg.goal_destination:
-            dest, tcp, use = point if point is not None else self.destination_point(batch)
-            tokens = tokens + use[:, None] * self.destination_proj(torch.cat([dest, dest - tcp], -1))[:, None]
         return tokens, torch.ones(tokens.shape[:2], dtype=torch.bool, device=tokens.device)
 
-    def destination_point(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The point the policy reads (goal_destination), the TCP (both [B, 3], world / grounding_scale) and which
-        rows read it ([B, 1]). The head's answer, detached: it learns from its own loss, the policy reads it as it
-        will at run time; or, in training with destination_input='demo', the data's noisy true destination. Only
-        places and put-ins read it: elsewhere the head is untrained, and its answer would shift between f_goal in
-        training and f_pred at run time (session 27: picks got worse)."""
-        if "pose" not in batch or "destination_mask" not in batch:
-            raise HwmError("goal_destination needs the raw TCP pose (x, y, z, yaw) as 'pose' and which rows are "
-                           "places / put-ins as 'destination_mask' in the batch")
-        dest = batch.get("destination_input")
-        if dest is None:
-            dest = self.predict_destination(batch).detach()
-        tcp = batch["pose"][:, :3].float() / self.cfg.grounding_scale
-        return dest.float(), tcp, batch["destination_mask"].float()[:, None]
-
-    def action_condition(self, point: tuple[torch.Tensor, ...] | None) -> torch.Tensor | None:
-        """What destination_action adds to every action token, [B, 1, Wa], from destination_point's answer (None
-        without it)."""
-        if not self.cfg.destination_action:
-            return None
-        dest, tcp, use = point
-        return (use * self.destination_action_proj(dest - tcp))[:, None]
-
-    def embed_action(self, x_t: torch.Tensor, t: torch.Tensor, cond: torch.Tensor | None = None) -> torch.Tensor:
+    def embed_action(self, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         a = self.action_in(x_t)
         te = sincos_time(t, a.shape[-1])[:, None].expand_as(a)
-        a = self.action_time_out(F.silu(self.action_time_in(torch.cat([a, te], -1))))
-        return a if cond is None else a + cond
+        return self.action_time_out(F.silu(self.action_time_in(torch.cat([a, te], -1))))
 
     # ------------------------------------------------------------------ the shared-attention transformer
     def _layer(self, i: int, hiddens: list[torch.Tensor | None], experts: list[GemmaModel], cos: torch.Tensor,
@@ -433,30 +356,27 @@ class GuidedVLA(nn.Module):
         return outs, kvs
 
     # ------------------------------------------------------------------ training
-    def prefix(self, batch: dict) -> tuple[list[torch.Tensor | None], torch.Tensor, torch.Tensor,
-                                           torch.Tensor | None]:
-        """Prefix tokens, padding, ar, and what the action tokens add (action_condition; the destination point
-        is found once for both)."""
+    def prefix(self, batch: dict) -> tuple[list[torch.Tensor | None], torch.Tensor, torch.Tensor]:
+        """Prefix tokens (understanding, goal), their padding and ar."""
         u, pu = self.embed_understanding(batch)
         b = u.shape[0]
         hiddens: list[torch.Tensor | None] = [u, None, None]
         pads, lens, starts = [pu], [u.shape[1]], [False]
-        point = self.destination_point(batch) if self.cfg.uses_goal and self.cfg.goal_destination else None
         if self.cfg.uses_goal:
-            g, pg = self.embed_goal(batch, point)
+            g, pg = self.embed_goal(batch)
             hiddens[1] = g
             pads.append(pg)
             lens.append(g.shape[1])
             starts.append(True)
         ar = block_ar(lens, starts, b, u.device)
-        return hiddens, torch.cat(pads, 1), ar, self.action_condition(point)
+        return hiddens, torch.cat(pads, 1), ar
 
     def forward_all(self, batch: dict, x_t: torch.Tensor, t: torch.Tensor
                     ) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor | None]]:
         """One pass over prefix + action tokens (training, or sampling without the cache).
         Returns (velocity [B, k, A], completion logit [B], expert outputs)."""
-        hiddens, pad, ar, cond = self.prefix(batch)
-        a = self.embed_action(x_t, t, cond)
+        hiddens, pad, ar = self.prefix(batch)
+        a = self.embed_action(x_t, t)
         hiddens[2] = a
         b, k = a.shape[:2]
         pad = torch.cat([pad, torch.ones(b, k, dtype=torch.bool, device=a.device)], 1)
@@ -464,7 +384,10 @@ class GuidedVLA(nn.Module):
         outs, _ = self.run(hiddens, pad, ar)
         return self.action_out(outs[2]), self.completion_head(outs[0][:, 0]).squeeze(-1), outs
 
-    def loss(self, batch: dict, generator: torch.Generator | None = None) -> tuple[torch.Tensor, dict]:
+    def loss(self, batch: dict, completion_weight: float = 0.5, grounding_weight: float = 1.0,
+             generator: torch.Generator | None = None) -> tuple[torch.Tensor, dict]:
+        """Flow loss + completion_weight * completion BCE + grounding_weight * the grounding losses (the target's
+        offset from [CLS]; keypoint 0 heatmaps where the batch has the target's image positions)."""
         actions = batch["actions"]
         noise = torch.randn(actions.shape, generator=generator, device=actions.device)
         t = sample_time(actions.shape[0], generator, actions.device)
@@ -476,24 +399,15 @@ class GuidedVLA(nn.Module):
         with torch.no_grad():
             pred = logit > 0
             acc = (pred == done.bool()).float().mean()
-        total = fl + self.cfg.completion_weight * bce
+        total = fl + completion_weight * bce
         metrics = {"flow": fl.detach(), "bce": bce.detach(), "done_acc": acc}
-        if self.grounding_head is not None:
+        if grounding_weight > 0:
             target = batch.get("target")
             if target is None:
                 raise HwmError("grounding_weight > 0 needs the target position in the batch (dataset column "
                                "logic.target_position; regenerate the data, or set grounding_weight=0)")
             pos = self.grounding_head(outs[0][:, 0])
-            total = total + self.cfg.grounding_weight * F.smooth_l1_loss(pos, target)
-            if self.cfg.goal_destination:  # places and put-ins only: where they leave the object
-                keep = batch["destination_mask"].float()
-                dest = self.predict_destination(batch)
-                n = keep.sum().clamp(min=1)
-                err = F.smooth_l1_loss(dest, batch["destination"], reduction="none").sum(-1)
-                total = total + self.cfg.grounding_weight * (err * keep).sum() / n
-                with torch.no_grad():
-                    metrics["dest_cm"] = ((dest - batch["destination"]).norm(dim=-1) * keep).sum() / n \
-                        * self.cfg.grounding_scale * 100
+            total = total + grounding_weight * F.smooth_l1_loss(pos, target)
             with torch.no_grad():  # mean error in cm, the figure that says whether the object was found
                 metrics["ground_cm"] = (pos - target).norm(dim=-1).mean() * self.cfg.grounding_scale * 100
             px = batch.get("target_px")  # [B, C, 2]
@@ -512,67 +426,55 @@ class GuidedVLA(nn.Module):
                         d_sum = d_sum + ((tok.last_keypoints[:, 0] - px[:, c]).norm(dim=-1) * seen).sum()
                     n_seen = n_seen + seen.sum()
                 n_seen = torch.as_tensor(n_seen).clamp(min=1)
-                total = total + self.cfg.grounding_weight * ce_sum / n_seen
+                total = total + grounding_weight * ce_sum / n_seen
                 metrics["kp_px"] = d_sum / n_seen * self.cfg.image_size / 2
         return total, metrics
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
     def encode_prefix(self, batch: dict) -> PrefixCache:
-        hiddens, pad, ar, cond = self.prefix(batch)
+        hiddens, pad, ar = self.prefix(batch)
         outs, kvs = self.run(hiddens, pad, ar)
-        return PrefixCache(kvs, pad, ar, self.completion_head(outs[0][:, 0]).squeeze(-1), cond)
+        return PrefixCache(kvs, pad, ar, self.completion_head(outs[0][:, 0]).squeeze(-1))
 
     @torch.no_grad()
     def velocity_cached(self, cache: PrefixCache, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        a = self.embed_action(x_t, t, cache.action_cond)
+        a = self.embed_action(x_t, t)
         b, k = a.shape[:2]
         pad = torch.ones(b, k, dtype=torch.bool, device=a.device)
         outs, _ = self.run([None, None, a], pad, block_ar([k], [True], b, a.device), past=cache)
         return self.action_out(outs[2])
 
     @torch.no_grad()
-    def sample_actions(self, batch: dict, noise: torch.Tensor | None = None, steps: int | None = None,
-                       use_cache: bool = True, generator: torch.Generator | None = None, samples: int = 1
+    def sample_actions(self, batch: dict, noise: torch.Tensor | None = None, steps: int = 10,
+                       use_cache: bool = True, generator: torch.Generator | None = None
                        ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Euler-integrate the flow from noise (t=1) to actions (t=0): (chunk [B, k, A], completion logit [B]).
-        With ``use_cache`` the prefix runs once; otherwise every step recomputes it (for the benchmark).
-        ``samples`` > 1 integrates that many draws per row (noise [B * samples, k, A], row-major) from one
-        prefix and returns their mean."""
+        """Euler-integrate the flow from noise (t=1) to actions (t=0) in ``steps`` steps: (chunk [B, k, A],
+        completion logit [B]). With ``use_cache`` the prefix runs once; otherwise every step recomputes it (for
+        the benchmark)."""
         cfg = self.cfg
         b = batch["state"].shape[0]
-        n = b * samples
-        steps = steps or cfg.num_denoise_steps
-        x = noise if noise is not None else torch.randn(n, cfg.chunk_size, cfg.action_dim, generator=generator,
+        x = noise if noise is not None else torch.randn(b, cfg.chunk_size, cfg.action_dim, generator=generator,
                                                         device=batch["state"].device)
-        if x.shape != (n, cfg.chunk_size, cfg.action_dim):
-            raise HwmError(f"noise must be [{n}, {cfg.chunk_size}, {cfg.action_dim}], got {list(x.shape)}")
+        if x.shape != (b, cfg.chunk_size, cfg.action_dim):
+            raise HwmError(f"noise must be [{b}, {cfg.chunk_size}, {cfg.action_dim}], got {list(x.shape)}")
         dt = -1.0 / steps
         if use_cache:
             cache = self.encode_prefix(batch)
             logit = cache.completion_logit
-            if samples > 1:
-                rep = functools.partial(torch.repeat_interleave, repeats=samples, dim=0)
-                cond = None if cache.action_cond is None else rep(cache.action_cond)
-                cache = PrefixCache([(rep(k), rep(v)) for k, v in cache.kv], rep(cache.pad), rep(cache.ar), logit, cond)
             for s in range(steps):
-                t = torch.full((n,), 1.0 + s * dt, device=x.device)
+                t = torch.full((b,), 1.0 + s * dt, device=x.device)
                 x = x + dt * self.velocity_cached(cache, x, t)
         else:
-            if samples > 1:
-                batch = {k: torch.repeat_interleave(v, samples, 0) for k, v in batch.items()}
             for s in range(steps):
-                t = torch.full((n,), 1.0 + s * dt, device=x.device)
+                t = torch.full((b,), 1.0 + s * dt, device=x.device)
                 v, logit, _ = self.forward_all(batch, x, t)
                 x = x + dt * v
-            logit = logit[::samples]
-        return x.view(b, samples, *x.shape[1:]).mean(1), logit
+        return x, logit
 
     @torch.no_grad()
     def locate_target(self, batch: dict) -> torch.Tensor:
         """The grounding head's estimate of the target's offset from the gripper, metres [B, 3]."""
-        if self.grounding_head is None:
-            raise HwmError("this policy has no grounding head (trained with grounding_weight=0)")
         u, pu = self.embed_understanding(batch)
         outs, _ = self.run([u, None, None], pu, torch.zeros_like(pu))
         return self.grounding_head(outs[0][:, 0]) * self.cfg.grounding_scale

@@ -1,8 +1,10 @@
 """Serving the guided VLA: a saved policy folder and the per-control-step interface for the runtime.
 
-A policy folder (DESIGN §5)::
+A policy folder (docs/formats.md)::
 
-    config.json          VlaConfig (type "vla", format version, variant, vocabulary, shapes)
+    config.json          type "vla", format version 2; sections model (VlaConfig), training
+                         (VlaTrainingConfig), inference (VlaInferenceConfig), derived (VlaDerived: vocabulary,
+                         camera geometry, the encoder's token shape)
     model.safetensors    EMA weights; metadata: the normalizer fingerprint (and the encoder's, if used)
     normalization.json   the statistics and modes the policy was trained with
 
@@ -11,22 +13,25 @@ the weights were trained with or from the dataset the caller expects, weights th
 
 Per control step::
 
-    policy = VlaPolicy.load("runs/vla/hwm/model")
+    policy = VlaPolicy.load("checkpoints/tiny/vla-logic")
     policy.reset()                                   # new subtask / episode: drop queued actions
     out = policy.step(obs, "(pick butter_1 table)", goal_tokens=f_pred)   # -> StepOutput(action, done_prob)
     action = policy.select_action(obs, text, goal_tokens)                 # the action only
     p = policy.completion_prob(obs, text, goal_tokens)                    # P(a_{m+1} done)
 
-Internally a chunk of k actions is sampled (10 Euler steps over the cached prefix), the first n are
-executed, then it re-plans; a change of the conditioning text or goal also re-plans.
+Internally a chunk of k actions is sampled (``num_denoise_steps`` Euler steps over the cached prefix), the
+first ``n_action_steps`` are executed, then it re-plans; a change of the conditioning text or goal also
+re-plans.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -34,21 +39,41 @@ import torch.nn.functional as F
 from safetensors import safe_open
 
 from hwm.data.normalize import Normalizer
-from hwm.models.io import WEIGHTS_FILE, CheckpointError, load_config, load_weights, save_config, save_weights
-from hwm.models.vla.configuration_vla import VlaConfig
-from hwm.models.vla.data_vla import GOAL_CAMERA, PLACE_PRIMITIVES
+from hwm.models.io import (
+    WEIGHTS_FILE,
+    CheckpointError,
+    load_parts,
+    load_weights,
+    save_parts,
+    save_weights,
+    split_legacy,
+)
+from hwm.models.vla.configuration_vla import (
+    DERIVED_FIELDS,
+    PART_CLASSES,
+    REMOVED_OPTIONS,
+    TYPE,
+    VlaDerived,
+    VlaInferenceConfig,
+    VlaTrainingConfig,
+    check_fits,
+)
 from hwm.models.vla.modeling_vla import GuidedVLA
 from hwm.models.vla.text_vla import WordTokenizer, conditioning_text
 
 NORM_FILE = "normalization.json"
 
 
-def save_policy(folder: str | Path, model: GuidedVLA, normalizer: Normalizer,
-                state_dict: dict[str, torch.Tensor] | None = None, encoder_fingerprint: str = "") -> Path:
+def save_policy(folder: str | Path, model: GuidedVLA, normalizer: Normalizer, training: VlaTrainingConfig,
+                inference: VlaInferenceConfig, state_dict: dict[str, torch.Tensor] | None = None,
+                encoder_fingerprint: str = "") -> Path:
+    """Write a policy folder atomically: config.json (its parts and derived values), normalization.json, the
+    weights (``state_dict``, e.g. the EMA, or the model's own)."""
     folder = Path(folder)
     tmp = folder.with_name(folder.name + ".tmp")
     tmp.mkdir(parents=True, exist_ok=True)
-    save_config(tmp, model.cfg)
+    save_parts(tmp, TYPE, {"model": model.cfg, "training": training, "inference": inference},
+               dataclasses.asdict(model.derived))
     (tmp / NORM_FILE).write_text(json.dumps({**normalizer.to_dict(), "fingerprint": normalizer.fingerprint()},
                                             indent=1, sort_keys=True))
     meta = {"normalizer_fingerprint": normalizer.fingerprint(), "encoder_fingerprint": encoder_fingerprint}
@@ -67,10 +92,27 @@ def save_policy(folder: str | Path, model: GuidedVLA, normalizer: Normalizer,
     return folder
 
 
+def _legacy(flat: dict) -> dict:
+    """A format-1 policy config (one flat VlaConfig) as format 2."""
+    return split_legacy(flat, PART_CLASSES, DERIVED_FIELDS, REMOVED_OPTIONS)
+
+
+def read_policy_config(folder: str | Path) -> tuple[dict[str, Any], VlaDerived]:
+    """The parts ({"model": VlaConfig, "training": ..., "inference": ...}) and derived values of a policy."""
+    parts, derived = load_parts(folder, TYPE, PART_CLASSES, legacy=_legacy)
+    try:
+        return parts, VlaDerived(**derived)
+    except TypeError as err:
+        raise CheckpointError(f"{folder}: bad derived values in config.json: {err}") from None
+
+
 def load_policy_parts(folder: str | Path, expected_stats: dict | None = None
                       ) -> tuple[GuidedVLA, Normalizer, dict[str, str]]:
+    """The network (eval mode, frozen), its normalizer and the weights' metadata; ``model.inference`` holds the
+    checkpoint's inference settings."""
     folder = Path(folder)
-    cfg = load_config(folder, VlaConfig)
+    parts, derived = read_policy_config(folder)
+    cfg = parts["model"]
     norm_path = folder / NORM_FILE
     if not norm_path.is_file():
         raise CheckpointError(f"{folder}: {NORM_FILE} is missing: a policy cannot run without the normalization "
@@ -96,10 +138,24 @@ def load_policy_parts(folder: str | Path, expected_stats: dict | None = None
                           if k in normalizer.modes and expected_stats.get(k) != normalizer.stats.get(k))
             raise CheckpointError(f"{folder}: trained with other normalization statistics than expected "
                                   f"(differ for {diff}); retrain, or serve with the policy's own statistics")
-    model = GuidedVLA(cfg)
+    model = GuidedVLA(cfg, derived)
     load_weights(folder, model)
     model.eval().requires_grad_(False)
+    model.inference = parts["inference"]
+    model.training_config = parts["training"]
     return model, normalizer, meta
+
+
+def with_inference(inference: VlaInferenceConfig, overrides: dict | None) -> VlaInferenceConfig:
+    """``inference`` with ``overrides`` applied (typed; a field that changes the trained network is refused)."""
+    from hwm.configs import apply_overrides
+
+    names = {f.name for f in dataclasses.fields(VlaInferenceConfig)}
+    bad = sorted(set(overrides or {}) - names)
+    if bad:
+        raise CheckpointError(f"--set: {bad} are not inference settings of a trained policy; settable here: "
+                              f"{sorted(names)} (`hwm config show vla`)")
+    return apply_overrides(inference, overrides or {})
 
 
 @dataclass
@@ -110,18 +166,33 @@ class StepOutput:
 
 
 class VlaPolicy:
-    def __init__(self, model: GuidedVLA, normalizer: Normalizer, seed: int = 0):
+    def __init__(self, model: GuidedVLA, normalizer: Normalizer, seed: int = 0,
+                 inference: VlaInferenceConfig | None = None):
         self.model, self.normalizer, self.cfg = model, normalizer, model.cfg
-        self.tokenizer = WordTokenizer(self.cfg.vocab, self.cfg.max_text_tokens)
+        self.inference = inference or getattr(model, "inference", None) or VlaInferenceConfig()
+        check_fits(self.cfg, self.inference)
+        self.tokenizer = WordTokenizer(model.derived.vocab, self.cfg.max_text_tokens)
         self.generator = torch.Generator().manual_seed(seed)
         self.encoder = None
         self._command: np.ndarray | None = None  # tracked commanded pose (command_input)
         self.reset()
 
     @classmethod
-    def load(cls, folder: str | Path, expected_stats: dict | None = None, seed: int = 0) -> VlaPolicy:
+    def load(cls, folder: str | Path, expected_stats: dict | None = None, seed: int = 0,
+             overrides: dict | None = None) -> VlaPolicy:
+        """``overrides``: inference settings (``VlaInferenceConfig`` fields) in place of the checkpoint's."""
         model, normalizer, _ = load_policy_parts(folder, expected_stats)
-        return cls(model, normalizer, seed)
+        return cls(model, normalizer, seed, with_inference(model.inference, overrides))
+
+    @property
+    def encoder_path(self) -> str | None:
+        """The frozen encoder the policy was trained with."""
+        return self.model.derived.encoder_path
+
+    @property
+    def uses_goal(self) -> bool:
+        """Whether each step needs the subgoal's phi tokens (the hwm variant)."""
+        return self.cfg.uses_goal
 
     def reset(self, seed: int | None = None) -> None:
         """Forget the queued actions (a new subtask); ``seed`` also restarts the sampling noise and, as at
@@ -130,13 +201,7 @@ class VlaPolicy:
             self.generator.manual_seed(seed)
             self._command = None
         self._queue: deque[np.ndarray] = deque()
-        self._plans: deque[tuple[int, np.ndarray]] = deque()  # (step sampled at, its k actions): ensembling
-        self._t = 0  # control steps since the conditioning last changed
         self._key: tuple | None = None
-        self._noise: torch.Tensor | None = None  # the subtask's one draw (fixed_noise)
-        self._start: torch.Tensor | None = None  # phi of the subtask's first agent-view frame (uses_goal_start)
-        # goal_destination: where the destination head puts the subtask's object (world metres), for traces
-        self.destination: np.ndarray | None = None
 
     def set_command(self, command: np.ndarray | None) -> None:
         """The environment's commanded (x, y, z, yaw), when the caller knows it (e.g. after restoring a
@@ -152,8 +217,9 @@ class VlaPolicy:
     # ------------------------------------------------------------------ inputs
     def attach_encoder(self, encoder) -> None:
         """The frozen φ, needed for image_tokenizer='phi' and for :meth:`goal_from_image`."""
-        if self.cfg.goal_dim and encoder.dim != self.cfg.goal_dim:
-            raise CheckpointError(f"encoder dimension {encoder.dim} != the policy's goal_dim {self.cfg.goal_dim}")
+        goal_dim = self.model.derived.goal_dim
+        if goal_dim and encoder.dim != goal_dim:
+            raise CheckpointError(f"encoder dimension {encoder.dim} != the policy's goal_dim {goal_dim}")
         self.encoder = encoder
 
     @torch.no_grad()
@@ -194,20 +260,6 @@ class VlaPolicy:
                 raise CheckpointError("the hwm policy needs goal_tokens (f_pred or f_goal, [N, D]) every step")
             g = torch.as_tensor(goal_tokens, dtype=torch.float32)
             batch["goal_tokens"] = g[None] if g.dim() == 2 else g
-            if cfg.uses_goal_start:  # the first frame this conditioning saw, as in training (a new subtask resets it)
-                if self._start is None:
-                    if self.encoder is None:
-                        raise CheckpointError("goal_delta / goal_destination need the frozen encoder: call "
-                                              "attach_encoder first")
-                    self._start = self.goal_from_image(obs[GOAL_CAMERA])
-                    self.destination = None
-                batch["goal_start_tokens"] = self._start[None].expand_as(batch["goal_tokens"])
-                if cfg.goal_destination:  # the hwm variant's text is the canonical a_{m+1}
-                    place = text.startswith(PLACE_PRIMITIVES)
-                    batch["destination_mask"] = torch.tensor([place])
-                    if place and self.destination is None:  # fixed for the subtask: goal and start
-                        dest = self.model.predict_destination(batch)[0].detach()
-                        self.destination = (dest * cfg.grounding_scale).numpy()
         return batch
 
     def text_for(self, logic_action: str, instruction: str = "") -> str:
@@ -223,48 +275,24 @@ class VlaPolicy:
         key = (text, None if goal_tokens is None else id(goal_tokens))
         if key != self._key:
             self._queue.clear()
-            self._plans.clear()
-            self._t = 0
             self._key = key
-            self._noise = None
-            self._start = None
         batch = self._batch(obs, text, goal_tokens)
         replanned = not self._queue
         if replanned:
-            chunk, logit = self.model.sample_actions(batch, noise=self._draw_noise(),
-                                                     samples=self.cfg.action_samples)
+            cfg = self.cfg
+            noise = torch.randn(1, cfg.chunk_size, cfg.action_dim, generator=self.generator)
+            chunk, logit = self.model.sample_actions(batch, noise=noise, steps=self.inference.num_denoise_steps)
             actions = np.clip(self.normalizer.unnormalize("action", chunk[0]).numpy(), -1.0, 1.0)
-            self._queue.extend(actions[: self.cfg.n_action_steps])
-            if self.cfg.temporal_ensemble is not None:
-                self._plans.append((self._t, actions))
+            self._queue.extend(actions[: self.inference.n_action_steps])
         else:
             logit = self.model.completion_logit(batch)
         action = self._queue.popleft().astype(np.float32)
-        if self.cfg.temporal_ensemble is not None:
-            action = self._ensembled_action()
-        self._t += 1
         if self.cfg.command_input:  # the caller executes this action: the command moves by env.step's rule
             from hwm.sim.env import advance_command
 
             q = np.asarray(obs["observation.state"], dtype=np.float64)
             self._command = advance_command(q[:4] if self._command is None else self._command, q, action)
         return StepOutput(action, float(torch.sigmoid(logit[0])), replanned)
-
-    def _draw_noise(self) -> torch.Tensor:
-        """The flow's starting noise for the next chunk: a fresh draw from the policy's generator, or the
-        subtask's first draw again (``fixed_noise``), times ``noise_scale``."""
-        cfg = self.cfg
-        if self._noise is None or not cfg.fixed_noise:
-            self._noise = torch.randn(cfg.action_samples, cfg.chunk_size, cfg.action_dim, generator=self.generator)
-        return self._noise * cfg.noise_scale if cfg.noise_scale != 1 else self._noise
-
-    def _ensembled_action(self) -> np.ndarray:
-        """The weighted mean of what each live chunk planned for this step (oldest first, ACT's weights)."""
-        while self._plans and self._plans[0][0] + len(self._plans[0][1]) <= self._t:
-            self._plans.popleft()  # planned no further than the previous step
-        planned = np.stack([acts[self._t - start] for start, acts in self._plans])
-        w = np.exp(-self.cfg.temporal_ensemble * np.arange(len(planned)))
-        return (w[:, None] * planned).sum(0).astype(np.float32) / np.float32(w.sum())
 
     def select_action(self, obs: dict, logic_action: str, goal_tokens: torch.Tensor | None = None,
                       instruction: str = "") -> np.ndarray:
@@ -275,3 +303,20 @@ class VlaPolicy:
                         instruction: str = "") -> float:
         batch = self._batch(obs, self.text_for(logic_action, instruction), goal_tokens)
         return float(torch.sigmoid(self.model.completion_logit(batch)[0]))
+
+
+def load_for_recovery(folder: str | Path, encoder: str | Path | None = None) -> VlaPolicy:
+    """A guided policy ready for ``hwm data recover`` (``RecoveryJob.policy_loader``): its frozen encoder attached
+    when it reads a subgoal; a clear error for a policy that cannot run one subtask at a time."""
+    policy = VlaPolicy.load(folder)
+    if not policy.cfg.trains_on_segments:
+        raise CheckpointError(f"{folder} is an unguided policy; recovery data is per subtask (use the logic variant)")
+    if policy.uses_goal:
+        encoder = encoder or policy.encoder_path
+        if not encoder or not Path(encoder).is_dir():
+            raise CheckpointError(f"{folder} is a {policy.cfg.variant} policy with a goal expert: it needs the frozen "
+                                  f"encoder for its f_goal (--encoder; got {encoder})")
+        from hwm.models.encoder.modeling_encoder import load_frozen_encoder
+
+        policy.attach_encoder(load_frozen_encoder(encoder))
+    return policy

@@ -7,7 +7,7 @@ import torch
 from hwm.data.lerobot_format import DatasetReader
 from hwm.data.normalize import Normalizer
 from hwm.errors import HwmError
-from hwm.models.vla.configuration_vla import preset
+from hwm.models.vla.configuration_vla import INFERENCE_PRESETS, TRAINING_PRESETS, VlaDerived, preset
 from hwm.models.vla.modeling_vla import GuidedVLA
 from hwm.models.vla.policy_vla import save_policy
 from hwm.models.vla.text_vla import build_vocab, suite_texts
@@ -18,20 +18,23 @@ NORM = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
                   {"observation.state": "mean_std", "action": "quantile"})
 
 
+LOADER = "hwm.models.vla.policy_vla:load_for_recovery"
+
+
 def _policy(folder, variant="logic"):
     torch.manual_seed(0)
     kw = {"goal_dim": 32, "goal_tokens": 16} if variant == "hwm" else {}  # the micro encoder's
-    save_policy(folder, GuidedVLA(preset("micro", variant=variant, vocab=build_vocab(suite_texts()), **kw)).eval(),
-                NORM)
+    model = GuidedVLA(preset("micro", variant=variant), VlaDerived(vocab=build_vocab(suite_texts()), **kw)).eval()
+    save_policy(folder, model, NORM, TRAINING_PRESETS["micro"], INFERENCE_PRESETS["micro"])
     return str(folder)
 
 
 def test_recovery_dataset_from_an_untrained_policy(tmp_path):
     """An untrained policy never grasps: the expert takes over and its grasp is what gets recorded."""
     from hwm.data.generate import annotate
-    from hwm.models.vla.recovery_vla import RecoveryJob, generate_recovery, takeover_counts
+    from hwm.data.recovery import RecoveryJob, generate_recovery, takeover_counts
 
-    job = RecoveryJob(out=str(tmp_path / "rec"), policy=_policy(tmp_path / "p"), episodes=2,
+    job = RecoveryJob(out=str(tmp_path / "rec"), policy=_policy(tmp_path / "p"), policy_loader=LOADER, episodes=2,
                       seed_start=TEST.start, cases=[["short/pick_tomato_sauce", 0], ["short/butter_in_basket", 0]],
                       policy_steps=6, rewind_range=[2, 3], image_size=32)
     info = generate_recovery(job, workers=1)
@@ -49,21 +52,28 @@ def test_recovery_dataset_from_an_untrained_policy(tmp_path):
 
 
 def test_a_goal_conditioned_policy_needs_its_encoder(tmp_path):
-    from hwm.models.vla.recovery_vla import check_policy
+    from hwm.data.recovery import RecoveryJob, generate_recovery
 
-    with pytest.raises(HwmError, match="pass the frozen encoder"):
-        check_policy(_policy(tmp_path / "h", "hwm"))
-    with pytest.raises(HwmError, match="not a folder"):
-        check_policy(_policy(tmp_path / "h", "hwm"), encoder=str(tmp_path / "nowhere"))
+    def job(**kw):
+        return RecoveryJob(out=str(tmp_path / "rec"), policy=_policy(tmp_path / "h", "hwm"), episodes=1,
+                           seed_start=TEST.start, policy_loader=LOADER, **kw)
+
+    with pytest.raises(HwmError, match="needs the frozen encoder"):
+        generate_recovery(job(), workers=1)
+    with pytest.raises(HwmError, match="nowhere"):
+        generate_recovery(job(encoder=str(tmp_path / "nowhere")), workers=1)
+    with pytest.raises(HwmError, match="module:function"):
+        generate_recovery(RecoveryJob(out=str(tmp_path / "rec"), policy="p", episodes=1, seed_start=TEST.start),
+                          workers=1)
 
 
 def test_an_hwm_policy_runs_with_the_true_goal_of_the_step(tmp_path, monkeypatch):
     """The H-WM policy gets f_goal = phi(the expert's result of the step from the same state), and the
     expert's look-ahead leaves the simulator where it was."""
+    from hwm.data import recovery as recovery_vla
+    from hwm.data.recovery import RecoveryJob, generate_recovery
     from hwm.models.encoder import VisionEncoder
     from hwm.models.encoder import preset as enc_preset
-    from hwm.models.vla import recovery_vla
-    from hwm.models.vla.recovery_vla import RecoveryJob, generate_recovery
 
     VisionEncoder(enc_preset("micro")).save(tmp_path / "enc")
     goals, starts = [], []
@@ -77,72 +87,23 @@ def test_an_hwm_policy_runs_with_the_true_goal_of_the_step(tmp_path, monkeypatch
         return goal
 
     monkeypatch.setattr(recovery_vla, "true_goal", spy)
-    job = RecoveryJob(out=str(tmp_path / "rec"), policy=_policy(tmp_path / "h", "hwm"), episodes=1,
+    job = RecoveryJob(out=str(tmp_path / "rec"), policy=_policy(tmp_path / "h", "hwm"), policy_loader=LOADER,
+                      episodes=1,
                       seed_start=TEST.start, cases=[["short/pick_tomato_sauce", 0]], policy_steps=4,
                       rewind_range=[1, 2], image_size=32, encoder=str(tmp_path / "enc"))
     assert generate_recovery(job, workers=1)["total_episodes"] == 1
-    policy = recovery_vla._policy(job.policy, job.encoder)
+    policy = recovery_vla.load_policy(job)
     assert len(goals) == 1 and goals[0].shape == (16, 32)
     # the goal is the step's result, not the image it starts from
     assert not torch.allclose(goals[0], policy.goal_from_image(starts[0]))
 
 
-def _two_datasets(tmp_path) -> None:
-    from test_vla import _episode  # the micro episodes of the VLA tests (same folder)
-
-    from hwm.data.lerobot_format import finalize, stage_episode
-
-    for name, n in (("a", 2), ("b", 3)):
-        for i in range(n):
-            stage_episode(tmp_path / name / "staging", i, _episode(i), fps=20)
-        finalize(tmp_path / name / "ds", tmp_path / name / "staging", fps=20)
-
-
-def test_training_data_from_two_datasets_keeps_segments_apart(tmp_path):
-    from hwm.models.vla.data_vla import build_data, build_datasets
-
-    _two_datasets(tmp_path)
-    cfg = preset("micro", variant="logic", vocab=build_vocab(suite_texts()))
-    a = build_data(tmp_path / "a" / "ds", cfg, cache_dir=tmp_path / "cache")
-    both = build_datasets([tmp_path / "a" / "ds", tmp_path / "b" / "ds"], cfg, cache_dir=tmp_path / "cache")
-    assert len(both) == len(a) + len(build_data(tmp_path / "b" / "ds", cfg, cache_dir=tmp_path / "cache"))
-    n = len(a)
-    assert (both.seg_end[:n] <= n).all() and (both.seg_end[n:] > n).all()  # chunks never cross datasets
-    assert len(set(both.episode[:n].tolist()) & set(both.episode[n:].tolist())) == 0
-    assert both.normalizer.fingerprint() == a.normalizer.fingerprint()  # the first dataset's statistics
-    np.testing.assert_array_equal(both.state[:n], a.state)
-
-
-def test_a_dataset_weight_samples_it_like_listing_it_that_many_times(tmp_path):
-    from hwm.models.vla.data_vla import build_datasets
-
-    _two_datasets(tmp_path)
-    a, b = tmp_path / "a" / "ds", tmp_path / "b" / "ds"
-    vocab = build_vocab(suite_texts())
-
-    def weights(roots, data_weights=None, balance=True):
-        cfg = preset("micro", variant="logic", vocab=vocab, data_weights=data_weights)
-        return build_datasets(roots, cfg, cache_dir=tmp_path / "cache").sample_weights(balance, correction_weight=2.0)
-
-    n_b = len(weights([b]))
-    for balance in (True, False):
-        weighted, listed = weights([a, b], [1.0, 3.0], balance), weights([a, b, b, b], None, balance)
-        n_a = len(weighted) - n_b
-        np.testing.assert_allclose(weighted[:n_a], listed[:n_a])
-        np.testing.assert_allclose(weighted[n_a:], listed[n_a:].reshape(3, n_b).sum(0))
-        assert weighted[n_a:].sum() > weights([a, b], None, balance)[n_a:].sum() + 0.05  # the weight does something
-    with pytest.raises(HwmError, match="2 values for 3 datasets"):
-        weights([a, b, b], [1.0, 2.0])
-    with pytest.raises(HwmError, match="data_weights must be positive"):
-        preset("micro", variant="logic", data_weights=[1.0, 0.0])
-
-
 def test_policy_prefix_falls_back_to_the_expert_when_the_policy_fails_the_step_before(tmp_path):
     """An untrained policy cannot put the first object away: the grasp then starts from the expert's prefix,
     and the episode still records the grasp the runtime would need (the second pick of loho/t1)."""
-    from hwm.models.vla.recovery_vla import RecoveryJob, generate_recovery
+    from hwm.data.recovery import RecoveryJob, generate_recovery
 
-    job = RecoveryJob(out=str(tmp_path / "rec"), policy=_policy(tmp_path / "p"), episodes=1,
+    job = RecoveryJob(out=str(tmp_path / "rec"), policy=_policy(tmp_path / "p"), policy_loader=LOADER, episodes=1,
                       seed_start=TEST.start, cases=[["loho/t1", 2]], policy_steps=4, rewind_range=[1, 2],
                       image_size=32, policy_prefix=True, prefix_steps=4)
     generate_recovery(job, workers=1)
@@ -154,7 +115,7 @@ def test_policy_prefix_falls_back_to_the_expert_when_the_policy_fails_the_step_b
 
 
 def test_cases_name_reference_plan_steps_and_bad_ones_are_refused():
-    from hwm.models.vla.recovery_vla import parse_cases
+    from hwm.data.recovery import parse_cases
 
     assert parse_cases(["loho/t1:4", "short/close_drawer:0"]) == [("loho/t1", 4), ("short/close_drawer", 0)]
     with pytest.raises(HwmError, match="reference plan has 5 steps"):
@@ -165,9 +126,9 @@ def test_cases_name_reference_plan_steps_and_bad_ones_are_refused():
 
 def test_a_close_drawer_case_is_never_a_missed_grasp(tmp_path):
     """Closed, empty fingers on a close-drawer step are no grasp failure: the takeover is stuck (or mid)."""
-    from hwm.models.vla.recovery_vla import RecoveryJob, generate_recovery, takeover_counts
+    from hwm.data.recovery import RecoveryJob, generate_recovery, takeover_counts
 
-    job = RecoveryJob(out=str(tmp_path / "rec"), policy=_policy(tmp_path / "p"), episodes=1,
+    job = RecoveryJob(out=str(tmp_path / "rec"), policy=_policy(tmp_path / "p"), policy_loader=LOADER, episodes=1,
                       seed_start=TEST.start, cases=[["short/close_drawer", 0]], policy_steps=5,
                       rewind_range=[1, 2], image_size=32)
     generate_recovery(job, workers=1)
@@ -181,10 +142,9 @@ class _LetGoPolicy:
     """Holds still for ``hold`` steps, then opens the fingers: a place released wherever it happens to be."""
 
     def __init__(self, hold: int):
-        from types import SimpleNamespace
 
         self.hold, self.t = hold, 0
-        self.cfg = SimpleNamespace(uses_goal=False)
+        self.uses_goal = False
 
     def reset(self, seed=None):
         self.t = 0
@@ -203,12 +163,13 @@ class _LetGoPolicy:
 def test_a_place_released_off_target_is_rewound_to_before_the_release(tmp_path, monkeypatch):
     """The policy drops the tray object above the table: the expert restarts from a moment the object was still
     held, before the release, and carries it onto the tray (the expert keeps squeezing what it takes over)."""
-    from hwm.models.vla import recovery_vla
-    from hwm.models.vla.recovery_vla import RecoveryJob, record_recovery
+    from hwm.data import recovery as recovery_vla
+    from hwm.data.recovery import RecoveryJob, record_recovery
 
     policy_dir = _policy(tmp_path / "p")
     monkeypatch.setitem(recovery_vla._POLICIES, policy_dir, _LetGoPolicy(hold=12))
-    job = RecoveryJob(out=str(tmp_path / "rec"), policy=policy_dir, episodes=1, seed_start=TEST.start,
+    job = RecoveryJob(out=str(tmp_path / "rec"), policy=policy_dir, policy_loader=LOADER, episodes=1,
+                      seed_start=TEST.start,
                       cases=[["short/cream_cheese_on_tray", 1]], policy_steps=60, release_rewind=[5, 6],
                       image_size=32)
     ep = record_recovery(job, 0)
