@@ -109,10 +109,13 @@ def test_the_lwm_planner_draws_each_episode_from_its_own_seed(micro_checkpoints)
 def test_method_options_reach_the_policy_and_unknown_ones_are_refused(micro_checkpoints):
     import dataclasses
 
-    from hwm.models.vla.configuration_vla import VlaInferenceConfig
+    from hwm.models.vla import configuration_vla
     from hwm.runtime.methods import POLICY_KEYS, build_method
 
-    assert set(POLICY_KEYS) == {f.name for f in dataclasses.fields(VlaInferenceConfig)}
+    inference = getattr(configuration_vla, "VlaInferenceConfig", None)
+    fields = ({f.name for f in dataclasses.fields(inference)} if inference
+              else set(configuration_vla.INFERENCE_FIELDS))
+    assert set(POLICY_KEYS) == fields
     policy = build_method("oracle-plan", str(micro_checkpoints), action_samples=3).policy.policy
     assert policy.cfg.action_samples == 3 and policy.model.cfg.action_samples == 3
     with pytest.raises(HwmError, match="unknown method option"):
