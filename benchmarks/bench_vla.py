@@ -15,7 +15,7 @@ CANDIDATES = [os.environ.get("HWM_VLA_MODEL", ""), "checkpoints/tiny/vla-hwm", "
 
 
 def _policy():
-    from hwm.models.vla.configuration_vla import preset
+    from hwm.models.vla.configuration_vla import VlaDerived, preset
     from hwm.models.vla.modeling_vla import GuidedVLA
     from hwm.models.vla.policy_vla import load_policy_parts
     from hwm.models.vla.text_vla import build_vocab, suite_texts
@@ -23,8 +23,8 @@ def _policy():
     for c in CANDIDATES:
         if c and (Path(c) / "config.json").is_file():
             return load_policy_parts(c)[0], c
-    cfg = preset("tiny", variant="hwm", vocab=build_vocab(suite_texts()), goal_dim=128, goal_tokens=64)
-    return GuidedVLA(cfg).eval(), "random-init tiny hwm"
+    derived = VlaDerived(vocab=build_vocab(suite_texts()), goal_dim=128, goal_tokens=64)
+    return GuidedVLA(preset("tiny", variant="hwm"), derived).eval(), "random-init tiny hwm"
 
 
 def _median_ms(fn, reps: int) -> float:
@@ -44,12 +44,14 @@ def rows(quick: bool = False) -> list[dict]:
 
     torch.set_num_threads(1)  # batch-1 inference is dispatch-bound: one thread is fastest (and leaves a core)
     model, where = _policy()
-    cfg = model.cfg
-    ids, mask = WordTokenizer(cfg.vocab, cfg.max_text_tokens)(["(put-in butter_1 drawer_1)"])
+    cfg, derived = model.cfg, model.derived
+    ids, mask = WordTokenizer(derived.vocab, cfg.max_text_tokens)(["(put-in butter_1 drawer_1)"])
+    state_dim = cfg.state_dim + (4 if cfg.command_input else 0)  # the triangulated target is computed inside
     batch = {"images": torch.rand(1, len(cfg.cameras), 3, cfg.image_size, cfg.image_size),
-             "state": torch.randn(1, cfg.state_dim), "text_ids": ids, "text_mask": mask}
+             "state": torch.randn(1, state_dim), "text_ids": ids, "text_mask": mask,
+             "pose": torch.tensor([[0.0, 0.0, 0.2, 0.0]])}  # the raw TCP pose (triangulate_target reads it)
     if cfg.uses_goal:
-        batch["goal_tokens"] = torch.randn(1, cfg.goal_tokens, cfg.goal_dim)
+        batch["goal_tokens"] = torch.randn(1, derived.goal_tokens, derived.goal_dim)
     noise = torch.randn(1, cfg.chunk_size, cfg.action_dim)
     reps = 10 if quick else 50
     with torch.no_grad():

@@ -1,13 +1,13 @@
 """Where is the target, in metres, from where two cameras see it? (``VlaConfig.triangulate_target``)
 
-Session 16 found the tiny policy's image tokenizer locating the named object to under a pixel near the
+Measured on the tiny policy: its image tokenizer locates the named object to under a pixel near the
 grasp (keypoint 0 of each camera, trained towards the object's image position), while its grounding head,
-reading [CLS], saw offsets of 0-3 cm there with gain 0.1-0.4: turning an image position into a metric
+reading [CLS], sees offsets of 0-3 cm there with gain 0.1-0.4: turning an image position into a metric
 offset needs the camera's perspective and the gripper's yaw, a product the small transformer does not
 learn from demonstrations that come down centred. The same keypoint through the exact camera model gives
 the offset to 0.25 cm. So the policy gets that geometry as an input: the ray of keypoint 0 in each camera
-(pinhole models from ``hwm.sim.env.camera_geometry``, stored in the config), their closest point, and how
-far apart the rays pass (large when a keypoint is not on the object). In training, the random-shift
+(pinhole models from ``hwm.sim.env.camera_geometry``, stored in the checkpoint's derived values), their
+closest point, and how far apart the rays pass (large when a keypoint is not on the object). In training, the random-shift
 augmentation moves a camera's keypoint with its image, so the point is off by up to that shift: a small,
 deliberate calibration noise.
 """
