@@ -7,9 +7,9 @@ offset needs the camera's perspective and the gripper's yaw, a product the small
 learn from demonstrations that come down centred. The same keypoint through the exact camera model gives
 the offset to 0.25 cm. So the policy gets that geometry as an input: the ray of keypoint 0 in each camera
 (pinhole models from ``hwm.sim.env.camera_geometry``, stored in the checkpoint's derived values), their
-closest point, and how far apart the rays pass (large when a keypoint is not on the object). In training, the random-shift
-augmentation moves a camera's keypoint with its image, so the point is off by up to that shift: a small,
-deliberate calibration noise.
+closest point, and how far apart the rays pass (large when a keypoint is not on the object). In training,
+the random-shift augmentation moves a camera's keypoint with its image, so the point is off by up to that
+shift: a small, deliberate calibration noise.
 """
 
 from __future__ import annotations
