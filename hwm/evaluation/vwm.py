@@ -23,25 +23,12 @@ import torch.nn.functional as F
 from hwm import seeds
 from hwm.models.common.swd import random_projections, sliced_wasserstein
 from hwm.models.vwm.data_vwm import SubtaskData
+from hwm.models.vwm.metrics_vwm import retrieval_hits
 from hwm.models.vwm.modeling_vwm import VisualWorldModel
 
 
 def action_type(action: str) -> str:
     return action.strip("()").split(" ")[0]
-
-
-def retrieval_hits(zp: torch.Tensor, zg: torch.Tensor, episodes: list[int]) -> list[bool]:
-    """Retrieval top-1 per subtask: is prediction i (standardized, (N, T, D)) nearest by cosine to its own
-    goal zg[i] among the goals of all subtasks of the same episode?"""
-    by_ep: dict[int, list[int]] = {}
-    for i, e in enumerate(episodes):
-        by_ep.setdefault(e, []).append(i)
-    hits = []
-    for i, e in enumerate(episodes):
-        cand = by_ep[e]
-        sims = F.cosine_similarity(zp[i].flatten()[None], zg[cand].flatten(1))
-        hits.append(cand[int(sims.argmax())] == i)
-    return hits
 
 
 def _metrics(model: VisualWorldModel, data: SubtaskData, preds: torch.Tensor, goals: torch.Tensor) -> dict:
@@ -93,14 +80,14 @@ def evaluate_vwm(model_path: str | Path, dataset: str | Path, train_dataset: str
     mean_goal = torch.stack([sums[k] / counts[k] if (k := action_type(s.action)) in sums else overall
                              for s in items])
     results: dict = {"dataset": str(dataset), "episodes": len(data.reader), "subtasks": len(items),
-                     "held_out_eval_seeds": held_out, "flow_steps": cfg.flow_steps, "rows": {}}
+                     "held_out_eval_seeds": held_out, "flow_steps": model.inference.flow_steps, "rows": {}}
     results["rows"]["vwm (latent)"] = _metrics(model, data, f_pred, goals)
     results["rows"]["baseline: goal = current features"] = _metrics(model, data, current, goals)
     results["rows"]["baseline: mean goal of the action type"] = _metrics(model, data, mean_goal, goals)
     pix_imgs = None
     if pixel_model is not None:
         from hwm.models.encoder import load_frozen_encoder
-        from hwm.models.vwm.pixel_vwm import PixelSubgoalGenerator, _resize
+        from hwm.models.vwm.pixel_vwm import PixelSubgoalGenerator, resize
 
         gen = PixelSubgoalGenerator.load(pixel_model)
         enc = load_frozen_encoder(encoder_path or data.cache.meta["encoder_path"])
@@ -108,7 +95,7 @@ def evaluate_vwm(model_path: str | Path, dataset: str | Path, train_dataset: str
         for i in range(0, len(items), 32):
             chunk = items[i:i + 32]
             img = torch.stack([_frame(data, s.episode, s.first, cfg.goal_camera) for s in chunk]).float() / 255
-            img = _resize(img, gen.cfg.image_size)
+            img = resize(img, gen.cfg.image_size)
             g = gen(img, q[i:i + 32], gen.encode_text([s.action for s in chunk], [s.state for s in chunk]))
             pix_imgs.append(g)
             feats.append(enc.encode(g).tokens)

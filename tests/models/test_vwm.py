@@ -4,13 +4,14 @@ import numpy as np
 import pytest
 import torch
 
+from hwm.configs import undocumented
 from hwm.data.lerobot_format import CAMERAS, Episode, finalize, stage_episode
 from hwm.errors import HwmError
 from hwm.models.encoder import VisionEncoder
 from hwm.models.encoder import preset as enc_preset
 from hwm.models.encoder.features import cache_features
 from hwm.models.io import CheckpointError
-from hwm.models.vwm.configuration_vwm import preset
+from hwm.models.vwm.configuration_vwm import CLASSES, config_parts
 from hwm.models.vwm.data_vwm import SubtaskData
 from hwm.models.vwm.modeling_vwm import VisualWorldModel
 
@@ -48,10 +49,16 @@ def micro_data(tmp_path_factory):
     return tmp
 
 
+def _micro(**overrides) -> VisualWorldModel:
+    """The micro vwm on 16 x 32 φ tokens (the micro encoder's)."""
+    parts = config_parts("micro", **overrides)
+    return VisualWorldModel(parts["model"], feature_dim=32, feature_tokens=16, training=parts["training"],
+                            inference=parts["inference"])
+
+
 def _batch(model: VisualWorldModel, b: int = 8, seed: int = 0) -> dict:
     g = torch.Generator().manual_seed(seed)
-    cfg = model.cfg
-    obs = torch.randn(b, 2, cfg.feature_tokens, cfg.feature_dim, generator=g)
+    obs = torch.randn(b, 2, model.feature_tokens, model.feature_dim, generator=g)
     actions = ["(pick butter_1 table)" if i % 2 else "(place butter_1 table)" for i in range(b)]
     goal = obs[:, 0] + torch.tensor([1.0 if i % 2 else -1.0 for i in range(b)])[:, None, None]
     return {"obs": obs, "goal": goal, "q": torch.randn(b, 5, generator=g),
@@ -60,7 +67,7 @@ def _batch(model: VisualWorldModel, b: int = 8, seed: int = 0) -> dict:
 
 
 def test_shapes_query_and_conditioning():
-    model = VisualWorldModel(preset("micro")).eval()
+    model = _micro().eval()
     b = _batch(model, 4)
     kvs, valid = model.prefix(b["obs"], b["q"], b["text_ids"])
     assert len(kvs) == model.cfg.num_layers and valid.shape[0] == 4
@@ -91,7 +98,7 @@ def _fit(model: VisualWorldModel, batch: dict, steps: int) -> list[tuple[torch.T
 
 def test_denoiser_loss_falls_on_a_micro_dataset():
     torch.manual_seed(0)
-    model = VisualWorldModel(preset("micro", predict_residual=True))
+    model = _micro()
     batch = _batch(model, 8)
     history = _fit(model, batch, 60)
     losses, m = [float(loss) for loss, _ in history], history[-1][1]
@@ -101,7 +108,7 @@ def test_denoiser_loss_falls_on_a_micro_dataset():
 
 def test_grounding_head_learns_where_the_named_target_is():
     torch.manual_seed(0)
-    model = VisualWorldModel(preset("micro"))
+    model = _micro()
     batch = _batch(model, 8)
     batch["target"] = torch.tensor([[0.1, 0.05, 0.0] if i % 2 else [-0.1, 0.0, 0.05] for i in range(8)])
     batch["target_px"] = torch.tensor([[0.6, -0.6] if i % 2 else [-0.3, 0.4] for i in range(8)])
@@ -113,16 +120,16 @@ def test_grounding_head_learns_where_the_named_target_is():
 
     cell, seen = target_cell(torch.tensor([[-0.99, -0.99], [0.99, 0.99], [0.1, -0.6], [1.5, 0.0]]), 4)
     assert cell.tolist()[:3] == [0, 15, 0 * 4 + 2] and seen.tolist() == [1, 1, 1, 0]
-    without = VisualWorldModel(preset("micro", grounding_weight=0.0, target_hint=False))
-    assert without.grounding_head is None and "ground_cm" not in without.loss(batch)[1]
-    with pytest.raises(HwmError, match="target_hint needs the locate head"):
-        preset("micro", grounding_weight=0.0)
+    del batch["target"]
+    with pytest.raises(ValueError, match="needs batch"):
+        model.loss(batch)
+    assert "ground_cm" not in _micro(grounding_weight=0.0).loss(batch)[1]
 
 
 def test_target_hint_reaches_the_prediction_expert():
     """The locate map is copied to the patches of each pooled cell, sums to 1, and changes the velocity."""
     torch.manual_seed(0)
-    model = VisualWorldModel(preset("micro")).eval()  # 16 tokens (4x4), obs_pool 2 -> 2x2 cells
+    model = _micro().eval()  # 16 tokens (4x4), obs_pool 2 -> 2x2 cells
     logits = torch.tensor([[8.0, -8.0, -8.0, -8.0]])
     hint = model.target_hint(logits)
     assert hint.shape == (1, 16) and torch.allclose(hint.sum(-1), torch.tensor([4.0]), atol=1e-3)
@@ -138,25 +145,33 @@ def test_target_hint_reaches_the_prediction_expert():
         v1 = model.velocity(x, t, z, kvs, valid, hint.expand(2, -1))
         v2 = model.velocity(x, t, z, kvs, valid, other)
     assert (v1 - v2).abs().max() > 1e-3
-    with pytest.raises(ValueError, match="needs the target map"):
-        model.velocity(x, t, z, kvs, valid)
 
 
-def test_train_eval_pipeline_and_checkpoint_errors(micro_data, tmp_path, capsys):
+def test_train_eval_pipeline_and_checkpoint_errors(micro_data, tmp_path, caplog):
+    import logging
+
     from hwm.evaluation.vwm import evaluate_vwm
-    from hwm.models.state.configuration_state import preset as state_preset
-    from hwm.models.vwm.pixel_vwm import pixel_preset, train_pixel
+    from hwm.models.state.configuration_state import config_parts as state_parts
+    from hwm.models.vwm.configuration_pixel import config_parts as pixel_parts
+    from hwm.training.pixel_vwm import train_pixel
     from hwm.training.state import train_state
     from hwm.training.vwm import train_vwm
+
+    caplog.set_level(logging.INFO)
 
     ds = micro_data / "ds"
     data = SubtaskData(ds)
     assert len(data.items) == 6 and data.items[0].goal == 4 and data.items[1].first == 5
     assert data.items[0].state == HELD  # X_{m+1}: the state at the goal keyframe
-    path = train_vwm(preset("micro", steps=4), ds, tmp_path / "vwm", checkpoint_every=4, val_dataset=ds)
-    assert "retrieval top-1" in capsys.readouterr().out  # validation retrieval among each episode's subgoals
-    pix = train_pixel(pixel_preset("micro", steps=2), ds, tmp_path / "pix", checkpoint_every=2)
-    st = train_state(state_preset("micro", steps=4), [ds], tmp_path / "state", checkpoint_every=4)
+    parts = config_parts("micro", steps=4)
+    path = train_vwm(parts["model"], parts["training"], ds, tmp_path / "vwm", checkpoint_every=4, val_dataset=ds,
+                     inference=parts["inference"])
+    assert "retrieval top-1" in caplog.text  # validation retrieval among each episode's subgoals
+    saved = json.loads((path / "config.json").read_text())
+    assert saved["derived"]["feature_tokens"] == 16 and saved["derived"]["feature_dim"] == 32
+    assert saved["training"]["steps"] == 4 and saved["inference"]["flow_steps"] == 4
+    pix = train_pixel(*pixel_parts("micro", steps=2).values(), ds, tmp_path / "pix", checkpoint_every=2)
+    st = train_state(*state_parts("micro", steps=4).values(), [ds], tmp_path / "state", checkpoint_every=4)
     r = evaluate_vwm(path, ds, ds, tmp_path / "eval", pixel_model=pix, encoder_path=micro_data / "enc",
                      state_model=st, png_rows=2)
     assert set(r["rows"]) == {"vwm (latent)", "baseline: goal = current features",
@@ -169,7 +184,8 @@ def test_train_eval_pipeline_and_checkpoint_errors(micro_data, tmp_path, capsys)
     with pytest.raises(CheckpointError, match="no visual world model"):
         VisualWorldModel.load(tmp_path / "missing")
     cfg = json.loads((path / "config.json").read_text())
-    (path / "config.json").write_text(json.dumps({**cfg, "hidden_size": 48, "intermediate_size": 96}))
+    cfg["model"] |= {"hidden_size": 48, "intermediate_size": 96}
+    (path / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(CheckpointError, match="shape mismatch"):
         VisualWorldModel.load(path)
 
@@ -185,7 +201,8 @@ def test_two_datasets_train_as_one_mix(micro_data, tmp_path):
     shutil.copytree(ds, twin)
     mix = SubtaskMix([SubtaskData(ds), SubtaskData(twin)])
     assert len(mix.items) == 12 and mix.num_episodes == 6
-    path = train_vwm(preset("micro", steps=2), [ds, twin], tmp_path / "vwm", checkpoint_every=2)
+    parts = config_parts("micro", steps=2)
+    path = train_vwm(parts["model"], parts["training"], [ds, twin], tmp_path / "vwm", checkpoint_every=2)
     info = json.loads((tmp_path / "vwm/data_info.json").read_text())
     assert info["subtasks"] == 12 and VisualWorldModel.load(path) is not None
     meta_path = next((twin / "features/phi").glob("*.json"))
@@ -193,3 +210,51 @@ def test_two_datasets_train_as_one_mix(micro_data, tmp_path):
     meta_path.write_text(json.dumps({**meta, "encoder_sha256": "0" * 16}))
     with pytest.raises(HwmError, match="different encoders"):
         SubtaskMix([SubtaskData(ds), SubtaskData(twin)])
+
+
+def test_every_config_field_is_documented():
+    from hwm.models.vwm.configuration_pixel import CLASSES as PIXEL
+
+    for cls in [*CLASSES.values(), *PIXEL.values()]:
+        assert undocumented(cls) == [], cls.__name__
+    import dataclasses
+
+    assert [len(dataclasses.fields(cls)) for cls in CLASSES.values()] == [16, 11, 1]
+
+
+def test_a_format_1_vwm_still_loads_and_one_trained_with_a_removed_option_is_refused(tmp_path):
+    model = _micro().eval()
+    model.save(tmp_path / "m")
+    new = json.loads((tmp_path / "m/config.json").read_text())
+    flat = {**new["model"], **new["training"], **new["inference"], **new["derived"], "type": "vwm",
+            "format_version": 1, "predict_residual": True, "target_hint": True}
+    (tmp_path / "m/config.json").write_text(json.dumps(flat))
+    old = VisualWorldModel.load(tmp_path / "m")
+    assert (old.feature_tokens, old.feature_dim, old.inference.flow_steps) == (16, 32, 4)
+    b = _batch(model, 2)
+    g = [torch.Generator().manual_seed(3) for _ in range(2)]
+    assert torch.equal(model.predict(b["obs"], b["q"], b["text_ids"], generator=g[0]),
+                       old.predict(b["obs"], b["q"], b["text_ids"], generator=g[1]))
+    for bad in ({"predict_residual": False}, {"target_hint": None}):
+        d = {**flat, **bad}
+        d = {k: v for k, v in d.items() if v is not None}  # None: a model saved before the option existed
+        (tmp_path / "m/config.json").write_text(json.dumps(d))
+        with pytest.raises(CheckpointError, match="no longer has"):
+            VisualWorldModel.load(tmp_path / "m")
+
+
+def test_a_format_1_pixel_vwm_still_loads(tmp_path):
+    from hwm.models.vwm.configuration_pixel import config_parts as pixel_parts
+    from hwm.models.vwm.pixel_vwm import PixelSubgoalGenerator
+
+    gen = PixelSubgoalGenerator(*pixel_parts("micro").values()).eval()
+    gen.save(tmp_path / "p")
+    new = json.loads((tmp_path / "p/config.json").read_text())
+    flat = {**new["model"], **new["training"], "type": "vwm_pixel", "format_version": 1}
+    (tmp_path / "p/config.json").write_text(json.dumps(flat))
+    old = PixelSubgoalGenerator.load(tmp_path / "p")
+    x, q = torch.rand(2, 3, 32, 32), torch.randn(2, 5)
+    ids = gen.encode_text(["(pick butter_1 table)"] * 2, ["(handempty)"] * 2)
+    with torch.no_grad():
+        assert torch.equal(gen(x, q, ids), old(x, q, ids))
+    assert old.training_cfg.steps == 30

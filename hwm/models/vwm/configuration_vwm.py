@@ -1,103 +1,132 @@
-"""Configuration of the visual world model (understanding + prediction experts, flow matching in φ space)."""
+"""Configuration of the visual world model (understanding + prediction experts, flow matching in φ space).
+
+``VwmConfig``: what rebuilding the network needs; ``VwmTrainingConfig``: losses and sampling;
+``VwmInferenceConfig``: how a query samples. The φ token size (``feature_tokens`` x ``feature_dim``, from the
+feature cache) and the symbol vocabulary size are stored under ``derived`` in ``config.json``.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from hwm.errors import HwmError
-from hwm.models.common.presets import pick_preset
+from hwm.models.common.presets import check_unique_fields, pick_parts, pick_preset
 
 
 @dataclass
 class VwmConfig:
     type: ClassVar[str] = "vwm"
-    format_version: ClassVar[int] = 1
 
-    # Backbones. "tiny": random-init transformers Gemma experts; "pretrained": the understanding expert is
-    # the Gemma language model of a local PaliGemma checkpoint (the paper), the prediction expert a
-    # random-init Gemma of the same depth / heads / head_dim (shared attention needs them equal).
     backbone: str = "tiny"
+    """"tiny": random-init Gemma experts; "pretrained": the understanding expert is a local PaliGemma's Gemma."""
     pretrained_path: str | None = None
-    hidden_size: int = 128  # understanding expert
-    pred_hidden_size: int = 128  # prediction expert
+    """Local PaliGemma folder of the pretrained backbone (the paper); nothing is downloaded."""
+    hidden_size: int = 128
+    """Width of the understanding expert."""
+    pred_hidden_size: int = 128
+    """Width of the prediction expert."""
     num_layers: int = 4
+    """Layers of each expert (shared attention needs the same depth)."""
     num_heads: int = 4
+    """Attention heads of each expert."""
     num_kv_heads: int = 1
+    """Key/value heads of each expert (divides num_heads)."""
     head_dim: int = 32
+    """Width of one attention head (the same in both experts)."""
     intermediate_size: int = 256
+    """MLP width of the understanding expert."""
     pred_intermediate_size: int = 256
-    # Inputs: φ tokens (N x feature_dim per camera) of obs_m, pooled over pool x pool patches for the
-    # understanding expert (fewer tokens, cheaper; the residual below keeps the full resolution).
-    feature_dim: int = 128
-    feature_tokens: int = 64
+    """MLP width of the prediction expert."""
     obs_cameras: list[str] = field(default_factory=lambda: ["observation.images.agentview",
                                                             "observation.images.wrist"])
+    """Cameras whose φ tokens of obs_m the understanding expert reads."""
     obs_pool: int = 2
-    goal_camera: str = "observation.images.agentview"  # f_goal = φ(this camera's keyframe)
+    """Average-pool obs tokens over pool x pool patches for the understanding expert (fewer tokens, cheaper)."""
+    goal_camera: str = "observation.images.agentview"
+    """The camera whose keyframe's φ is f_goal; the flow predicts its change f_goal - f_obs."""
     state_dim: int = 5
-    vocab_size: int = 0  # set from the symbol tokenizer
+    """Size of the robot state q (observation.state)."""
     max_text_tokens: int = 96
-    # Predict f_goal - f_obs (of the goal camera) instead of f_goal: most of the scene does not move
-    # during one subtask, so the flow only has to produce the change.
-    predict_residual: bool = True
-    flow_steps: int = 10
-    # Loss: w_swd * SWD(f̂_goal, f_goal) + w_flow * flow-matching MSE (see modeling_vwm.VisualWorldModel.loss).
-    swd_weight: float = 1.0
-    flow_weight: float = 1.0
-    swd_projections: int = 64
-    # Flow MSE weight of a goal token: 1 + change_weight x (its residual's norm / the mean over the tokens).
-    # Session 5's model under-drew the change where the gripper goes (a pick's goal retrieved as obs_m, also
-    # on training episodes); 0 = plain MSE (models saved before it existed).
-    change_weight: float = 0.0
-    # Grounding head: an MLP on the understanding expert's q token regresses where a_{m+1}'s first
-    # argument is relative to the gripper (dataset column logic.target_position, in grounding_scale
-    # metres), so the prefix locates the named object the goal image must show moved. 0 = no head
-    # (models saved before it existed load with 0).
-    grounding_weight: float = 0.0
+    """Symbol tokens kept of the text of a_{m+1} and X_{m+1}."""
     grounding_scale: float = 0.1
-    # Target hint: the locate head's map (softmax over the goal camera's pooled obs tokens: which cell holds
-    # a_{m+1}'s object) is upsampled to the goal grid and added to each prediction-expert token as
-    # p(cell) x a learned vector, so the tokens where the subgoal must change know it. Needs the grounding
-    # head; used when querying too. False for models saved before it existed.
-    target_hint: bool = False
-    # Training
-    steps: int = 4000
-    batch_size: int = 64
-    lr: float = 1e-3
-    warmup_steps: int = 100
-    first_frame_fraction: float = 0.5  # samples whose obs is the subtask's first frame (the query time)
-    seed: int = 0
+    """Metres per unit of the grounding head's output (where a_{m+1}'s first argument is, from the gripper)."""
 
     def __post_init__(self) -> None:
         if self.backbone not in ("tiny", "pretrained"):
             raise HwmError(f"vwm backbone must be 'tiny' or 'pretrained', got {self.backbone!r}")
         if self.backbone == "pretrained" and not self.pretrained_path:
             raise HwmError("the pretrained vwm backbone needs pretrained_path (a local PaliGemma folder)")
-        if self.target_hint and self.grounding_weight <= 0:
-            raise HwmError("target_hint needs the locate head: set grounding_weight > 0")
         if self.num_heads % self.num_kv_heads:
             raise HwmError("num_heads must be a multiple of num_kv_heads")
-        grid = round(self.feature_tokens ** 0.5)
-        if grid * grid != self.feature_tokens or grid % self.obs_pool:
-            raise HwmError(f"feature_tokens {self.feature_tokens} must be a square grid divisible by obs_pool")
+        if self.goal_camera not in self.obs_cameras:
+            raise HwmError(f"goal_camera {self.goal_camera!r} is not one of obs_cameras {self.obs_cameras}")
 
 
-PRESETS: dict[str, VwmConfig] = {
-    "micro": VwmConfig(hidden_size=32, pred_hidden_size=32, num_layers=2, num_heads=2, num_kv_heads=1,
-                       head_dim=16, intermediate_size=64, pred_intermediate_size=64, feature_dim=32,
-                       feature_tokens=16, steps=60, batch_size=8, warmup_steps=5, flow_steps=4,
-                       swd_projections=16, grounding_weight=1.0, target_hint=True, change_weight=2.0),
-    "tiny": VwmConfig(grounding_weight=1.0, target_hint=True, change_weight=2.0),
+@dataclass
+class VwmTrainingConfig:
+    swd_weight: float = 1.0
+    """Weight of the sliced Wasserstein distance between the one-step estimate and f_goal."""
+    flow_weight: float = 1.0
+    """Weight of the flow-matching MSE on the velocity."""
+    swd_projections: int = 64
+    """Random 1-D projections of the sliced Wasserstein distance."""
+    change_weight: float = 2.0
+    """Flow MSE weight of a goal token: 1 + change_weight x its residual's norm / the mean (0: plain MSE); without
+    it the model under-drew the change where the gripper goes (docs/vwm.md)."""
+    grounding_weight: float = 1.0
+    """Weight of the grounding and locate losses (where a_{m+1}'s object is, in metres and as a token cell)."""
+    steps: int = 4000
+    """Optimizer steps."""
+    batch_size: int = 64
+    """Subtask samples per step."""
+    lr: float = 1e-3
+    """Peak learning rate (AdamW, cosine decay)."""
+    warmup_steps: int = 100
+    """Linear warm-up steps of the learning rate."""
+    first_frame_fraction: float = 0.5
+    """Share of samples whose obs is the subtask's first frame (the query time); the rest any frame before the goal."""
+    seed: int = 0
+    """Seed of the batch sampling."""
+
+
+@dataclass
+class VwmInferenceConfig:
+    flow_steps: int = 10
+    """Euler steps from noise to f_pred per query."""
+
+
+CLASSES: dict[str, type] = {"model": VwmConfig, "training": VwmTrainingConfig, "inference": VwmInferenceConfig}
+check_unique_fields(CLASSES)
+DERIVED = ("feature_dim", "feature_tokens", "vocab_size")  # φ token size of the feature cache; symbol vocabulary
+# Options whose other value no preset or shipped checkpoint used; the code of that value is gone.
+REMOVED: dict[str, Any] = {"predict_residual": True, "target_hint": True}
+# Flat configs saved before an option existed lack its key; they held these values (refused or defaults).
+ABSENT = {"change_weight": 0.0, "grounding_weight": 0.0, "target_hint": False}
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "micro": {"model": VwmConfig(hidden_size=32, pred_hidden_size=32, num_layers=2, num_heads=2, num_kv_heads=1,
+                                 head_dim=16, intermediate_size=64, pred_intermediate_size=64),
+              "training": VwmTrainingConfig(steps=60, batch_size=8, warmup_steps=5, swd_projections=16),
+              "inference": VwmInferenceConfig(flow_steps=4)},
+    "tiny": {"model": VwmConfig(), "training": VwmTrainingConfig(), "inference": VwmInferenceConfig()},
     # The paper: PaliGemma (Gemma-2B: 18 layers, 8 heads, 1 KV head, head_dim 256) + SigLIP-so400m
     # features (256 x 1152); prediction head 2048 -> 4096 -> features; 100k steps.
-    "paper": VwmConfig(backbone="pretrained", pretrained_path="/path/to/paligemma-3b-pt-224",
-                       hidden_size=2048, pred_hidden_size=2048, num_layers=18, num_heads=8, num_kv_heads=1,
-                       head_dim=256, intermediate_size=16384, pred_intermediate_size=4096, feature_dim=1152,
-                       feature_tokens=256, obs_pool=1, steps=100_000, batch_size=32, lr=5e-5, warmup_steps=1000,
-                       grounding_weight=1.0, target_hint=True),
+    "paper": {"model": VwmConfig(backbone="pretrained", pretrained_path="/path/to/paligemma-3b-pt-224",
+                                 hidden_size=2048, pred_hidden_size=2048, num_layers=18, num_heads=8, num_kv_heads=1,
+                                 head_dim=256, intermediate_size=16384, pred_intermediate_size=4096, obs_pool=1),
+              "training": VwmTrainingConfig(steps=100_000, batch_size=32, lr=5e-5, warmup_steps=1000,
+                                            change_weight=0.0),
+              "inference": VwmInferenceConfig()},
 }
+PRESET_NAMES = tuple(PRESETS)
 
 
-def preset(name: str, **overrides) -> VwmConfig:
-    return pick_preset(PRESETS, name, overrides, "vwm")
+def config_parts(preset: str = "tiny", **overrides: Any) -> dict[str, Any]:
+    """The config parts of a preset, each override routed to the part that has the field."""
+    return pick_parts(PRESETS, preset, overrides, "vwm")
+
+
+def preset(name: str, **overrides: Any) -> VwmConfig:
+    """The model config of a preset (overrides: model fields only)."""
+    return pick_preset({k: v["model"] for k, v in PRESETS.items()}, name, overrides, "vwm")

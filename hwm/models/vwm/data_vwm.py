@@ -153,7 +153,7 @@ def _batch(samples: Sequence[tuple[SubtaskData, Subtask, int]], model) -> dict:
         "q": torch.as_tensor(np.stack([d.q(s.episode)[t] for d, s, t in samples])),
         "text_ids": model.encode_text([s.action for _, s, _ in samples], [s.state for _, s, _ in samples]),
     }
-    if model.cfg.grounding_weight > 0:
+    if all(d.has_target for d, _, _ in samples):  # the grounding head's target (the loss says if it is missing)
         out["target"] = torch.as_tensor(np.stack([d.target(s.episode)[t] for d, s, t in samples]))
         px = [d.target_px(s.episode) for d, s, _ in samples]
         if all(p is not None for p in px):

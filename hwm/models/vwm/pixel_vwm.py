@@ -11,49 +11,18 @@ in docs/vwm.md.
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import ClassVar
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from hwm.models.common.presets import pick_preset
-from hwm.models.io import CheckpointError, load_config, load_weights, save_config, save_weights
+from hwm.models.common.legacy import legacy_converter
+from hwm.models.io import CheckpointError, load_parts, load_weights, save_parts, save_weights
+from hwm.models.vwm.configuration_pixel import CLASSES, DERIVED, REMOVED, PixelConfig, PixelTrainingConfig
 from hwm.models.vwm.text_vwm import SymbolTokenizer
-from hwm.training.loop import TrainConfig, Trainer
 
-
-@dataclass
-class PixelConfig:
-    type: ClassVar[str] = "vwm_pixel"
-    format_version: ClassVar[int] = 1
-
-    image_size: int = 128
-    channels: list[int] = field(default_factory=lambda: [24, 48, 96])
-    cond_dim: int = 128
-    state_dim: int = 5
-    max_text_tokens: int = 96
-    goal_camera: str = "observation.images.agentview"
-    steps: int = 3000
-    batch_size: int = 32
-    lr: float = 2e-3
-    warmup_steps: int = 100
-    first_frame_fraction: float = 0.5
-    seed: int = 0
-
-
-PIXEL_PRESETS = {
-    "micro": PixelConfig(image_size=32, channels=[8, 16, 16], cond_dim=16, steps=30, batch_size=4, warmup_steps=2),
-    "tiny": PixelConfig(),
-}
-
-
-def pixel_preset(name: str, **overrides) -> PixelConfig:
-    return pick_preset(PIXEL_PRESETS, name, overrides, "pixel-vwm")
+_LEGACY = legacy_converter(CLASSES, DERIVED, REMOVED)
 
 
 class _Block(nn.Module):
@@ -73,9 +42,12 @@ class _Block(nn.Module):
 
 
 class PixelSubgoalGenerator(nn.Module):
-    def __init__(self, cfg: PixelConfig):
+    """``training`` is kept so that a saved model records how it was trained."""
+
+    def __init__(self, cfg: PixelConfig, training: PixelTrainingConfig | None = None):
         super().__init__()
         self.cfg = cfg
+        self.training_cfg = training or PixelTrainingConfig()
         self.tokenizer = SymbolTokenizer()
         c, d = cfg.channels, cfg.cond_dim
         self.text = nn.Embedding(len(self.tokenizer), d, padding_idx=self.tokenizer.pad_id)
@@ -117,7 +89,8 @@ class PixelSubgoalGenerator(nn.Module):
         return (obs + delta).clamp(0, 1)
 
     def save(self, folder: str | Path) -> Path:
-        save_config(folder, self.cfg)
+        save_parts(folder, self.cfg.type, {"model": self.cfg, "training": self.training_cfg},
+                   {"vocab_size": len(self.tokenizer)})
         save_weights(folder, self)
         return Path(folder)
 
@@ -128,53 +101,15 @@ class PixelSubgoalGenerator(nn.Module):
             raise CheckpointError(f"no pixel-level vwm at {folder} (train one with `hwm train vwm-pixel`)")
         if not (folder / "config.json").is_file() and (folder / "model/config.json").is_file():
             folder = folder / "model"
-        model = cls(load_config(folder, PixelConfig))
+        parts, derived = load_parts(folder, PixelConfig.type, CLASSES, legacy=_LEGACY)
+        model = cls(parts["model"], parts["training"])
+        if derived.get("vocab_size", len(model.tokenizer)) != len(model.tokenizer):
+            raise CheckpointError(f"{folder}: trained with {derived['vocab_size']} symbols, this hwm has "
+                                  f"{len(model.tokenizer)}")
         load_weights(folder, model)
         return model.eval()
 
 
-def _resize(x: torch.Tensor, size: int) -> torch.Tensor:
+def resize(x: torch.Tensor, size: int) -> torch.Tensor:
+    """Images (B, 3, H, W) resized to size x size (bilinear, antialiased) unless they already are."""
     return x if x.shape[-1] == size else F.interpolate(x, size=(size, size), mode="bilinear", antialias=True)
-
-
-def train_pixel(cfg: PixelConfig, dataset: str | Path, out: str | Path, resume: bool = True,
-                max_minutes: float | None = None, checkpoint_every: int = 250) -> Path:
-    from hwm.data.lerobot_format import DatasetReader
-    from hwm.models.vwm.data_vwm import subtasks
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    reader = DatasetReader(dataset)
-    items = subtasks(reader)
-    videos = {ep: torch.from_numpy(reader.video(ep, cfg.goal_camera)).permute(0, 3, 1, 2) for ep in range(len(reader))}
-    qs = {ep: reader.column(ep, "observation.state") for ep in range(len(reader))}
-    model = PixelSubgoalGenerator(cfg)
-    n_params = sum(p.numel() for p in model.parameters())
-    print(f"pixel vwm: {n_params / 1e6:.2f}M parameters, {len(items)} subtasks")
-    (out / "data_info.json").write_text(json.dumps({"subtasks": len(items), "dataset": str(dataset),
-                                                    "parameters": n_params, "config": asdict(cfg)}, indent=2))
-    tcfg = TrainConfig(steps=cfg.steps, lr=cfg.lr, warmup_steps=cfg.warmup_steps, seed=cfg.seed,
-                       checkpoint_every=checkpoint_every, max_minutes=max_minutes, log_every=10)
-    trainer = Trainer(model, tcfg, out)
-    if resume and trainer.resume():
-        print(f"resumed from step {trainer.step}")
-
-    def batches():
-        rng = np.random.default_rng(cfg.seed)
-        while True:
-            picks = [items[i] for i in rng.integers(len(items), size=cfg.batch_size)]
-            ts = [s.first if rng.random() < cfg.first_frame_fraction else int(rng.integers(s.first, s.goal + 1))
-                  for s in picks]
-            obs = torch.stack([videos[s.episode][t] for s, t in zip(picks, ts, strict=True)]).float() / 255
-            goal = torch.stack([videos[s.episode][s.goal] for s in picks]).float() / 255
-            q = torch.as_tensor(np.stack([qs[s.episode][t] for s, t in zip(picks, ts, strict=True)]))
-            yield {"obs": _resize(obs, cfg.image_size), "goal": _resize(goal, cfg.image_size), "q": q,
-                   "text_ids": model.encode_text([s.action for s in picks], [s.state for s in picks])}
-
-    def loss_fn(m, b):
-        pred = m(b["obs"], b["q"], b["text_ids"])
-        return (pred - b["goal"]).abs().mean(), {}
-
-    trainer.fit(batches(), loss_fn, lambda tr: tr._raw().save(out / "model"))
-    trainer.plot_curve()
-    return out / "model"
