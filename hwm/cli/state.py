@@ -25,12 +25,13 @@ def register_train(sub: argparse._SubParsersAction) -> None:
 
 def cmd_train(args: argparse.Namespace) -> int:
     set_threads(args.threads)
-    from hwm.models.state.configuration_state import preset
+    from hwm.models.state.configuration_state import config_parts
     from hwm.training.state import train_state
 
-    cfg = preset(args.preset, **typed_overrides("state", args.preset, args.set))
-    path = train_state(cfg, args.data, args.out, resume=not args.no_resume, max_minutes=args.max_minutes,
-                       checkpoint_every=args.checkpoint_every, val_dataset=args.val_data)
+    parts = config_parts(args.preset, **typed_overrides("state", args.preset, args.set))
+    path = train_state(parts["model"], parts["training"], args.data, args.out, resume=not args.no_resume,
+                       max_minutes=args.max_minutes, checkpoint_every=args.checkpoint_every,
+                       val_dataset=args.val_data)
     print(f"model saved to {path}")
     return 0
 

@@ -38,23 +38,25 @@ def register_train(sub: argparse._SubParsersAction) -> None:
 
 def cmd_train(args: argparse.Namespace) -> int:
     set_threads(args.threads)
-    from hwm.models.vwm.configuration_vwm import preset
+    from hwm.models.vwm.configuration_vwm import config_parts
     from hwm.training.vwm import train_vwm
 
-    cfg = preset(args.preset, **typed_overrides("vwm", args.preset, args.set))
-    path = train_vwm(cfg, args.data, args.out, args.cache, args.val_data, resume=not args.no_resume,
-                     max_minutes=args.max_minutes, checkpoint_every=args.checkpoint_every)
+    parts = config_parts(args.preset, **typed_overrides("vwm", args.preset, args.set))
+    path = train_vwm(parts["model"], parts["training"], args.data, args.out, args.cache, args.val_data,
+                     resume=not args.no_resume, max_minutes=args.max_minutes, checkpoint_every=args.checkpoint_every,
+                     inference=parts["inference"])
     print(f"model saved to {path}")
     return 0
 
 
 def cmd_train_pixel(args: argparse.Namespace) -> int:
     set_threads(args.threads)
-    from hwm.models.vwm.pixel_vwm import pixel_preset, train_pixel
+    from hwm.models.vwm.configuration_pixel import config_parts
+    from hwm.training.pixel_vwm import train_pixel
 
-    cfg = pixel_preset(args.preset, **typed_overrides("vwm-pixel", args.preset, args.set))
-    path = train_pixel(cfg, args.data, args.out, resume=not args.no_resume, max_minutes=args.max_minutes,
-                       checkpoint_every=args.checkpoint_every)
+    parts = config_parts(args.preset, **typed_overrides("vwm-pixel", args.preset, args.set))
+    path = train_pixel(parts["model"], parts["training"], args.data, args.out, resume=not args.no_resume,
+                       max_minutes=args.max_minutes, checkpoint_every=args.checkpoint_every)
     print(f"model saved to {path}")
     return 0
 
