@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 from pathlib import Path
 
 from hwm.cli.args import add_training_arguments, default_threads, set_threads, typed_overrides, workers_help
@@ -27,7 +26,6 @@ def register_train(sub: argparse._SubParsersAction) -> None:
 
 def cmd_train(args: argparse.Namespace) -> int:
     set_threads(args.threads)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
     from hwm.models.lwm.configuration_lwm import config_parts
     from hwm.training.lwm import train_lwm
 

@@ -132,7 +132,7 @@ def evaluate(model_dir: str | Path, out: Path, n_random: int = 30, loho_seeds: i
                     # the search as it was before the consistency filter, revisit check and redraws
                     "search-plain": SearchConfig(self_consistent=False, avoid_revisits=False, resample=0),
                     "search+verifier": SearchConfig(verifier=True),
-                    # reasons decoded freely, as before session 15 (constrain_lwm.py)
+                    # reasons decoded freely, without the constraint of constrain_lwm.py
                     "search-ungrounded": SearchConfig(ground_reasons=False),
                     # the tree search instead of the default beam search
                     "search-best-first": SearchConfig(strategy="best-first")}

@@ -558,7 +558,7 @@ def test_grounded_decoding_writes_only_true_reasons(trained):
         grounded = reasons(model, True)
         assert sum(bool(r) for r in grounded) >= 4  # the field is written, and parses
         assert all(r <= problem.init for r in grounded if r is not None)
-        # The micro model's free samples from the same seed write fewer true reasons (session 15: none).
+        # The micro model's free samples from the same seed write fewer true reasons (none when measured).
         free = reasons(model, False)
         assert sum(bool(r) and r <= problem.init for r in free) < sum(bool(r) for r in grounded)
 

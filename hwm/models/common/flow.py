@@ -1,4 +1,4 @@
-"""Flow matching, in the openpi convention (DESIGN §2), shared by the visual world model and the VLA.
+"""Flow matching, in the openpi convention (docs/architecture.md), shared by the visual world model and the VLA.
 
 Training: t ~ Beta(1.5, 1) · 0.999 + 0.001, x_t = t · noise + (1 - t) · x, target u = noise - x;
 the network predicts v(x_t, t) and the loss is MSE(v, u) on real (unpadded) entries.

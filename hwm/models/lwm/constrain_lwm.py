@@ -2,7 +2,7 @@
 
 Why: the tiny model reads the goal, ``<missing>`` and state lines in one vocabulary and often writes a goal
 atom as a reason (``because: (in bbq_sauce_3 drawer_1)`` while the sauce is on the table); the search then
-rejects the proposal as inconsistent with its own state (session 15: 12 of 16 samples at the start of one
+rejects the proposal as inconsistent with its own state (measured: 12 of 16 samples at the start of one
 random problem). Decoding the reasons from the state's atoms turns those samples into proposals whose
 action follows from true reasons. It knows the state only, nothing of the action schemas (that is the
 verifier). Negated reasons (``(not (closed drawer_1))``) are left free; the search still checks them.

@@ -1,7 +1,7 @@
 """KV-cached decoding for the tiny Qwen3 logical world model, without ``generate()``'s per-token overhead.
 
 On this CPU a forward of the 1.65M-parameter model for one new token took ~7 ms inside ``transformers``'
-``generate`` (cProfile of LoHo planning, session 6), most of it per-call Python overhead (cache objects, mask
+``generate`` (cProfile of LoHo planning), most of it per-call Python overhead (cache objects, mask
 builders, logits processors, module hooks) rather than matmuls. This loop reads the same weights (the
 ``Qwen3ForCausalLM``'s modules) and does only the arithmetic: RMSNorm, q/k norms, rotary tables from the
 model's own ``rotary_emb``, scaled-dot-product attention against a preallocated cache, SiLU-gated MLP

@@ -31,7 +31,7 @@ from hwm.models.lwm.modeling_lwm import LogicalWorldModel
 @dataclass
 class SearchConfig:
     beam_width: int = 2
-    # Sampled proposals per beam and step. 8 (session 12; 4 before): LoHo plan success 95% against 88%, and
+    # Sampled proposals per beam and step. 8 rather than 4: LoHo plan success 95% against 88%, and
     # with each prompt read once for all its samples a LoHo plan takes 1.83 s (median), not 2.12 s.
     proposals: int = 8
     temperature: float = 0.7
@@ -61,7 +61,7 @@ class SearchConfig:
     # self_consistent (it enforces while decoding what that check would reject) and a complete state.
     ground_reasons: bool = True
     # With incomplete_state: every atom a proposal asks us to believe costs this much log-score along the
-    # path, so that a proposal that needs no hidden fact wins over one that invents one (session 14: a
+    # path, so that a proposal that needs no hidden fact wins over one that invents one (measured: a
     # model that samples more freely "put in" the object it does not hold, believing it grasped).
     believe_weight: float = 1.0
     # When no beam has a usable child, continue from the best alternatives set aside at the latest
@@ -74,7 +74,7 @@ class SearchConfig:
     # on every episode that starts from the same state.
     restarts: int = 2
     # Proposals per beam in those later searches (0 = ``proposals``): a search that failed with 8 samples
-    # per state draws more, so that the easy problems keep the first search's speed (session 14, 10 random
+    # per state draws more, so that the easy problems keep the first search's speed (measured on 10 random
     # problems of 10-20 steps: 16 after a failure solves 6 against 4; 16 from the start cost LoHo 1%).
     restart_proposals: int = 16
     # Keep searching with fresh seeds until this many searches have reached the goal (or restarts +

@@ -1,1 +1,1 @@
-"""Logical state estimation from images: X_0 for the logical world model at run time (DESIGN §1.3)."""
+"""Logical state estimation from images: X_0 for the logical world model at run time (docs/architecture.md)."""
