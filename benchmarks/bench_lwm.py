@@ -32,7 +32,7 @@ def rows(quick: bool = False) -> list[dict]:
     prompts = [search_prompt(p, p.init) for p in problems]
     step_ms = {}
     for fast in (True, False):
-        model.cfg.fast_decode = fast
+        model.inference.fast_decode = fast
         times = []
         for _ in range(3 if quick else 8):
             t0 = time.perf_counter()
@@ -45,7 +45,7 @@ def rows(quick: bool = False) -> list[dict]:
                 "note": "same prompts, same tokens"})
     # One sampled search step as the runtime draws it: 2 beams x 8 proposals, each prompt read once and its
     # cache copied to its 8 rows, against reading it in every row.
-    model.cfg.fast_decode = True
+    model.inference.fast_decode = True
     dec, stop, pad = model._fast_decoder(), model._stop_ids("missing"), model.tokenizer.pad_token_id
     ids = [model.prompt_ids(p) for p in prompts[:2]]
     shared_ms = {}
@@ -67,7 +67,7 @@ def rows(quick: bool = False) -> list[dict]:
             ("beam search + judge, generate()", SearchConfig(), False),
             ("greedy", SearchConfig.greedy(), True))
     for label, cfg, fast in runs:
-        model.cfg.fast_decode = fast
+        model.inference.fast_decode = fast
         times, ok = [], 0
         seeds = 1 if quick else 3
         for name in list_tasks("loho"):
@@ -80,5 +80,5 @@ def rows(quick: bool = False) -> list[dict]:
         out.append({"name": f"lwm plan a LoHo task ({label})", "value": statistics.median(times), "unit": "s",
                     "note": f"median of {len(times)}, {ok}/{len(times)} valid; {model.num_parameters / 1e6:.2f}M "
                     "params, 1 thread"})
-    model.cfg.fast_decode = True
+    model.inference.fast_decode = True
     return out

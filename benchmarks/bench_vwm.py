@@ -51,10 +51,12 @@ def rows(quick: bool = False) -> list[dict]:
     n = 5 if quick else 30
     threads = torch.get_num_threads()
     trained = (VWM / "config.json").is_file()
-    vwm = VisualWorldModel.load(VWM) if trained else VisualWorldModel(preset("tiny")).eval()
     enc = load_frozen_encoder(ENCODER) if (ENCODER / "config.json").is_file() else \
         VisionEncoder(enc_preset("tiny")).eval().requires_grad_(False)
-    clf = StateClassifier.load(STATE) if (STATE / "config.json").is_file() else StateClassifier(state_preset("tiny"))
+    shape = {"feature_dim": enc.dim, "feature_tokens": enc.num_tokens}  # phi's token size
+    vwm = VisualWorldModel.load(VWM) if trained else VisualWorldModel(preset("tiny"), **shape).eval()
+    clf = (StateClassifier.load(STATE) if (STATE / "config.json").is_file()
+           else StateClassifier(state_preset("tiny"), **shape))
     est = StateEstimator(clf.eval(), enc)
     rng = np.random.default_rng(0)
     images = {c: rng.integers(0, 255, (128, 128, 3), dtype=np.uint8) for c in vwm.cfg.obs_cameras}
@@ -70,7 +72,7 @@ def rows(quick: bool = False) -> list[dict]:
     toks = {c: enc.encode(torch.as_tensor(images[c])[None]).tokens[0] for c in vwm.cfg.obs_cameras}
     cands = candidate_atoms("loho/t1")
     note = f"{'trained' if trained else 'random-init'} tiny, {vwm.num_parameters / 1e6:.2f}M params, " \
-           f"{vwm.cfg.flow_steps} Euler steps, {threads} threads"
+           f"{vwm.inference.flow_steps} Euler steps, {threads} threads"
     return [
         {"name": "one VWM query (cached φ tokens -> f_pred)", "unit": "ms", "note": note,
          "value": _median_ms(lambda: vwm.query(toks, q, action, state), n)},

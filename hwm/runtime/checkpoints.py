@@ -3,6 +3,7 @@ manifest that records, for each, the command, config, data and seed that made it
 sha256 per file (checked when loading, so a truncated or edited file is a loud error).
 
     python -m hwm.runtime.checkpoints checkpoints/recipe.json --out checkpoints/tiny
+    python -m hwm.runtime.checkpoints --refresh checkpoints/tiny   # after a config-format upgrade
 """
 
 from __future__ import annotations
@@ -54,14 +55,25 @@ def _store_half(src: Path, dst: Path) -> None:
     save_file(tensors, str(dst), metadata={**meta, "hwm_stored_dtype": f"float16 (tensors >= {HALF_MIN_ELEMENTS})"})
 
 
+CONFIG_SECTIONS = ("model", "training", "inference")  # the option sections of a format-2 config.json
+
+
 def _set_config(name: str, path: Path, changes: dict[str, Any]) -> None:
     """A recipe's ``"set"``: settings of the packaged copy that differ from the trained folder's (e.g. how many
-    actions of each chunk the policy executes). Only fields the config already has; the manifest records them."""
+    actions of each chunk the policy executes). Only fields the config already has, in whichever section holds
+    them; the manifest records them."""
     cfg = json.loads(path.read_text())
-    unknown = sorted(set(changes) - set(cfg))
+    sections = [s for s in CONFIG_SECTIONS if isinstance(cfg.get(s), dict)]
+    owner = {k: s for s in sections for k in cfg[s]} if sections else {k: None for k in cfg}
+    unknown = sorted(set(changes) - set(owner))
     if unknown:
         raise HwmError(f"{name}: 'set' names {unknown}, not fields of its config.json")
-    path.write_text(json.dumps({**cfg, **changes}, indent=2, sort_keys=True))
+    for key, value in changes.items():
+        if owner[key] is None:
+            cfg[key] = value
+        else:
+            cfg[owner[key]][key] = value
+    path.write_text(json.dumps(cfg, indent=2, sort_keys=True))
 
 
 def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float = LIMIT_MB,
@@ -133,15 +145,50 @@ def verify(folder: str | Path) -> dict[str, Any]:
     return manifest
 
 
+def refresh(folder: str | Path) -> dict[str, Any]:
+    """Re-record the checksums and configs of a packaged folder's ``config.json`` files as they are now (after a
+    config-format upgrade rewrote them). Every other file must still match its checksum: weights are never
+    re-recorded, so a corrupt weight file stays a loud error."""
+    folder = Path(folder)
+    path = folder / MANIFEST
+    if not path.is_file():
+        raise HwmError(f"{folder}: {MANIFEST} is missing")
+    manifest = json.loads(path.read_text())
+    for name, entry in manifest["components"].items():
+        for fname, info in entry["files"].items():
+            p = folder / name / fname
+            if not p.is_file():
+                raise HwmError(f"{folder}: {name}/{fname} is missing")
+            if fname == "config.json":
+                entry["config"] = json.loads(p.read_text())
+                info.update(sha256=_sha256(p), bytes=p.stat().st_size)
+            elif p.stat().st_size != info["bytes"] or _sha256(p) != info["sha256"]:
+                raise HwmError(f"{folder}: {name}/{fname} does not match its manifest checksum; --refresh only "
+                               "re-records config.json files")
+    manifest["total_mb"] = round(sum(f["bytes"] for e in manifest["components"].values()
+                                     for f in e["files"].values()) / 2**20, 2)
+    path.write_text(json.dumps(manifest, indent=1))
+    return manifest
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("recipe", type=Path, help="JSON: component -> {source, command, data, seed}")
+    ap.add_argument("recipe", type=Path, nargs="?", help="JSON: component -> {source, command, data, seed}")
+    ap.add_argument("--refresh", type=Path, default=None, metavar="FOLDER",
+                    help="re-record the config.json checksums and configs of a packaged folder (the weights must "
+                         "still match)")
     ap.add_argument("--out", type=Path, default=Path("checkpoints/tiny"))
     ap.add_argument("--float16", action="store_true",
                     help=f"store float32 tensors of >= {HALF_MIN_ELEMENTS} elements as float16 (half the size)")
     ap.add_argument("--only", nargs="+", default=None, metavar="NAME",
                     help="repackage these components; keep the others in --out byte for byte")
     args = ap.parse_args(argv)
+    if args.refresh:
+        m = refresh(args.refresh)
+        print(f"re-recorded the configs of {len(m['components'])} components in {args.refresh}")
+        return 0
+    if args.recipe is None:
+        ap.error("give a recipe file, or --refresh FOLDER")
     m = package(json.loads(args.recipe.read_text()), args.out, float16=args.float16, only=args.only)
     print(f"packaged {len(m['components'])} components, {m['total_mb']} MB, into {args.out}")
     return 0

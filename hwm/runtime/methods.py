@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from hwm.errors import HwmError
+from hwm.models.vla.configuration_vla import VlaInferenceConfig
 from hwm.runtime.components import ClassicalPlanner, ExpertPolicy, GroundTruthState
 from hwm.runtime.controller import Method
 
@@ -52,12 +53,8 @@ RUNTIME_PROPOSALS = 8  # = SearchConfig().proposals (a test checks; importing it
 SEARCH_KEYS = ("beam_width", "proposals", "temperature", "verifier", "use_judge", "seed", "restarts", "best_of")
 METHOD_KEYS = ("replan", "replan_on", "replan_from", "completion_threshold", "completion_steps", "subtask_steps",
                "max_replans", "retry_after", "max_retries", "retry_from")
-try:  # how every guided VLA of the method acts: the fields of its inference config
-    from hwm.models.vla.configuration_vla import VlaInferenceConfig
-
-    POLICY_KEYS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(VlaInferenceConfig))
-except ImportError:  # a configuration module from before the inference part had its own dataclass
-    from hwm.models.vla.configuration_vla import INFERENCE_FIELDS as POLICY_KEYS
+# How every guided VLA of the method acts: the fields of its inference config.
+POLICY_KEYS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(VlaInferenceConfig))
 OPTION_KEYS = ("state", *SEARCH_KEYS, *METHOD_KEYS, *POLICY_KEYS)
 
 

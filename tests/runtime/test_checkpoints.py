@@ -68,6 +68,7 @@ def test_a_recipe_can_change_how_a_packaged_policy_acts_and_the_manifest_says_so
     import json
 
     from hwm.data.normalize import Normalizer
+    from hwm.models.vla.configuration_vla import INFERENCE_PRESETS, TRAINING_PRESETS, VlaDerived
     from hwm.models.vla.configuration_vla import preset as vla_preset
     from hwm.models.vla.modeling_vla import GuidedVLA
     from hwm.models.vla.policy_vla import VlaPolicy, save_policy
@@ -76,16 +77,38 @@ def test_a_recipe_can_change_how_a_packaged_policy_acts_and_the_manifest_says_so
     unit = Normalizer({"observation.state": {"mean": [0.0] * 5, "std": [1.0] * 5},
                        "action": {"q01": [-1.0] * 5, "q99": [1.0] * 5}},
                       {"observation.state": "mean_std", "action": "quantile"})
-    policy = GuidedVLA(vla_preset("micro", variant="logic", vocab=build_vocab(suite_texts())))
-    save_policy(tmp_path / "run" / "vla", policy, unit)
+    policy = GuidedVLA(vla_preset("micro", variant="logic"), VlaDerived(vocab=build_vocab(suite_texts())))
+    save_policy(tmp_path / "run" / "vla", policy, unit, TRAINING_PRESETS["micro"], INFERENCE_PRESETS["micro"])
     recipe = {"vla": {"source": str(tmp_path / "run" / "vla"), "command": "hwm train vla ...", "seed": 0,
                       "set": {"n_action_steps": 1}}}
     m = package(recipe, tmp_path / "ckpt")
     assert m["components"]["vla"]["set"] == {"n_action_steps": 1}
-    assert m["components"]["vla"]["config"]["n_action_steps"] == 1
-    assert json.loads((tmp_path / "run" / "vla" / "config.json").read_text())["n_action_steps"] == 2  # source as is
+    assert m["components"]["vla"]["config"]["inference"]["n_action_steps"] == 1
+    source = json.loads((tmp_path / "run" / "vla" / "config.json").read_text())
+    assert source["inference"]["n_action_steps"] == 2  # the source as it is
     verify(tmp_path / "ckpt")
-    assert VlaPolicy.load(tmp_path / "ckpt" / "vla").cfg.n_action_steps == 1
+    assert VlaPolicy.load(tmp_path / "ckpt" / "vla").inference.n_action_steps == 1
     recipe["vla"]["set"] = {"n_action_step": 1}
     with pytest.raises(HwmError, match="n_action_step"):
         package(recipe, tmp_path / "other")
+
+
+def test_refresh_re_records_rewritten_configs_but_never_a_changed_weight_file(tmp_path):
+    import json
+
+    from hwm.runtime.checkpoints import refresh
+
+    VisionEncoder(preset("micro")).save(tmp_path / "run" / "a")
+    package({"a": {"source": str(tmp_path / "run" / "a"), "command": "x", "seed": 0}}, tmp_path / "ckpt")
+    cfg_path = tmp_path / "ckpt" / "a" / "config.json"
+    cfg = json.loads(cfg_path.read_text())
+    cfg_path.write_text(json.dumps(cfg, indent=4))  # a format upgrade rewrites it
+    with pytest.raises(HwmError, match="config.json does not match"):
+        verify(tmp_path / "ckpt")
+    m = refresh(tmp_path / "ckpt")
+    assert m["components"]["a"]["config"] == cfg
+    verify(tmp_path / "ckpt")
+    weights = tmp_path / "ckpt" / "a" / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:-1] + b"\0")
+    with pytest.raises(HwmError, match="only re-records config.json"):
+        refresh(tmp_path / "ckpt")

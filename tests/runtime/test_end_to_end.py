@@ -22,28 +22,33 @@ def micro_checkpoints(tmp_path_factory):
     from hwm.models.lwm.tokenizer_lwm import object_vocabulary, train_tokenizer
     from hwm.models.state.configuration_state import preset as state_preset
     from hwm.models.state.modeling_state import StateClassifier
+    from hwm.models.vla.configuration_vla import INFERENCE_PRESETS, TRAINING_PRESETS, VlaDerived
     from hwm.models.vla.configuration_vla import preset as vla_preset
     from hwm.models.vla.modeling_vla import GuidedVLA
     from hwm.models.vla.policy_vla import save_policy
     from hwm.models.vla.text_vla import build_vocab, suite_texts
+    from hwm.models.vwm.configuration_vwm import config_parts as vwm_parts
     from hwm.models.vwm.configuration_vwm import preset as vwm_preset
     from hwm.models.vwm.modeling_vwm import VisualWorldModel
 
     root = tmp_path_factory.mktemp("ckpt")
     enc = VisionEncoder(enc_preset("micro"))
     enc.save(root / "encoder")
-    StateClassifier(state_preset("micro", encoder_path=str(root / "encoder"))).save(root / "state-estimator")
-    VisualWorldModel(vwm_preset("micro")).save(root / "vwm")
+    StateClassifier(state_preset("micro", encoder_path=str(root / "encoder")), feature_dim=enc.dim,
+                    feature_tokens=enc.num_tokens).save(root / "state-estimator")
+    VisualWorldModel(vwm_preset("micro"), feature_dim=enc.dim, feature_tokens=enc.num_tokens,
+                     inference=vwm_parts("micro")["inference"]).save(root / "vwm")
     tok = train_tokenizer(["<state> (handempty) <propose> because: action: add: del: missing: | verdict: ok"],
                           object_vocabulary())
-    LogicalWorldModel(lwm_preset("micro", vocab_size=len(tok)), tok).save(root / "lwm")
+    LogicalWorldModel(lwm_preset("micro"), tok).save(root / "lwm")
     rng = np.random.default_rng(0)
     norm = Normalizer({"observation.state": compute_stats(rng.normal(size=(50, 5))),
                        "action": compute_stats(rng.uniform(-1, 1, size=(50, 5)))},
                       {"observation.state": "mean_std", "action": "quantile"})
-    cfg = vla_preset("micro", variant="hwm", vocab=build_vocab(suite_texts()), goal_dim=enc.dim,
-                     goal_tokens=enc.num_tokens, encoder_path=str(root / "encoder"))
-    save_policy(root / "vla-hwm", GuidedVLA(cfg), norm)
+    derived = VlaDerived(vocab=build_vocab(suite_texts()), goal_dim=enc.dim, goal_tokens=enc.num_tokens,
+                         encoder_path=str(root / "encoder"))
+    save_policy(root / "vla-hwm", GuidedVLA(vla_preset("micro", variant="hwm"), derived), norm,
+                TRAINING_PRESETS["micro"], INFERENCE_PRESETS["micro"])
     return root
 
 
@@ -109,19 +114,16 @@ def test_the_lwm_planner_draws_each_episode_from_its_own_seed(micro_checkpoints)
 def test_method_options_reach_the_policy_and_unknown_ones_are_refused(micro_checkpoints):
     import dataclasses
 
-    from hwm.models.vla import configuration_vla
+    from hwm.models.vla.configuration_vla import VlaInferenceConfig
     from hwm.runtime.methods import POLICY_KEYS, build_method
 
-    inference = getattr(configuration_vla, "VlaInferenceConfig", None)
-    fields = ({f.name for f in dataclasses.fields(inference)} if inference
-              else set(configuration_vla.INFERENCE_FIELDS))
-    assert set(POLICY_KEYS) == fields
-    policy = build_method("oracle-plan", str(micro_checkpoints), action_samples=3).policy.policy
-    assert policy.cfg.action_samples == 3 and policy.model.cfg.action_samples == 3
+    assert set(POLICY_KEYS) == {f.name for f in dataclasses.fields(VlaInferenceConfig)}
+    policy = build_method("oracle-plan", str(micro_checkpoints), n_action_steps=1).policy.policy
+    assert policy.inference.n_action_steps == 1
     with pytest.raises(HwmError, match="unknown method option"):
         build_method("hwm", str(micro_checkpoints), subtask_step=300)  # a typo is an error, not ignored
-    with pytest.raises(HwmError, match="action_samples must be"):
-        build_method("oracle-plan", str(micro_checkpoints), action_samples=0)
+    with pytest.raises(HwmError, match="n_action_steps and num_denoise_steps must be >= 1"):
+        build_method("oracle-plan", str(micro_checkpoints), n_action_steps=0)
 
 
 def test_hwm_retry_is_hwm_with_retries_from_the_first_pose(micro_checkpoints):
