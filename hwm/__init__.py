@@ -16,4 +16,4 @@ tests/test_import_graph.py keeps it so):
 ``hwm.errors``, ``hwm.seeds``, ``hwm.parallel`` and ``hwm.configs`` are shared by every layer.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

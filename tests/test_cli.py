@@ -165,3 +165,14 @@ def test_verbose_and_quiet_set_the_log_level(capsys):
     assert log.getEffectiveLevel() == logging.INFO
     assert main(["plan", "--task", "loho/t1", "--quiet"]) == 0  # the command's own --quiet still works
     assert log.getEffectiveLevel() == logging.INFO
+
+
+def test_the_config_reference_in_docs_is_current():
+    """docs/config.md is generated: after changing a config field or its doc, run
+    `hwm config reference > docs/config.md`."""
+    from pathlib import Path
+
+    from hwm.cli.config import reference
+
+    path = Path(__file__).resolve().parents[1] / "docs" / "config.md"
+    assert path.read_text() == reference(), "docs/config.md is stale: run `hwm config reference > docs/config.md`"

@@ -54,18 +54,14 @@ def parse_overrides(items: list[str]) -> dict:
 def typed_overrides(model: str, preset: str, items: list[str]) -> dict[str, Any]:
     """``--set`` items as {field: value of the field's type}, checked against ``model``'s configuration
     (hwm.models.registry): a value of the wrong type is refused with the field's type, an unknown key
-    with the closest field names. A model whose configuration module does not describe its parts yet
-    (no ``config_parts``) gets the JSON-decoded values, checked by its ``preset``."""
+    with the closest field names."""
     raw = parse_overrides(items)
     if not raw:
         return raw
     from hwm.configs import coerce, route_overrides
     from hwm.models.registry import config_module
 
-    module = config_module(model)
-    if not hasattr(module, "config_parts"):
-        return raw
-    parts = module.config_parts(preset)
+    parts = config_module(model).config_parts(preset)
     route_overrides(parts, raw)  # unknown keys (with suggestions) and fields in two parts
     owner = {f: cfg for cfg in parts.values() for f in type(cfg).__dataclass_fields__}
     return {k: coerce(type(owner[k]), k, v) for k, v in raw.items()}

@@ -4,7 +4,8 @@ Runs H-WM on a LIBERO-LoHo task with the trained tiny components shipped in ``ch
 the state estimator reads the initial logical state from the image, the logical world model plans,
 the visual world model gives each subtask's latent subgoal, and the guided VLA executes it while its
 completion head says when to move on. It prints the plan and each subtask live, and writes a video,
-the decision trace and a one-task results table to ``--out``.
+the decision trace, a storyboard (``storyboard.png``: the agent view as each subtask begins and at the
+end) and a one-task results table to ``--out``.
 
 ``--method expert`` runs the classical planner and the scripted expert instead (no learned part).
 """
@@ -57,18 +58,50 @@ def run(args: argparse.Namespace) -> int:
     path = episode_path(args.out, name, spec.name, args.seed)
     path.parent.mkdir(parents=True, exist_ok=True)
     video = path.with_suffix(".mp4")
+    board: list[tuple[str, object]] = []  # (subtask, agent view at its first control step)
+    last: list = [None]  # the latest agent view: the end of the episode once it ran
     with VideoWriter(video, fps=20) as writer:
         def on_frame(obs: dict, text: str) -> None:
             writer.add([obs["observation.images.agentview"], obs["observation.images.wrist"]], text)
+            subtask = text.split("\n", 1)[0]
+            if not board or board[-1][0] != subtask:
+                board.append((subtask, obs["observation.images.agentview"].copy()))
+            last[0] = obs["observation.images.agentview"]
 
         result = run_episode(env, method, args.seed, trace=path.with_suffix(".jsonl"), on_frame=on_frame,
                              report=console.print)
     env.close()
     path.write_text(json.dumps(result.to_json(), indent=1))
+    if last[0] is not None:
+        verdict_text = f"end: Q-Score {result.q_score:.2f}, {result.control_steps} steps"
+        save_storyboard([*board, (verdict_text, last[0])], args.out / "storyboard.png", spec.instruction)
     aggregate(args.out, [name], [spec.name], 1, args.seed)
     verdict = "[green]success[/green]" if result.success else "[red]failed[/red]"
     console.print(f"{verdict}: Q-Score {result.q_score:.2f}, {result.control_steps} control steps, "
                   f"{result.seconds:.1f} s")
     console.print((args.out / "table.md").read_text())
-    console.print(f"video: {video}\ntrace: {path.with_suffix('.jsonl')}\ntable: {args.out / 'table.md'}")
+    console.print(f"video: {video}\ntrace: {path.with_suffix('.jsonl')}\ntable: {args.out / 'table.md'}\n"
+                  f"storyboard: {args.out / 'storyboard.png'}")
     return 0  # the episode ran; whether it succeeded is the result above, not an error
+
+
+def save_storyboard(frames: list[tuple[str, object]], path: Path, title: str) -> Path:
+    """One row of agent-view images, each under its caption (the subtask that starts there, or the end)."""
+    import textwrap
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(frames), figsize=(2.2 * len(frames), 2.9), squeeze=False)
+    for ax, (caption, image) in zip(axes[0], frames, strict=True):
+        ax.imshow(image)
+        ax.set_axis_off()
+        ax.set_title("\n".join(textwrap.wrap(caption.replace("subtask ", ""), 30)), fontsize=7)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 0.92))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

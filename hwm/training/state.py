@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import logging
 from collections.abc import Sequence
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -75,6 +75,8 @@ def train_state(cfg: StateConfig, train: StateTrainingConfig, datasets: Sequence
     if len(sizes) != 1:
         raise HwmError(f"the feature caches of {list(map(str, datasets))} hold φ tokens of different sizes {sizes}")
     ((tokens, dim),) = sizes
+    if cfg.encoder_path is None:  # the φ that made the features: what the estimator reads raw images with
+        cfg = replace(cfg, encoder_path=FeatureCache(default_cache_dir(datasets[0])).meta["encoder_path"])
     model = StateClassifier(cfg, feature_dim=dim, feature_tokens=tokens, training=train)
     parts = [load_frames(d, None, cfg, model, train.frame_stride) for d in datasets]
     data = {k: torch.cat([p[k] for p in parts]) for k in ("obs", "q", "y", "mask")}

@@ -22,8 +22,8 @@ class StateConfig:
     """"tiny": a small classifier on frozen φ tokens; "vlm": a local vision-language model prompted one-shot."""
     pretrained_path: str | None = None
     """Local folder of the vision-language model (the paper: Qwen3-VL-2B); nothing is downloaded."""
-    encoder_path: str = "runs/encoder/tiny/model"
-    """φ, to estimate from raw images at run time."""
+    encoder_path: str | None = None
+    """The frozen φ the classifier reads, to estimate from raw images (a caller may pass another path)."""
     cameras: list[str] = field(default_factory=lambda: ["observation.images.agentview",
                                                         "observation.images.wrist"])
     """Cameras whose φ tokens the classifier reads."""

@@ -157,7 +157,10 @@ class StateEstimator:
         from hwm.models.encoder import load_frozen_encoder
 
         clf = StateClassifier.load(folder)
-        return cls(clf, load_frozen_encoder(encoder_path or clf.cfg.encoder_path))
+        encoder_path = encoder_path or clf.cfg.encoder_path
+        if not encoder_path:
+            raise CheckpointError(f"{folder}: the state estimator needs its frozen encoder φ: pass its folder")
+        return cls(clf, load_frozen_encoder(encoder_path))
 
     @torch.no_grad()
     def estimate(self, images: dict[str, object], q, candidates: Sequence[str]) -> StateEstimate:

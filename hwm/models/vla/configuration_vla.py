@@ -70,7 +70,7 @@ class VlaConfig:
     image_size: int = 64
     """Pixels per side the conv tokenizer sees (frames are resized to it)."""
     conv_channels: list[int] = field(default_factory=lambda: [32, 64, 96])
-    """Channels of the conv tokenizer's three stride-2 blocks."""
+    """Channels of the conv tokenizer's blocks: three stride-2 blocks, then one more at the last width."""
     image_grid: int = 4
     """Conv tokens per camera = image_grid^2, plus one spatial-softmax keypoint token."""
     keypoints: int = 16
