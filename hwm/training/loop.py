@@ -63,10 +63,7 @@ class Trainer:
     """Runs ``loss_fn(model, batch) -> (loss, metrics)`` over an endless batch iterator."""
 
     def __init__(self, model: torch.nn.Module, cfg: TrainConfig, run_dir: str | Path,
-                 params: list[torch.nn.Parameter] | None = None,
-                 lr_scales: dict[str, float] | None = None):
-        """``lr_scales`` maps a parameter-name prefix to a factor on the learning rate of the parameters it
-        names (e.g. a head added to a warm-started model, which has to learn from scratch)."""
+                 params: list[torch.nn.Parameter] | None = None):
         from accelerate import Accelerator
         from accelerate.utils import set_seed
 
@@ -75,14 +72,9 @@ class Trainer:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.accelerator = Accelerator(cpu=not torch.cuda.is_available())
         trainable = params if params is not None else [p for p in model.parameters() if p.requires_grad]
-        scale_of = {id(p): next((f for pre, f in (lr_scales or {}).items() if name.startswith(pre)), 1.0)
-                    for name, p in model.named_parameters()}
-        groups = []
-        for scale in sorted({scale_of.get(id(p), 1.0) for p in trainable}):
-            mine = [p for p in trainable if scale_of.get(id(p), 1.0) == scale]
-            groups += [{"params": [p for p in mine if p.ndim >= 2], "weight_decay": cfg.weight_decay,
-                        "lr_scale": scale},
-                       {"params": [p for p in mine if p.ndim < 2], "weight_decay": 0.0, "lr_scale": scale}]
+        # No weight decay on biases and norms (the vectors).
+        groups = [{"params": [p for p in trainable if p.ndim >= 2], "weight_decay": cfg.weight_decay},
+                  {"params": [p for p in trainable if p.ndim < 2], "weight_decay": 0.0}]
         self.optimizer = torch.optim.AdamW([g for g in groups if g["params"]], lr=cfg.lr, betas=(0.9, 0.95))
         self.model, self.optimizer = self.accelerator.prepare(model, self.optimizer)
         self.ema: dict[str, torch.Tensor] | None = None
@@ -162,7 +154,7 @@ class Trainer:
         while self.step < cfg.steps:
             batch = next(batches)
             for g in self.optimizer.param_groups:
-                g["lr"] = lr_at(self.step, cfg) * g.get("lr_scale", 1.0)
+                g["lr"] = lr_at(self.step, cfg)
             loss, metrics = loss_fn(self.model, batch)
             self.optimizer.zero_grad(set_to_none=True)
             self.accelerator.backward(loss)

@@ -1,27 +1,44 @@
 import itertools
 
+import pytest
 import torch
 
-from hwm.training.loop import TrainConfig, Trainer, lr_at
+from hwm.training.loop import TrainConfig, Trainer
+
+X = torch.linspace(-1, 1, 48).reshape(16, 3)
+Y = X @ torch.tensor([[1.0], [-2.0], [0.5]])
+CFG = TrainConfig(steps=6, lr=5e-2, warmup_steps=1, checkpoint_every=2, log_every=1, ema_decay=0.9)
 
 
-def test_lr_scales_give_named_parameters_their_own_learning_rate_and_survive_a_resume(tmp_path):
-    torch.manual_seed(0)
-    model = torch.nn.ModuleDict({"body": torch.nn.Linear(3, 3), "head_new": torch.nn.Linear(3, 1)})
-    cfg = TrainConfig(steps=4, lr=1e-2, warmup_steps=1, checkpoint_every=2, log_every=1)
-    trainer = Trainer(model, cfg, tmp_path, lr_scales={"head_": 10.0})
-    x = torch.randn(8, 3)
+class Killed(Exception):
+    pass
 
-    def loss_fn(m, batch):
-        return m["head_new"](m["body"](batch)).pow(2).mean(), {}
 
-    trainer.fit(itertools.repeat(x), loss_fn)
-    groups = trainer.optimizer.param_groups
-    head = {id(p) for p in model["head_new"].parameters()}
-    for g in groups:  # the last step's rate, times the group's scale
-        want = lr_at(cfg.steps - 1, cfg) * (10.0 if all(id(p) in head for p in g["params"]) else 1.0)
-        assert abs(g["lr"] - want) < 1e-12
-    assert sorted(g["lr_scale"] for g in groups) == [1.0, 1.0, 10.0, 10.0]  # weights and biases of each
-    again = Trainer(model, TrainConfig(steps=6, lr=1e-2, warmup_steps=1), tmp_path, lr_scales={"head_": 10.0})
-    assert again.resume() and again.step == 4
-    assert sorted(g["lr_scale"] for g in again.optimizer.param_groups) == [1.0, 1.0, 10.0, 10.0]
+def _batches(kill_after: int | None = None):
+    for i in itertools.count():
+        if kill_after is not None and i == kill_after:
+            raise Killed  # the process dies while fetching the next batch
+        yield X
+
+
+def _loss(m, batch):
+    return (m(batch) - Y).pow(2).mean(), {}
+
+
+def _trainer(run_dir, seed: int) -> Trainer:
+    torch.manual_seed(seed)
+    return Trainer(torch.nn.Linear(3, 1), CFG, run_dir)
+
+
+def test_a_run_killed_mid_way_resumes_and_ends_where_an_uninterrupted_one_does(tmp_path):
+    whole = _trainer(tmp_path / "whole", seed=0)
+    whole.fit(_batches(), _loss)
+    assert whole.history[-1]["loss"] < whole.history[0]["loss"]
+    with pytest.raises(Killed):
+        _trainer(tmp_path / "killed", seed=0).fit(_batches(kill_after=5), _loss)  # newest checkpoint: step 4
+    resumed = _trainer(tmp_path / "killed", seed=123)  # a new process: other initial weights, other random state
+    assert resumed.resume() and resumed.step == 4
+    resumed.fit(_batches(), _loss)
+    for name, value in whole.ema_state().items():
+        assert torch.allclose(value, resumed.ema_state()[name], atol=1e-6), name
+    assert torch.allclose(whole._raw().weight, resumed._raw().weight, atol=1e-6)
