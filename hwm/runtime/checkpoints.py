@@ -128,20 +128,33 @@ def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float 
     return manifest
 
 
-def verify(folder: str | Path) -> dict[str, Any]:
-    """Check every file of a packaged folder against its manifest; HwmError names the first mismatch."""
-    folder = Path(folder)
+def _files(folder: Path) -> tuple[dict[str, Any], list[tuple[str, str, Path, dict[str, Any]]]]:
+    """The manifest of a packaged folder and its (component, file name, path, record) rows, each file present."""
     path = folder / MANIFEST
     if not path.is_file():
         raise HwmError(f"{folder}: {MANIFEST} is missing (package checkpoints with python -m hwm.runtime.checkpoints)")
     manifest = json.loads(path.read_text())
+    rows = []
     for name, entry in manifest["components"].items():
         for fname, info in entry["files"].items():
             p = folder / name / fname
             if not p.is_file():
                 raise HwmError(f"{folder}: {name}/{fname} is missing")
-            if p.stat().st_size != info["bytes"] or _sha256(p) != info["sha256"]:
-                raise HwmError(f"{folder}: {name}/{fname} does not match its manifest checksum (corrupt or edited)")
+            rows.append((name, fname, p, info))
+    return manifest, rows
+
+
+def _matches(p: Path, info: dict[str, Any]) -> bool:
+    return p.stat().st_size == info["bytes"] and _sha256(p) == info["sha256"]
+
+
+def verify(folder: str | Path) -> dict[str, Any]:
+    """Check every file of a packaged folder against its manifest; HwmError names the first mismatch."""
+    folder = Path(folder)
+    manifest, rows = _files(folder)
+    for name, fname, p, info in rows:
+        if not _matches(p, info):
+            raise HwmError(f"{folder}: {name}/{fname} does not match its manifest checksum (corrupt or edited)")
     return manifest
 
 
@@ -150,24 +163,16 @@ def refresh(folder: str | Path) -> dict[str, Any]:
     config-format upgrade rewrote them). Every other file must still match its checksum: weights are never
     re-recorded, so a corrupt weight file stays a loud error."""
     folder = Path(folder)
-    path = folder / MANIFEST
-    if not path.is_file():
-        raise HwmError(f"{folder}: {MANIFEST} is missing")
-    manifest = json.loads(path.read_text())
-    for name, entry in manifest["components"].items():
-        for fname, info in entry["files"].items():
-            p = folder / name / fname
-            if not p.is_file():
-                raise HwmError(f"{folder}: {name}/{fname} is missing")
-            if fname == "config.json":
-                entry["config"] = json.loads(p.read_text())
-                info.update(sha256=_sha256(p), bytes=p.stat().st_size)
-            elif p.stat().st_size != info["bytes"] or _sha256(p) != info["sha256"]:
-                raise HwmError(f"{folder}: {name}/{fname} does not match its manifest checksum; --refresh only "
-                               "re-records config.json files")
-    manifest["total_mb"] = round(sum(f["bytes"] for e in manifest["components"].values()
-                                     for f in e["files"].values()) / 2**20, 2)
-    path.write_text(json.dumps(manifest, indent=1))
+    manifest, rows = _files(folder)
+    for name, fname, p, info in rows:
+        if fname == "config.json":
+            manifest["components"][name]["config"] = json.loads(p.read_text())
+            info.update(sha256=_sha256(p), bytes=p.stat().st_size)
+        elif not _matches(p, info):
+            raise HwmError(f"{folder}: {name}/{fname} does not match its manifest checksum; --refresh only "
+                           "re-records config.json files")
+    manifest["total_mb"] = round(sum(info["bytes"] for *_, info in rows) / 2**20, 2)
+    (folder / MANIFEST).write_text(json.dumps(manifest, indent=1))
     return manifest
 
 
