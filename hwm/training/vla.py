@@ -12,6 +12,7 @@ import dataclasses
 import json
 import logging
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -123,24 +124,69 @@ def _init_vocab(folder: str | Path) -> list[str]:
 WIDENED_INPUT = "state_proj.weight"  # may grow columns between a source policy and this one
 
 
-def init_sources(init_from: str) -> list[str]:
-    """The folders of an ``init_from`` value: "A" or "A+B+..." (later ones override earlier ones)."""
-    folders = [f.strip() for f in init_from.split("+")]
-    if not all(folders):
-        raise CheckpointError(f"init_from: empty folder name in {init_from!r}")
-    return folders
+@dataclasses.dataclass(frozen=True)
+class InitSource:
+    """One source of a warm start: a policy folder and, optionally, the tensor-name prefixes taken from it."""
+
+    path: str
+    only: tuple[str, ...] | None = None  # None: every tensor whose name and shape match
+
+    def takes(self, name: str) -> bool:
+        return self.only is None or name.startswith(self.only)
 
 
-def warm_start(model: GuidedVLA, folder: str | Path) -> int:
+InitFrom = str | list[dict[str, Any]] | list[InitSource]
+
+
+def init_sources(init_from: InitFrom) -> list[InitSource]:
+    """The sources of an ``init_from`` value, in order (later ones override earlier ones): "A" or "A+B+...", or a
+    list of {"path": folder, "only": [prefix, ...]} (or :class:`InitSource`)."""
+    if isinstance(init_from, str):
+        folders = [f.strip() for f in init_from.split("+")]
+        if not all(folders):
+            raise CheckpointError(f"init_from: empty folder name in {init_from!r}")
+        return [InitSource(f) for f in folders]
+    if not init_from:
+        raise CheckpointError("init_from: an empty list of sources")
+    out = []
+    for i, item in enumerate(init_from):
+        if isinstance(item, InitSource):
+            out.append(item)
+            continue
+        if not isinstance(item, dict) or not isinstance(item.get("path"), str) or not item["path"]:
+            raise CheckpointError(f"init_from[{i}]: expected {{'path': folder, 'only': [prefixes]}}, got {item!r}")
+        extra = sorted(set(item) - {"path", "only"})
+        if extra:
+            raise CheckpointError(f"init_from[{i}]: unknown keys {extra} (known: path, only)")
+        only = item.get("only")
+        if only is not None and (not isinstance(only, list | tuple) or not only
+                                 or not all(isinstance(x, str) and x for x in only)):
+            raise CheckpointError(f"init_from[{i}].only: expected a non-empty list of tensor-name prefixes, "
+                                  f"got {only!r}")
+        out.append(InitSource(item["path"], tuple(only) if only is not None else None))
+    return out
+
+
+def vocab_source(init_from: InitFrom) -> str:
+    """The source whose vocabulary a warm-started policy keeps: the last one that brings all its tensors (so
+    the word embeddings' rows mean the same words), else the last one."""
+    sources = init_sources(init_from)
+    whole = [s for s in sources if s.only is None]
+    return (whole or sources)[-1].path
+
+
+def warm_start(model: GuidedVLA, init_from: InitFrom | Path) -> int:
     """Copy every tensor of saved policies whose name and shape match; returns how many distinct tensors
-    were copied. ``folder`` may be "A+B": A first, then B's matching tensors overwrite A's."""
+    were copied. ``init_from`` may be "A+B" (A first, then B's matching tensors overwrite A's) or a list of
+    sources with rules: ``[{"path": A}, {"path": B, "only": ["goal."]}]`` takes B's tensors whose names start
+    with "goal." over A's, and every other tensor from A."""
     names: set[str] = set()
-    for f in init_sources(str(folder)):
-        names |= _warm_start_one(model, f)
+    for source in init_sources(str(init_from) if isinstance(init_from, Path) else init_from):
+        names |= _warm_start_one(model, source.path, source.only)
     return len(names)
 
 
-def _warm_start_one(model: GuidedVLA, folder: str | Path) -> set[str]:
+def _warm_start_one(model: GuidedVLA, folder: str | Path, only: tuple[str, ...] | None = None) -> set[str]:
     from safetensors.torch import load_file
 
     from hwm.models.io import WEIGHTS_FILE
@@ -149,9 +195,14 @@ def _warm_start_one(model: GuidedVLA, folder: str | Path) -> set[str]:
     if not path.is_file():
         raise CheckpointError(f"init_from: {path} is missing")
     src, own = load_file(str(path)), model.state_dict()
+    if only is not None:
+        src = {k: v for k, v in src.items() if k.startswith(only)}
+        if not src:
+            raise CheckpointError(f"init_from: no tensor of {path} starts with {list(only)}")
     same = {k: v for k, v in src.items() if k in own and own[k].shape == v.shape}
     if not same:
-        raise CheckpointError(f"init_from: no tensor of {path} fits this model")
+        raise CheckpointError(f"init_from: no tensor of {path} fits this model"
+                              + (f" (of those starting with {list(only)})" if only else ""))
     widened = own.get(WIDENED_INPUT)
     if widened is not None and WIDENED_INPUT in src and WIDENED_INPUT not in same:
         old = src[WIDENED_INPUT]
@@ -194,7 +245,7 @@ def derive(cfg: VlaConfig, training: VlaTrainingConfig, datasets: list, encoder_
     so its word embeddings' rows mean the same words), the cameras' geometry, phi's token shape."""
     from hwm.data.lerobot_format import DatasetReader
 
-    vocab = _init_vocab(init_sources(training.init_from)[-1]) if training.init_from else []
+    vocab = _init_vocab(vocab_source(training.init_from)) if training.init_from else []
     if not vocab:
         vocab = build_vocab(suite_texts() + [e["tasks"][0] for d in datasets for e in DatasetReader(d).episodes])
     geometry = None

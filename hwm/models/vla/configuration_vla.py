@@ -170,8 +170,10 @@ class VlaTrainingConfig:
     lead_in_frames: int = 0
     """Also start each segment from up to this many of the previous subtask's retreat frames (where the runtime
     hands over)."""
-    init_from: str | None = None
-    """Warm start: copy every tensor whose name and shape match from this policy folder ("A+B": B over A)."""
+    init_from: str | list[dict[str, Any]] | None = None
+    """Warm start: copy every tensor whose name and shape match from this policy folder ("A+B": B over A), or from
+    a list of sources [{"path": folder, "only": [tensor-name prefixes]}, ...] (later ones override earlier ones;
+    without "only" every tensor)."""
     seed: int = 0
     """Seed of the sampler, the noise and the initialisation."""
 

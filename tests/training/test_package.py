@@ -3,7 +3,7 @@ import pytest
 from hwm.errors import HwmError
 from hwm.models.encoder.configuration_encoder import preset
 from hwm.models.encoder.modeling_encoder import VisionEncoder
-from hwm.runtime.checkpoints import package, verify
+from hwm.training.package import package, verify
 
 
 def test_packaged_checkpoints_verify_and_a_corrupt_file_is_named(tmp_path):
@@ -96,7 +96,7 @@ def test_a_recipe_can_change_how_a_packaged_policy_acts_and_the_manifest_says_so
 def test_refresh_re_records_rewritten_configs_but_never_a_changed_weight_file(tmp_path):
     import json
 
-    from hwm.runtime.checkpoints import refresh
+    from hwm.training.package import refresh
 
     VisionEncoder(preset("micro")).save(tmp_path / "run" / "a")
     package({"a": {"source": str(tmp_path / "run" / "a"), "command": "x", "seed": 0}}, tmp_path / "ckpt")
