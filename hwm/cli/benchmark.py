@@ -36,8 +36,8 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
                    help="method option (repeatable): runtime (state=true, replan=true, replan_on=hand-empty, "
                         "replan_from=step, subtask_steps=600, completion_steps=10, retry_after=200, retry_from=home, "
                         "max_retries=2), planner search (beam_width=2, "
-                        "best_of=1) or policy inference (n_action_steps=2, action_samples=4, fixed_noise=true, "
-                        "noise_scale=0.5); an unknown key is an error")
+                        "best_of=1) or policy inference (n_action_steps=2, num_denoise_steps=5); an unknown key is "
+                        "an error")
     p.add_argument("--list", action="store_true", help="list the methods and exit")
     p.add_argument("--report-only", action="store_true",
                    help="run nothing: write the table, chart and results.json from the episodes already in --out "

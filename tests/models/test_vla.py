@@ -642,3 +642,18 @@ def test_training_data_from_two_datasets_keeps_segments_apart(tmp_path):
     assert len(set(both.episode[:n].tolist()) & set(both.episode[n:].tolist())) == 0
     assert both.normalizer.fingerprint() == a.normalizer.fingerprint()  # the first dataset's statistics
     np.testing.assert_array_equal(both.state[:n], a.state)
+
+
+def test_the_fused_inference_path_gives_the_same_actions_and_is_dropped_for_training():
+    torch.manual_seed(0)
+    model = _net("hwm").eval()
+    b, noise = _batch(model.cfg), torch.randn(3, model.cfg.chunk_size, 5)
+    plain = model.sample_actions(b, noise=noise, steps=4)
+    head = model.completion_logit(b)
+    model.prepare_inference()
+    fused = model.sample_actions(b, noise=noise, steps=4)
+    assert model._fused is not None
+    assert torch.allclose(plain[0], fused[0], atol=1e-6) and torch.allclose(plain[1], fused[1], atol=1e-6)
+    assert torch.allclose(head, model.completion_logit(b), atol=1e-6)
+    model.train()
+    assert model._fused is None  # training changes the weights: the fused copies would go stale

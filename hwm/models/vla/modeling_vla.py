@@ -175,6 +175,38 @@ class PrefixCache:
     completion_logit: torch.Tensor
 
 
+@dataclass
+class FusedLayer:
+    """One expert layer's weights for inference: Q/K/V in one matrix, gate/up in one, the norms' (1 + w).
+
+    At batch 1 a forward pass is bound by the number of kernel calls, not by arithmetic: one matmul for
+    Q, K and V instead of three gives the same numbers (the rows of the product do not interact)."""
+
+    norm_in: torch.Tensor
+    qkv: torch.Tensor
+    o: torch.Tensor
+    norm_post: torch.Tensor
+    gate_up: torch.Tensor
+    down: torch.Tensor
+    eps: float
+
+    @classmethod
+    def of(cls, layer: nn.Module) -> FusedLayer:
+        att, mlp = layer.self_attn, layer.mlp
+        return cls(norm_in=1.0 + layer.input_layernorm.weight.detach().float(),
+                   qkv=torch.cat([att.q_proj.weight, att.k_proj.weight, att.v_proj.weight]).detach(),
+                   o=att.o_proj.weight.detach(),
+                   norm_post=1.0 + layer.post_attention_layernorm.weight.detach().float(),
+                   gate_up=torch.cat([mlp.gate_proj.weight, mlp.up_proj.weight]).detach(),
+                   down=mlp.down_proj.weight.detach(), eps=layer.input_layernorm.eps)
+
+
+def _rms_norm(x: torch.Tensor, scale: torch.Tensor, eps: float) -> torch.Tensor:
+    """GemmaRMSNorm with its (1 + weight) precomputed: the same operations in the same order."""
+    y = x.float()
+    return (y * torch.rsqrt(y.pow(2).mean(-1, keepdim=True) + eps) * scale).type_as(x)
+
+
 # ----------------------------------------------------------------------------- the policy network
 class GuidedVLA(nn.Module):
     def __init__(self, cfg: VlaConfig, derived: VlaDerived):
@@ -212,6 +244,24 @@ class GuidedVLA(nn.Module):
         self.action_out = nn.Linear(wa, cfg.action_dim)
         self.completion_head = nn.Sequential(nn.Linear(wu, wu), nn.SiLU(), nn.Linear(wu, 1))
         self.grounding_head = nn.Sequential(nn.Linear(wu, wu), nn.SiLU(), nn.Linear(wu, 3))
+        self._fused: list[list[FusedLayer] | None] | None = None  # prepare_inference()
+
+    def prepare_inference(self) -> GuidedVLA:
+        """Eval mode, no gradients, and fused per-layer weights that the forward passes use from now on (same
+        outputs, fewer kernel calls). ``train()`` or loading other weights drops them."""
+        self.eval().requires_grad_(False)
+        self._fused = [None if e is None else [FusedLayer.of(layer) for layer in e.layers]
+                       for e in (self.understanding, self.goal, self.action)]
+        return self
+
+    def train(self, mode: bool = True) -> GuidedVLA:
+        if mode:
+            self._fused = None
+        return super().train(mode)
+
+    def load_state_dict(self, *args, **kwargs):
+        self._fused = None  # they would hold the old weights
+        return super().load_state_dict(*args, **kwargs)
 
     def _load_paligemma(self, path: str | None) -> None:
         """Initialise the understanding expert from a local PaliGemma checkpoint (no downloads)."""
@@ -300,18 +350,25 @@ class GuidedVLA(nn.Module):
                sin: torch.Tensor, mask: torch.Tensor, past: tuple[torch.Tensor, torch.Tensor] | None
                ) -> tuple[list[torch.Tensor | None], tuple[torch.Tensor, torch.Tensor]]:
         cfg = self.cfg
+        fused = self._fused if self._fused is not None and not torch.is_grad_enabled() else None
+        nq, nkv = cfg.num_heads * cfg.head_dim, cfg.num_kv_heads * cfg.head_dim
         qs, ks, vs, lens = [], [], [], []
-        for h, e in zip(hiddens, experts, strict=True):
+        for j, (h, e) in enumerate(zip(hiddens, experts, strict=True)):
             if h is None:
                 lens.append(0)
                 continue
-            layer = e.layers[i]
-            x = layer.input_layernorm(h)
-            b, t, _ = x.shape
-            att = layer.self_attn
-            qs.append(att.q_proj(x).view(b, t, cfg.num_heads, cfg.head_dim).transpose(1, 2))
-            ks.append(att.k_proj(x).view(b, t, cfg.num_kv_heads, cfg.head_dim).transpose(1, 2))
-            vs.append(att.v_proj(x).view(b, t, cfg.num_kv_heads, cfg.head_dim).transpose(1, 2))
+            b, t, _ = h.shape
+            if fused is not None:
+                f = fused[j][i]
+                q, k, v = F.linear(_rms_norm(h, f.norm_in, f.eps), f.qkv).split([nq, nkv, nkv], -1)
+            else:
+                layer = e.layers[i]
+                x = layer.input_layernorm(h)
+                att = layer.self_attn
+                q, k, v = att.q_proj(x), att.k_proj(x), att.v_proj(x)
+            qs.append(q.view(b, t, cfg.num_heads, cfg.head_dim).transpose(1, 2))
+            ks.append(k.view(b, t, cfg.num_kv_heads, cfg.head_dim).transpose(1, 2))
+            vs.append(v.view(b, t, cfg.num_kv_heads, cfg.head_dim).transpose(1, 2))
             lens.append(t)
         q, k, v = torch.cat(qs, 2), torch.cat(ks, 2), torch.cat(vs, 2)
         q, k = apply_rotary_pos_emb(q, k, cos, sin)
@@ -324,30 +381,45 @@ class GuidedVLA(nn.Module):
         out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask[:, None])
         out = out.transpose(1, 2).reshape(q.shape[0], q.shape[2], cfg.num_heads * cfg.head_dim)
         new, start = [], 0
-        for h, e, n in zip(hiddens, experts, lens, strict=True):
+        for j, (h, e, n) in enumerate(zip(hiddens, experts, lens, strict=True)):
             if h is None:
                 new.append(None)
                 continue
-            layer = e.layers[i]
-            h = h + layer.self_attn.o_proj(out[:, start:start + n])
-            h = h + layer.mlp(layer.post_attention_layernorm(h))
+            if fused is not None:
+                f = fused[j][i]
+                h = h + F.linear(out[:, start:start + n], f.o)
+                gate, up = F.linear(_rms_norm(h, f.norm_post, f.eps), f.gate_up).chunk(2, -1)
+                h = h + F.linear(e.layers[i].mlp.act_fn(gate) * up, f.down)
+            else:
+                layer = e.layers[i]
+                h = h + layer.self_attn.o_proj(out[:, start:start + n])
+                h = h + layer.mlp(layer.post_attention_layernorm(h))
             new.append(h)
             start += n
         return new, kv
 
-    def run(self, hiddens: list[torch.Tensor | None], pad: torch.Tensor, ar: torch.Tensor,
-            past: PrefixCache | None = None) -> tuple[list[torch.Tensor | None], list[tuple]]:
-        """Run all layers over the given experts' tokens (None = absent). With ``past``, the tokens are
-        a suffix that also attends to the cached prefix; returns normed outputs and per-layer (K, V)."""
-        experts = [self.understanding, self.goal, self.action]
+    def attention_inputs(self, pad: torch.Tensor, ar: torch.Tensor, past: PrefixCache | None, ref: torch.Tensor
+                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(mask, cos, sin) of a token block (a suffix of ``past`` when given); ``ref`` gives dtype and device.
+        They depend on the layout only, so the Euler steps of one chunk share them."""
         if past is not None:
             full_pad, full_ar = torch.cat([past.pad, pad], 1), torch.cat([past.ar, ar], 1)
         else:
             full_pad, full_ar = pad, ar
         mask = make_att_2d_masks(full_pad, full_ar)[:, -pad.shape[1]:]
         pos = (torch.cumsum(full_pad.long(), 1) - 1).clamp(min=0)[:, -pad.shape[1]:]
-        ref = next(h for h in hiddens if h is not None)
         cos, sin = self.rotary(ref, pos)
+        return mask, cos, sin
+
+    def run(self, hiddens: list[torch.Tensor | None], pad: torch.Tensor, ar: torch.Tensor,
+            past: PrefixCache | None = None, inputs: tuple[torch.Tensor, ...] | None = None
+            ) -> tuple[list[torch.Tensor | None], list[tuple]]:
+        """Run all layers over the given experts' tokens (None = absent). With ``past``, the tokens are
+        a suffix that also attends to the cached prefix; returns normed outputs and per-layer (K, V).
+        ``inputs``: :meth:`attention_inputs` of this layout, when the caller has them already."""
+        experts = [self.understanding, self.goal, self.action]
+        ref = next(h for h in hiddens if h is not None)
+        mask, cos, sin = inputs if inputs is not None else self.attention_inputs(pad, ar, past, ref)
         kvs = []
         for i in range(self.cfg.num_layers):
             hiddens, kv = self._layer(i, hiddens, experts, cos, sin, mask, past.kv[i] if past else None)
@@ -438,11 +510,14 @@ class GuidedVLA(nn.Module):
         return PrefixCache(kvs, pad, ar, self.completion_head(outs[0][:, 0]).squeeze(-1))
 
     @torch.no_grad()
-    def velocity_cached(self, cache: PrefixCache, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    def velocity_cached(self, cache: PrefixCache, x_t: torch.Tensor, t: torch.Tensor,
+                        inputs: tuple[torch.Tensor, ...] | None = None) -> torch.Tensor:
+        """The flow's velocity at (x_t, t) for the cached prefix; ``inputs``: the action block's
+        :meth:`attention_inputs`, the same for every Euler step of a chunk."""
         a = self.embed_action(x_t, t)
         b, k = a.shape[:2]
         pad = torch.ones(b, k, dtype=torch.bool, device=a.device)
-        outs, _ = self.run([None, None, a], pad, block_ar([k], [True], b, a.device), past=cache)
+        outs, _ = self.run([None, None, a], pad, block_ar([k], [True], b, a.device), past=cache, inputs=inputs)
         return self.action_out(outs[2])
 
     @torch.no_grad()
@@ -462,9 +537,11 @@ class GuidedVLA(nn.Module):
         if use_cache:
             cache = self.encode_prefix(batch)
             logit = cache.completion_logit
+            pad = torch.ones(b, cfg.chunk_size, dtype=torch.bool, device=x.device)
+            inputs = self.attention_inputs(pad, block_ar([cfg.chunk_size], [True], b, x.device), cache, x)
             for s in range(steps):
                 t = torch.full((b,), 1.0 + s * dt, device=x.device)
-                x = x + dt * self.velocity_cached(cache, x, t)
+                x = x + dt * self.velocity_cached(cache, x, t, inputs)
         else:
             for s in range(steps):
                 t = torch.full((b,), 1.0 + s * dt, device=x.device)

@@ -140,7 +140,7 @@ def load_policy_parts(folder: str | Path, expected_stats: dict | None = None
                                   f"(differ for {diff}); retrain, or serve with the policy's own statistics")
     model = GuidedVLA(cfg, derived)
     load_weights(folder, model)
-    model.eval().requires_grad_(False)
+    model.prepare_inference()
     model.inference = parts["inference"]
     model.training_config = parts["training"]
     return model, normalizer, meta
