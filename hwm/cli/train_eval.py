@@ -51,3 +51,62 @@ def register(sub: argparse._SubParsersAction) -> None:
         module = importlib.import_module(name)
         module.register_train(tsub)
         module.register_eval(esub)
+    _register_recipe(tsub)
+
+
+def _register_recipe(tsub: argparse._SubParsersAction) -> None:
+    from pathlib import Path
+
+    from hwm.cli.args import THREADS_HELP, default_threads, workers_help
+
+    p = tsub.add_parser(
+        "recipe", help="rebuild a set of packaged checkpoints from one recipe file (stages, seeds, budgets)",
+        description="Run the stages of a recipe (recipes/*.yaml, docs/recipes.md) in order: data, traces, "
+        "features, training, recovery rounds, packaging. Each stage writes OUT/<stage>-<key>/ (the key hashes its "
+        "resolved config and inputs); a finished stage is skipped on a rerun and an interrupted one resumes. The "
+        "whole file is validated first; --dry-run stops there and prints each train stage's parameter count.",
+        epilog="example: hwm train recipe recipes/micro.yaml --out runs/recipes/micro")
+    p.add_argument("recipe", type=Path, help="the recipe file (YAML)")
+    p.add_argument("--out", type=Path, default=None, help="working folder (default runs/recipes/RECIPE_NAME)")
+    p.add_argument("--only", nargs="+", default=None, metavar="STAGE",
+                   help="run only these stages; the others they read must be done in --out or packaged in --from")
+    p.add_argument("--from", dest="from_dir", type=Path, default=None, metavar="FOLDER",
+                   help="with --only: a train stage whose component is packaged in FOLDER (e.g. checkpoints/tiny) "
+                   "is taken from it")
+    p.add_argument("--dry-run", action="store_true",
+                   help="resolve and validate every stage and print parameter counts; run nothing, load no weights")
+    p.add_argument("--threads", type=int, default=default_threads(), help=THREADS_HELP)
+    p.add_argument("--workers", type=int, default=default_threads(), help=workers_help("data-generation workers"))
+    p.set_defaults(func=_cmd_recipe)
+
+
+def _cmd_recipe(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from hwm.training.recipe import RunOptions, describe, format_seconds, load_recipe, parameter_count, plan, run_recipe
+
+    recipe = load_recipe(args.recipe)
+    out = args.out or Path("runs/recipes") / recipe.name
+    plans = plan(recipe, out, args.only, args.from_dir)
+    todo = [p for p in plans if p.source == "run"]
+    total = sum(p.seconds or 0.0 for p in todo)
+    gpu = any(p.seconds is None for p in todo)
+    print(f"recipe {recipe.name} ({args.recipe}): {len(plans)} stages, {len(todo)} to run, in {out}")
+    print("times are rough estimates for a 2-core CPU from the recorded tiny runs")
+    for p in plans:
+        state = {"run": format_seconds(p.seconds), "done": "done", "from": f"from {p.folder}",
+                 "skip": "not needed"}[p.source]
+        line = f"  {p.stage.name:24s} {describe(p):60s} {state}"
+        if args.dry_run and p.stage.kind == "train":
+            n, how = parameter_count(recipe, p.stage)
+            line += f"\n  {'':24s}   {n / 1e6:,.2f}M parameters ({how})"
+        print(line)
+    print(f"estimated total: {format_seconds(total)}" + (" + the GPU-scale stages" if gpu else ""))
+    if args.dry_run:
+        print("dry run: every stage resolved and validated; nothing ran")
+        return 0
+    plans = run_recipe(recipe, out, args.only, args.from_dir, RunOptions(threads=args.threads, workers=args.workers))
+    for p in plans:
+        if p.stage.kind == "package" and p.source == "done":
+            print(f"packaged checkpoints: {p.folder} (also {out / p.stage.name})")
+    return 0
