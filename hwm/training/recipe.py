@@ -565,7 +565,7 @@ def estimate_seconds(st: Stage, cfg: dict[str, Any], workers: int = 2) -> float 
     if st.kind == "traces":
         return 0.02 * s.problems / workers + 3
     if st.kind == "features":
-        return 60.0
+        return 30.0
     if st.kind == "recovery":
         return 12.0 * s.episodes / workers + 10
     if st.kind == "package":
@@ -774,6 +774,10 @@ def _run_train(recipe: Recipe, p: Planned, plans: dict[str, Planned], opts: RunO
     elif s.component == "state":
         from hwm.training.state import train_state
 
+        if parts["model"].backbone == "vlm":
+            raise RecipeError(f"{recipe.path}: stage {s.component!r}: the vlm state estimator is a prompted "
+                              "vision-language model (hwm/models/state/vlm_state.py); there is nothing to train")
+
         train_state(parts["model"], parts["training"], data, run, checkpoint_every=every, val_dataset=val)
     else:
         from hwm.training.vla import train_vla
@@ -811,8 +815,9 @@ def _run_package(recipe: Recipe, p: Planned, plans: dict[str, Planned], opts: Ru
                  "seed": q.config.get("training", {}).get("seed"), "stage_config": stage_record,
                  "source_label": f"recipe {recipe_label(recipe.path)}, stage {v['stage']} (key {q.key})",
                  "replace_paths": replace}
-        if q.source == "from":
-            entry["source_label"] = f"packaged {q.folder}"
+        if q.source == "from":  # what made it is in the manifest of the folder it came from
+            entry.update(source_label=f"packaged {q.folder}", seed=None,
+                         stage_config={"stage": v["stage"], "key": q.key, "taken_from": str(q.folder)})
         if v["set"]:
             entry["set"] = v["set"]
         spec[name] = entry

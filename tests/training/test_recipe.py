@@ -1,0 +1,201 @@
+"""Recipes (hwm/training/recipe.py): validation before anything runs, keyed stage folders, skip on rerun,
+resume after an interrupt, --only / --from, dry-run parameter counts, and recipes/micro.yaml end to end."""
+
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from hwm.training.recipe import DONE_FILE, STAGE_FILE, RecipeError, RunOptions, load_recipe, plan, run_recipe
+
+ROOT = Path(__file__).resolve().parents[2]
+RECIPES = ROOT / "recipes"
+
+TRACES = """
+  - {name: traces, kind: traces, problems: 12, split: train, max_steps: 4, short_tasks: false}
+"""
+LWM = """
+  - {name: lwm, kind: train, component: lwm, preset: micro, steps: 8, seed: 0, data: [traces],
+     checkpoint_every: 4}
+"""
+
+
+def _write(tmp_path: Path, body: str, name: str = "r.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text("name: test\nstages:\n" + textwrap.dedent(body).strip("\n") + "\n")
+    return path
+
+
+BAD = [
+    ("  - {name: a, kind: cook}", "stage 'a', field 'kind': unknown stage kind 'cook'"),
+    ("  - {name: a, kind: traces, split: train}", "stage 'a', field 'problems': missing"),
+    ("  - {name: a, kind: traces, problems: 3, split: train, dropout: 0.1}",
+     "stage 'a', field 'dropout': unknown field for a traces stage"),
+    ("  - {name: a, kind: traces, problems: many, split: train}", "stage 'a', field 'problems': takes int, got 'many'"),
+    ("  - {name: a, kind: traces, problems: '5', split: train}", "stage 'a', field 'problems': takes int, got '5'"),
+    ("  - {name: a, kind: features, data: nope, encoder: nope}",
+     "stage 'a', field 'data': names stage 'nope', which the recipe does not define"),
+    (TRACES + "  - {name: l, kind: train, component: lwm, steps: 2, seed: 0, data: [traces], set: {lr: fast}}",
+     "stage 'l', field 'set':"),
+    (TRACES + "  - {name: l, kind: train, component: lwm, steps: 2, seed: 0, data: [traces], set: {steps: 3}}",
+     "stage 'l', field 'set': 'steps' is a field of the stage itself"),
+    (TRACES + "  - {name: l, kind: train, component: lwm, steps: 2, seed: 0, data: [traces], set: {nlayers: 3}}",
+     "stage 'l', field 'set': the lwm config has no field 'nlayers'"),
+    (TRACES + "  - {name: v, kind: train, component: vla, steps: 2, seed: 0, data: [traces], variant: logic}",
+     "stage 'v', field 'data[0]': names 'traces', a traces stage; expected demonstrations or recovery or features"),
+    ("""
+  - {name: d, kind: demonstrations, tasks: short, episodes: 1, split: train, seed_offset: 0}
+  - {name: a, kind: train, component: vla, variant: logic, steps: 1, seed: 0, data: [d], init_from: [{stage: b}]}
+  - {name: b, kind: train, component: vla, variant: logic, steps: 1, seed: 0, data: [d], init_from: [{stage: a}]}
+""", "the stages form a cycle: a -> b -> a"),
+    ("""
+  - {name: d, kind: demonstrations, tasks: short, episodes: 1, split: train, seed_offset: 0}
+  - {name: a, kind: train, component: vla, variant: logic, steps: 1, seed: 0, data: [d],
+     init_from: [{stage: d, only: [goal.]}]}
+""", "stage 'a', field 'init_from[0]': names 'd', a demonstrations stage; expected train"),
+    ("  - {name: d, kind: demonstrations, tasks: short, episodes: 1, split: test, seed_offset: 0}",
+     "stage 'd', field 'split': one of train, valid, eval"),
+    ("  - {name: d, kind: demonstrations, tasks: short/no_such_task, episodes: 1, split: train, seed_offset: 0}",
+     "stage 'd':"),
+]
+
+
+@pytest.mark.parametrize(("body", "message"), BAD)
+def test_a_bad_recipe_is_refused_in_one_line_naming_the_file_stage_and_field(tmp_path, body, message):
+    path = _write(tmp_path, body)
+    with pytest.raises(RecipeError) as err:
+        load_recipe(path)
+    text = str(err.value)
+    assert text.startswith(f"{path}: ") and message in text and "\n" not in text, text
+
+
+def test_only_refuses_a_stage_whose_inputs_are_missing_before_anything_runs(tmp_path):
+    recipe = load_recipe(_write(tmp_path, TRACES + LWM))
+    with pytest.raises(RecipeError, match=r"stage 'lwm', field 'data': input stage 'traces' is neither done"):
+        plan(recipe, tmp_path / "out", only=["lwm"])
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(RecipeError, match="does not define"):
+        plan(recipe, tmp_path / "out", only=["lvm"])
+
+
+def test_a_finished_stage_is_skipped_and_a_changed_one_gets_a_new_folder(tmp_path):
+    path = _write(tmp_path, TRACES + LWM)
+    out = tmp_path / "out"
+    lines: list[str] = []
+    first = {p.stage.name: p for p in run_recipe(load_recipe(path), out, options=RunOptions(echo=lines.append))}
+    assert (first["lwm"].folder / DONE_FILE).is_file() and (first["lwm"].product / "config.json").is_file()
+    record = json.loads((first["lwm"].folder / STAGE_FILE).read_text())
+    assert record["inputs"]["data[0]"] == {"stage": "traces", "key": first["traces"].key}
+    assert record["config"]["training"]["steps"] == 8 and (out / "lwm").resolve() == first["lwm"].folder.resolve()
+    ran: list[str] = []
+    again = run_recipe(load_recipe(path), out, options=RunOptions(echo=lines.append, before_stage=lambda p: ran.append(
+        p.stage.name)))
+    assert ran == [] and all(p.source == "done" for p in again)
+    # One more trace problem: the traces stage and the lwm stage that reads it both get new keys.
+    path.write_text(path.read_text().replace("problems: 12", "problems: 13"))
+    changed = {p.stage.name: p for p in plan(load_recipe(path), out)}
+    assert all(changed[n].key != first[n].key and changed[n].source == "run" for n in ("traces", "lwm"))
+
+
+def test_an_interrupted_training_stage_resumes_to_the_same_weights_as_an_uninterrupted_run(tmp_path, monkeypatch,
+                                                                                          caplog):
+    import logging
+
+    from safetensors.torch import load_file
+
+    from hwm.training.loop import Trainer
+
+    path = _write(tmp_path, TRACES + LWM)
+    whole = {p.stage.name: p for p in run_recipe(load_recipe(path), tmp_path / "whole", options=RunOptions(echo=str))}
+
+    save = Trainer.save_checkpoint
+
+    def interrupted(self):  # Ctrl-C right after the step-4 checkpoint, in the middle of the 8 steps
+        folder = save(self)
+        if self.step == 4:
+            raise KeyboardInterrupt
+        return folder
+
+    monkeypatch.setattr(Trainer, "save_checkpoint", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_recipe(load_recipe(path), tmp_path / "cut", options=RunOptions(echo=str))
+    monkeypatch.setattr(Trainer, "save_checkpoint", save)
+    cut = {p.stage.name: p for p in plan(load_recipe(path), tmp_path / "cut")}
+    assert cut["traces"].source == "done" and cut["lwm"].source == "run"  # no done marker: it runs again
+    with caplog.at_level(logging.INFO, logger="hwm.training.lwm"):
+        resumed = {p.stage.name: p for p in run_recipe(load_recipe(path), tmp_path / "cut",
+                                                       options=RunOptions(echo=str))}
+    assert "resumed from step 4" in caplog.text  # it went on from the checkpoint, it did not start over
+    a = load_file(str(whole["lwm"].product / "model.safetensors"))
+    b = load_file(str(resumed["lwm"].product / "model.safetensors"))
+    assert a.keys() == b.keys() and all((a[k] == b[k]).all() for k in a)
+    state = json.loads(max((resumed["lwm"].folder / "run/checkpoints").glob("step-*/trainer_state.json")).read_text())
+    assert state["step"] == 8
+
+
+def test_only_with_from_takes_packaged_components_instead_of_their_stages(tmp_path):
+    recipe = load_recipe(RECIPES / "micro.yaml")
+    tiny = ROOT / "checkpoints/tiny"
+    with pytest.raises(RecipeError, match="input stage 'short' is neither done"):
+        plan(recipe, tmp_path / "out", only=["vla-hwm"], from_dir=tiny)  # data stages are never packaged
+    with pytest.raises(RecipeError, match="--from takes"):
+        plan(recipe, tmp_path / "out", from_dir=tiny)
+    plans = run_recipe(recipe, tmp_path / "out", only=["checkpoints"], from_dir=tiny, options=RunOptions(echo=str))
+    taken = {p.stage.name: p for p in plans if p.source == "from"}
+    assert taken["vla-hwm"].product == tiny / "vla-hwm" and taken["state"].product == tiny / "state-estimator"
+    assert len(taken) == 10 and not any(p.source == "done" for p in plans if p.stage.kind != "package")
+    manifest = json.loads((tmp_path / "out/checkpoints/manifest.json").read_text())
+    entry = manifest["components"]["vla-logic"]
+    assert entry["stage_config"]["taken_from"] == str(tiny / "vla-logic") and entry["source"].startswith("packaged")
+
+
+def _hwm(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "hwm", *args], capture_output=True, text=True, cwd=ROOT, timeout=600)
+
+
+@pytest.mark.parametrize("name", ["tiny", "paper"])
+def test_the_shipped_recipes_resolve_and_print_parameter_counts_without_loading_weights(name, tmp_path):
+    r = _hwm("train", "recipe", f"recipes/{name}.yaml", "--dry-run", "--out", str(tmp_path / "out"))
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "dry run: every stage resolved and validated" in r.stdout
+    counts = [line for line in r.stdout.splitlines() if "M parameters" in line]
+    recipe = load_recipe(RECIPES / f"{name}.yaml")
+    assert len(counts) == sum(st.kind == "train" for st in recipe.stages.values())
+    assert not (tmp_path / "out").exists()
+    if name == "paper":  # Qwen3-4B from its published shapes, the PaliGemma-sized VLA from the preset's
+        lwm = next(line for line in counts if "qwen3-4b" in line)
+        assert 3_900 < float(lwm.split("M parameters")[0].replace(",", "")) < 4_100
+
+
+def test_the_micro_recipe_runs_end_to_end_and_the_benchmark_runs_on_its_package(tmp_path):
+    import time
+
+    t0 = time.time()
+    out = tmp_path / "micro"
+    plans = run_recipe(load_recipe(RECIPES / "micro.yaml"), out, options=RunOptions(threads=1, workers=2, echo=str))
+    seconds = time.time() - t0
+    pkg = next(p for p in plans if p.stage.kind == "package").folder
+    manifest = json.loads((pkg / "manifest.json").read_text())
+    assert len(manifest["components"]) == 10
+    for name, entry in manifest["components"].items():
+        assert entry["recipe"].endswith("micro.yaml") and entry["stage"] and "command" not in entry, name
+        assert str(out) not in json.dumps({k: v for k, v in entry.items() if k != "config"}), name
+    vla = manifest["components"]["vla-hwm"]
+    assert vla["config"]["inference"]["n_action_steps"] == 2
+    assert vla["stage_config"]["config"]["init_from"][1]["only"] == ["goal.", "goal_proj.", "goal_pos"]
+    r = _hwm("benchmark", "--checkpoints", str(out / "checkpoints"), "--methods", "hwm", "--suite", "loho/t1",
+             "--episodes", "1", "--workers", "1", "--videos", "0", "--set", "subtask_steps=5",
+             "--out", str(tmp_path / "bench"))
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert json.loads((tmp_path / "bench/results.json").read_text())["methods"] == ["hwm"]
+    assert seconds < 180, f"the micro recipe took {seconds:.0f} s"
+
+
+def test_the_recovery_stage_completes_steps_as_the_runtime_does():
+    from hwm.runtime.controller import COMPLETION_STEPS
+    from hwm.training import recipe
+
+    assert recipe.COMPLETION_STEPS == COMPLETION_STEPS
