@@ -12,7 +12,7 @@ def rows(quick: bool = False) -> list[dict]:
     from hwm.data.generate import GenerateJob, annotate, generate
     from hwm.tasks import list_tasks
 
-    n = 20 if quick else 200
+    n = 6 if quick else 200
     with tempfile.TemporaryDirectory() as tmp:
         job = GenerateJob(out=f"{tmp}/ds", tasks=list_tasks("short"), episodes=n,
                           seed_start=seeds.EVAL.start, image_size=128)

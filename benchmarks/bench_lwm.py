@@ -34,7 +34,7 @@ def rows(quick: bool = False) -> list[dict]:
     for fast in (True, False):
         model.inference.fast_decode = fast
         times = []
-        for _ in range(3 if quick else 8):
+        for _ in range(2 if quick else 8):
             t0 = time.perf_counter()
             model.generate(prompts, max_new_tokens=80, stop_word="missing")
             times.append(time.perf_counter() - t0)
@@ -51,7 +51,7 @@ def rows(quick: bool = False) -> list[dict]:
     shared_ms = {}
     for shared in (True, False):
         times = []
-        for _ in range(3 if quick else 8):
+        for _ in range(2 if quick else 8):
             gen = torch.Generator().manual_seed(0)
             t0 = time.perf_counter()
             if shared:
@@ -63,21 +63,29 @@ def rows(quick: bool = False) -> list[dict]:
     out.append({"name": "lwm sampled step, 2 prompts x 8 proposals, prompt read once", "value": shared_ms[True],
                 "unit": "ms", "note": f"{shared_ms[False] / shared_ms[True]:.2f}x faster than reading it per row "
                 f"({shared_ms[False]:.1f} ms)"})
-    runs = (("beam search + judge, 8 proposals", SearchConfig(), True),
-            ("beam search + judge, generate()", SearchConfig(), False),
-            ("greedy", SearchConfig.greedy(), True))
-    for label, cfg, fast in runs:
+    from hwm import seeds as seed_ranges
+    from hwm.runtime.methods import RUNTIME_BEST_OF
+    from hwm.tasks import random_problem
+
+    loho = [load_task(name).problem() for name in list_tasks("loho")]
+    # 10-step goals of the random generator on EVAL seeds (the length the budget names)
+    ten = [random_problem(seed_ranges.EVAL.start + 500 + i, 10, 10).spec.problem() for i in range(2 if quick else 5)]
+    runs = (("LoHo task", "beam search + judge, 8 proposals", SearchConfig(), True, loho),
+            ("LoHo task", "beam search + judge, generate()", SearchConfig(), False, loho[:2] if quick else loho),
+            ("LoHo task", "greedy", SearchConfig.greedy(), True, loho),
+            ("LoHo task", f"the runtime's search: best of {RUNTIME_BEST_OF}", SearchConfig(best_of=RUNTIME_BEST_OF),
+             True, loho),
+            ("10-step random goal", "beam search + judge, 8 proposals", SearchConfig(), True, ten))
+    for what, label, cfg, fast, problems in runs:
         model.inference.fast_decode = fast
         times, ok = [], 0
-        seeds = 1 if quick else 3
-        for name in list_tasks("loho"):
-            problem = load_task(name).problem()
-            for s in range(seeds):
+        for problem in problems:
+            for s in range(1 if quick else 3):
                 cfg.seed = s
                 r = plan_with_lwm(model, problem, cfg=cfg)
                 times.append(r.seconds)
                 ok += check_plan(problem, r.actions).ok
-        out.append({"name": f"lwm plan a LoHo task ({label})", "value": statistics.median(times), "unit": "s",
+        out.append({"name": f"lwm plan a {what} ({label})", "value": statistics.median(times), "unit": "s",
                     "note": f"median of {len(times)}, {ok}/{len(times)} valid; {model.num_parameters / 1e6:.2f}M "
                     "params, 1 thread"})
     model.inference.fast_decode = True
