@@ -153,7 +153,8 @@ def test_only_with_from_takes_packaged_components_instead_of_their_stages(tmp_pa
 
 
 def _hwm(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "hwm", *args], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    code = "import sys; from hwm.cli import main; sys.exit(main(sys.argv[1:]))"
+    return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=ROOT, timeout=600)
 
 
 @pytest.mark.parametrize("name", ["tiny", "paper"])
@@ -190,7 +191,7 @@ def test_the_micro_recipe_runs_end_to_end_and_the_benchmark_runs_on_its_package(
              "--episodes", "1", "--workers", "1", "--videos", "0", "--set", "subtask_steps=5",
              "--out", str(tmp_path / "bench"))
     assert r.returncode == 0, r.stderr[-2000:]
-    assert json.loads((tmp_path / "bench/results.json").read_text())["methods"] == ["hwm"]
+    assert list(json.loads((tmp_path / "bench/results.json").read_text())["methods"]) == ["hwm"]
     assert seconds < 180, f"the micro recipe took {seconds:.0f} s"
 
 
