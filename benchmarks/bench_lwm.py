@@ -69,12 +69,13 @@ def rows(quick: bool = False) -> list[dict]:
 
     loho = [load_task(name).problem() for name in list_tasks("loho")]
     # 10-step goals of the random generator on EVAL seeds (the length the budget names)
-    ten = [random_problem(seed_ranges.EVAL.start + 500 + i, 10, 10).spec.problem() for i in range(2 if quick else 5)]
-    runs = (("LoHo task", "beam search + judge, 8 proposals", SearchConfig(), True, loho),
-            ("LoHo task", "beam search + judge, generate()", SearchConfig(), False, loho[:2] if quick else loho),
-            ("LoHo task", "greedy", SearchConfig.greedy(), True, loho),
+    ten = [random_problem(seed_ranges.EVAL.start + 500 + i, 10, 10).spec.problem() for i in range(1 if quick else 5)]
+    some = loho[:2] if quick else loho  # the quick mode is a smoke run
+    runs = (("LoHo task", "beam search + judge, 8 proposals", SearchConfig(), True, some),
+            ("LoHo task", "beam search + judge, generate()", SearchConfig(), False, some[:1] if quick else loho),
+            ("LoHo task", "greedy", SearchConfig.greedy(), True, some),
             ("LoHo task", f"the runtime's search: best of {RUNTIME_BEST_OF}", SearchConfig(best_of=RUNTIME_BEST_OF),
-             True, loho),
+             True, some[:1] if quick else loho),
             ("10-step random goal", "beam search + judge, 8 proposals", SearchConfig(), True, ten))
     for what, label, cfg, fast, problems in runs:
         model.inference.fast_decode = fast
