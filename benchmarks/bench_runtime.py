@@ -44,7 +44,10 @@ def rows(quick: bool = False) -> list[dict]:
     torch.set_num_threads(1)
     out = _measure("expert", 1 if quick else 3)
     if (CHECKPOINTS / "manifest.json").is_file():
-        out += _measure("hwm", 1 if quick else 3)
+        hwm = _measure("hwm", 1 if quick else 3)
+        out += hwm
+        out.append({"name": "hwm / expert control-loop rate", "value": hwm[0]["value"] / out[0]["value"], "unit": "x",
+                    "note": "same run: the machine's speed cancels; the expert loop is the simulator's ceiling"})
     else:
         out.append({"name": "hwm: control loop", "value": "n/a", "unit": "",
                     "note": f"no trained components in {CHECKPOINTS}"})
