@@ -109,7 +109,7 @@ def chart(profiles: dict[int, tuple[dict[str, float], int, float]], path: Path =
     import matplotlib.pyplot as plt
 
     labels = [*sorted({k for totals, *_ in profiles.values() for k in totals}, key=_order), "rest"]
-    fig, ax = plt.subplots(figsize=(9, 1.1 + 0.6 * len(profiles)))
+    fig, ax = plt.subplots(figsize=(9, 1.4 + 0.5 * len(profiles)))
     colors = plt.get_cmap("tab20").colors
     for row, (_, (totals, steps, wall)) in enumerate(sorted(profiles.items())):
         parts = {**totals, "rest": max(0.0, wall - sum(totals.values()))}
@@ -122,7 +122,7 @@ def chart(profiles: dict[int, tuple[dict[str, float], int, float]], path: Path =
             left += ms
     ax.set_yticks(range(len(profiles)), [f"{t} thread{'s' * (t > 1)}" for t in sorted(profiles)])
     ax.set_xlabel("ms per control step (world models amortized over the episode)")
-    ax.legend(ncol=4, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.45 if len(profiles) < 3 else -0.3))
+    ax.legend(ncol=2, fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120, bbox_inches="tight")
