@@ -120,6 +120,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("--png", type=Path, default=None, help="default: ROOT/contact_sheet_EPISODE.png")
     i.set_defaults(func=cmd_inspect)
 
+    u = dsub.add_parser("upgrade", help="rewrite a dataset's metadata in the LeRobot v3 layout (idempotent)",
+                        description="Rewrite meta/info.json, meta/tasks.parquet, meta/stats.json and the episodes "
+                        "table of a dataset written before hwm 0.2 as LeRobot v3 writes them (statistics of every "
+                        "feature from the data files and from frames sampled out of the videos). Frames and "
+                        "videos are not touched; running it again changes nothing.")
+    u.add_argument("root", type=Path)
+    u.add_argument("--check", action="store_true", help="only list what deviates; exit 1 if anything does")
+    u.set_defaults(func=cmd_upgrade)
+
     from hwm.cli.encoder import register_cache
 
     register_cache(dsub)  # hwm data cache-features (frozen-encoder features, see hwm/models/encoder)
@@ -216,4 +225,25 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     from hwm.data.inspect import inspect_dataset
 
     print(inspect_dataset(args.root, args.episode, args.png))
+    return 0
+
+
+def cmd_upgrade(args: argparse.Namespace) -> int:
+    from hwm.data.upgrade import check_layout, upgrade
+
+    if args.check:
+        deviations = check_layout(args.root)
+        for d in deviations:
+            print(f"  - {d}")
+        print(f"{args.root}: " + (f"{len(deviations)} deviations from the LeRobot v3 layout" if deviations
+                                  else "metadata in the LeRobot v3 layout"))
+        return 1 if deviations else 0
+    before, info = upgrade(args.root)
+    if before:
+        print(f"{args.root}: rewrote the metadata ({info['total_episodes']} episodes, {info['total_frames']} "
+              f"frames); fixed {len(before)} deviations:")
+        for d in before:
+            print(f"  - {d}")
+    else:
+        print(f"{args.root}: already in the LeRobot v3 layout (metadata rewritten, unchanged)")
     return 0

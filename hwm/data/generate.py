@@ -198,6 +198,7 @@ def annotate(root: str | Path, episodes: list[int] | None = None, write: bool = 
 
     reader = DatasetReader(root)
     episodes = list(range(len(reader))) if episodes is None else episodes
+    reader.verify(episodes, videos=False)  # a bad file stops here, before any label or report is written
     total = agree = 0
     disagreements: list[dict] = []
     envs: dict[str, TabletopEnv] = {}

@@ -9,11 +9,19 @@ from pathlib import Path
 
 import numpy as np
 
-from hwm.data.lerobot_format import DatasetReader
+from hwm.data.lerobot_format import DatasetError, DatasetReader
 
 
 def inspect_dataset(root: str | Path, episode: int = 0, png: Path | None = None) -> str:
+    """The summary; a :class:`DatasetError` (one line, naming the file) for a missing, truncated or
+    malformed file, before anything is written."""
+    from hwm.data.upgrade import check_layout
+
     r = DatasetReader(root)
+    r.verify()
+    deviations = check_layout(root)
+    if not 0 <= episode < len(r):
+        raise DatasetError(f"{r.root} has no episode {episode} (it has {len(r)})")
     eps = r.episodes
     tasks = Counter(e["hwm"].get("task", e["tasks"][0]) for e in eps)
     success = [e["hwm"].get("success") for e in eps if "success" in e["hwm"]]
@@ -27,11 +35,20 @@ def inspect_dataset(root: str | Path, episode: int = 0, png: Path | None = None)
     ]
     report = Path(root) / "meta/annotation_report.json"
     if report.is_file():
-        rep = json.loads(report.read_text())
+        try:
+            rep = json.loads(report.read_text())
+        except json.JSONDecodeError as err:
+            raise DatasetError(f"{report}: malformed JSON: {err}") from None
         lines.append(f"  label agreement after replay: {100 * rep['agreement']:.2f}% of {rep['frames']} frames "
                      f"({len(rep['disagreements'])} disagreements listed)")
     else:
         lines.append("  labels not yet checked by replay (run `hwm data annotate`)")
+    if deviations:
+        lines.append(f"  deviates from the LeRobot v3 layout ({len(deviations)}; `hwm data upgrade {root}` fixes "
+                     "the metadata):")
+        lines += [f"    - {d}" for d in deviations]
+    else:
+        lines.append("  LeRobot v3 layout: metadata as LeRobot writes it")
     png = png or Path(root) / f"contact_sheet_{episode}.png"
     contact_sheet(r, episode, png)
     lines.append(f"  contact sheet of episode {episode}: {png}")

@@ -30,7 +30,6 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from hwm.data.normalize import compute_stats
 from hwm.data.video import read_video, write_video
 from hwm.errors import HwmError
 
@@ -40,6 +39,12 @@ CAMERAS = ("observation.images.agentview", "observation.images.wrist")
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
 VECTOR_KEYS = ("observation.state", "action")
+LEROBOT_INDEX_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")  # LeRobot's own columns
+QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
+DATA_FILES_SIZE_IN_MB = 100  # LeRobot's file-size limits (info.json); our files hold one episode each
+VIDEO_FILES_SIZE_IN_MB = 200
+PANDAS_INDEX_COLUMN = "__index_level_0__"
+PANDAS_VERSION = "2.3.3"  # recorded in tasks.parquet's pandas metadata (pandas itself is not needed)
 LOGIC_KEYS = ("logic.state", "logic.action", "logic.subtask_index", "logic.keyframe", "logic.subtask_done")
 
 
@@ -112,8 +117,7 @@ def finalize(root: Path, staging: Path, fps: int, robot_type: str = "hwm_floatin
         missing = sorted(set(range(indices[-1] + 1)) - set(indices))
         raise DatasetError(f"episodes {missing[:10]} are not finished yet; rerun generation to resume")
     tasks: dict[str, int] = {}
-    ep_rows, vectors, offset = [], {k: [] for k in VECTOR_KEYS}, 0
-    features: dict = {}
+    ep_rows, offset = [], 0
     for ep in indices:
         src = staging / f"episode_{ep:06d}"
         meta = json.loads((src / "episode.json").read_text())
@@ -146,78 +150,433 @@ def finalize(root: Path, staging: Path, fps: int, robot_type: str = "hwm_floatin
         extra = {k: v for k, v in meta.items() if k not in ("instruction", "length", "cameras")}
         row["hwm"] = json.dumps(extra, sort_keys=True)
         ep_rows.append(row)
-        for k in VECTOR_KEYS:
-            if k in table.column_names:
-                vectors[k].append(np.asarray(table[k].to_pylist(), dtype=np.float32))
-        if not features:
-            features = _features(full, meta["cameras"], fps)
         offset += n
+    info = {"codebase_version": CODEBASE_VERSION, "robot_type": robot_type, "fps": fps,
+            "data_path": DATA_PATH, "video_path": VIDEO_PATH}
+    return write_metadata(root, info, ep_rows, list(tasks))
+
+
+# ----------------------------------------------------------------------------- metadata
+def write_metadata(root: Path, info: Mapping, ep_rows: Sequence[Mapping], tasks: Sequence[str]) -> dict:
+    """Write ``meta/{info.json, tasks.parquet, stats.json, episodes/...}`` as LeRobot v3 writes them.
+
+    ``info`` gives ``fps``, ``robot_type``, ``data_path``, ``video_path`` (and any extra keys to keep);
+    ``ep_rows`` one row per episode with its data and video locations (``stats/*`` and
+    ``meta/episodes/*`` columns are recomputed); ``tasks`` the instructions in task-index order.
+    Statistics come from the data files and from frames sampled out of the videos. Everything is
+    computed before the first file is written, so an unreadable input leaves the metadata as it was.
+    """
+    root = Path(root)
+    fps = int(info["fps"])
+    data_path, video_path = info.get("data_path", DATA_PATH), info.get("video_path", VIDEO_PATH)
+    rows = [{k: v for k, v in r.items() if not k.startswith(("stats/", "meta/episodes/"))} for r in ep_rows]
+    cameras = sorted({k.split("/")[1] for r in rows for k in r
+                      if k.startswith("videos/") and k.endswith("/chunk_index")})
+    features: dict = {}
+    columns: dict[str, list[np.ndarray]] = {}
+    hists: dict[str, list] = {cam: [] for cam in cameras}
+    for row in rows:
+        ep = int(row["episode_index"])
+        path = root / data_path.format(chunk_index=row["data/chunk_index"], file_index=row["data/file_index"])
+        table = _read_table(path, ep)
+        if table.num_rows != row["length"]:
+            raise DatasetError(f"truncated file {path} (episode {ep}): {table.num_rows} frames, "
+                               f"expected {row['length']}")
+        if not features:
+            features = _features(table)
+        ep_stats = {}
+        for name, ft in features.items():
+            if ft["dtype"] == "string":
+                continue
+            if name not in table.column_names:
+                raise DatasetError(f"{path} (episode {ep}) has no column {name!r} (the first episode has it)")
+            x = _numeric(table[name])
+            columns.setdefault(name, []).append(x)
+            ep_stats[name] = feature_stats(x)
+        for cam in cameras:
+            vpath = root / video_path.format(video_key=cam, chunk_index=row[f"videos/{cam}/chunk_index"],
+                                             file_index=row[f"videos/{cam}/file_index"])
+            hist = video_histogram(vpath, int(row["length"]), ep)
+            hists[cam].append(hist)
+            ep_stats[cam] = image_stats(*hist)
+        for name, st in ep_stats.items():
+            for k, v in st.items():
+                row[f"stats/{name}/{k}"] = v
+        row["meta/episodes/chunk_index"], row["meta/episodes/file_index"] = 0, 0
+    first = rows[0]
+    for cam in cameras:
+        vpath = root / video_path.format(video_key=cam, chunk_index=first[f"videos/{cam}/chunk_index"],
+                                         file_index=first[f"videos/{cam}/file_index"])
+        vinfo = video_info(vpath)
+        features[cam] = {"dtype": "video", "shape": [vinfo["video.height"], vinfo["video.width"],
+                                                     vinfo["video.channels"]],
+                         "names": ["height", "width", "channels"], "info": vinfo}
+    features = {**{k: v for k, v in features.items() if k not in LEROBOT_INDEX_KEYS},
+                **{k: features[k] for k in LEROBOT_INDEX_KEYS if k in features}}
+    stats = {name: feature_stats(np.concatenate(parts)) for name, parts in columns.items()}
+    for cam in cameras:
+        counts = np.sum([h for h, _ in hists[cam]], axis=0)
+        stats[cam] = image_stats(counts, sum(n for _, n in hists[cam]))
+    stats = {k: stats[k] for k in features if k in stats}
+    total = int(sum(r["length"] for r in rows))
+    new_info = {
+        "codebase_version": info.get("codebase_version", CODEBASE_VERSION), "robot_type": info.get("robot_type"),
+        "total_episodes": len(rows), "total_frames": total, "total_tasks": len(tasks),
+        "chunks_size": info.get("chunks_size", CHUNK_SIZE),
+        "data_files_size_in_mb": info.get("data_files_size_in_mb", DATA_FILES_SIZE_IN_MB),
+        "video_files_size_in_mb": info.get("video_files_size_in_mb", VIDEO_FILES_SIZE_IN_MB),
+        "fps": fps, "splits": {"train": f"0:{len(rows)}"},
+        "data_path": data_path, "video_path": video_path if cameras else None, "features": features,
+    }
+    new_info |= {k: v for k, v in info.items() if k not in new_info}
+    episodes_table = pa.Table.from_pylist(rows)
+    tasks_table = tasks_table_lerobot(tasks)
     meta_dir = root / "meta"
     (meta_dir / "episodes/chunk-000").mkdir(parents=True, exist_ok=True)
-    pq.write_table(pa.Table.from_pylist(ep_rows), meta_dir / "episodes/chunk-000/file-000.parquet")
-    pq.write_table(
-        pa.table({"task_index": list(tasks.values()), "task": list(tasks)}), meta_dir / "tasks.parquet"
-    )
-    stats = {k: compute_stats(np.concatenate(v)) for k, v in vectors.items() if v}
-    (meta_dir / "stats.json").write_text(json.dumps(stats, indent=1))
-    info = {
-        "codebase_version": CODEBASE_VERSION, "robot_type": robot_type,
-        "total_episodes": len(indices), "total_frames": offset, "total_tasks": len(tasks),
-        "chunks_size": CHUNK_SIZE, "fps": fps, "splits": {"train": f"0:{len(indices)}"},
-        "data_path": DATA_PATH, "video_path": VIDEO_PATH, "features": features,
-    }
-    (meta_dir / "info.json").write_text(json.dumps(info, indent=1))
+    _write_atomic(meta_dir / "episodes/chunk-000/file-000.parquet", lambda p: pq.write_table(episodes_table, p))
+    _write_atomic(meta_dir / "tasks.parquet", lambda p: pq.write_table(tasks_table, p))
+    _write_atomic(meta_dir / "stats.json", lambda p: p.write_text(json.dumps(stats, indent=4, ensure_ascii=False)))
+    _write_atomic(meta_dir / "info.json", lambda p: p.write_text(json.dumps(new_info, indent=4, ensure_ascii=False)))
+    return new_info
+
+
+def _write_atomic(path: Path, write) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    write(tmp)
+    tmp.replace(path)
+
+
+def _read_table(path: Path, episode: int | None = None) -> pa.Table:
+    where = f" (episode {episode})" if episode is not None else ""
+    if not path.is_file():
+        raise DatasetError(f"missing file {path}{where}")
+    try:
+        return pq.read_table(path)
+    except (pa.ArrowInvalid, OSError) as err:
+        raise DatasetError(f"corrupted file {path}{where}: {_one_line(err)}") from None
+
+
+def _one_line(err: Exception) -> str:
+    text = (getattr(err, "strerror", None) or str(err)).strip()  # PyAV's strerror leaves out the path
+    return text.splitlines()[0] if text else type(err).__name__
+
+
+def _numeric(col: pa.ChunkedArray) -> np.ndarray:
+    """A numeric column as float64 (N,) or (N, D): LeRobot keeps statistics of every non-string feature."""
+    if pa.types.is_fixed_size_list(col.type) or pa.types.is_list(col.type):
+        return np.asarray(col.to_pylist(), dtype=np.float64)
+    return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
+
+
+def feature_stats(x: np.ndarray) -> dict[str, list]:
+    """LeRobot's statistics of one feature over frames: min, max, mean, std, count and the quantiles
+    q01, q10, q50, q90, q99, per dimension (a scalar feature gets lists of length 1).
+
+    Min, max, mean and std are those LeRobot computes (it pools episodes by count); the quantiles are
+    exact over the frames given (LeRobot averages per-episode histogram estimates).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    out: dict[str, list] = {"min": x.min(0).tolist(), "max": x.max(0).tolist(), "mean": x.mean(0).tolist(),
+                            "std": x.std(0).tolist(), "count": [int(x.shape[0])]}
+    for q in QUANTILES:
+        out[f"q{round(q * 100):02d}"] = np.quantile(x, q, axis=0).tolist()
+    return out
+
+
+def sample_frame_indices(n: int) -> list[int]:
+    """The frames LeRobot samples from an episode of n frames for image statistics: all of them up to
+    100, then n**0.75 of them (at most 10,000), evenly spaced, first and last included."""
+    count = max(min(n, 100), min(int(n**0.75), 10_000))
+    return np.round(np.linspace(0, n - 1, count)).astype(int).tolist()
+
+
+def video_histogram(path: Path, n_frames: int, episode: int | None = None) -> tuple[np.ndarray, int]:
+    """Per-channel counts of the 256 pixel values over the sampled frames of one episode's video:
+    ((3, 256) int64, number of frames sampled). Frames larger than 300 px are strided down as LeRobot does."""
+    where = f" (episode {episode})" if episode is not None else ""
+    try:
+        frames = read_video(path, expected_frames=n_frames)
+    except HwmError as err:
+        raise DatasetError(f"{err}{where}") from None
+    picked = frames[sample_frame_indices(len(frames))]
+    h, w = picked.shape[1:3]
+    if max(h, w) >= 300:
+        step = int(w / 150) if w > h else int(h / 150)
+        picked = picked[:, ::step, ::step]
+    counts = np.stack([np.bincount(picked[..., c].ravel(), minlength=256) for c in range(3)]).astype(np.int64)
+    return counts, len(picked)
+
+
+def image_stats(counts: np.ndarray, frames: int) -> dict[str, list]:
+    """LeRobot's image statistics from per-channel value counts: per channel, in [0, 1], shape [3, 1, 1];
+    ``count`` is the number of frames sampled."""
+    counts = np.asarray(counts, dtype=np.int64)
+    values = np.arange(256, dtype=np.float64)
+    total = counts.sum(1)
+    cum = np.cumsum(counts, 1)
+    mean = (counts * values).sum(1) / total
+    std = np.sqrt((counts * (values - mean[:, None]) ** 2).sum(1) / total)
+
+    def at(c: int, k: int) -> float:  # the k-th smallest value of channel c
+        return float(np.searchsorted(cum[c], k, side="right"))
+
+    def quantile(q: float) -> list[float]:
+        out = []
+        for c in range(3):
+            pos = q * (total[c] - 1)
+            lo, frac = int(np.floor(pos)), pos - np.floor(pos)
+            a, b = at(c, lo), at(c, min(lo + 1, int(total[c]) - 1))
+            out.append(a + frac * (b - a))
+        return out
+
+    lo = [float(np.flatnonzero(counts[c])[0]) for c in range(3)]
+    hi = [float(np.flatnonzero(counts[c])[-1]) for c in range(3)]
+
+    def chw(v) -> list:
+        return [[[float(x) / 255.0]] for x in v]
+
+    out = {"min": chw(lo), "max": chw(hi), "mean": chw(mean), "std": chw(std), "count": [int(frames)]}
+    for q in QUANTILES:
+        out[f"q{round(q * 100):02d}"] = chw(quantile(q))
+    return out
+
+
+def video_info(path: Path) -> dict:
+    """The ``info`` block LeRobot keeps for a video feature, read from the file's first video stream."""
+    import av
+
+    if not path.is_file():
+        raise DatasetError(f"video file missing: {path}")
+    try:
+        with av.open(str(path)) as container:
+            if not container.streams.video:
+                raise DatasetError(f"corrupted video file {path}: no video stream")
+            s = container.streams.video[0]
+            pix_fmt = s.pix_fmt or s.codec_context.pix_fmt
+            info = {"video.height": s.height, "video.width": s.width, "video.codec": s.codec.canonical_name,
+                    "video.pix_fmt": pix_fmt, "video.is_depth_map": False, "video.fps": int(s.base_rate),
+                    "video.channels": _pixel_channels(pix_fmt)}
+            info["has_audio"] = bool(container.streams.audio)
+    except av.error.FFmpegError as err:
+        raise DatasetError(f"corrupted video file {path}: {_one_line(err)}") from None
     return info
 
 
-def _features(table: pa.Table, cameras: Sequence[str], fps: int) -> dict:
+def _pixel_channels(pix_fmt: str) -> int:
+    if any(k in pix_fmt for k in ("gray", "depth", "monochrome")):
+        return 1
+    return 4 if ("rgba" in pix_fmt or "yuva" in pix_fmt) else 3
+
+
+def tasks_table_lerobot(tasks: Sequence[str]) -> pa.Table:
+    """``meta/tasks.parquet`` as LeRobot writes it (pandas): column ``task_index``, the task text as the
+    table's unnamed index (stored as column ``__index_level_0__`` with pandas metadata)."""
+    table = pa.table({"task_index": pa.array(range(len(tasks)), pa.int64()),
+                      PANDAS_INDEX_COLUMN: pa.array(list(tasks), pa.string())})
+    pandas_meta = {
+        "index_columns": [PANDAS_INDEX_COLUMN],
+        "column_indexes": [{"name": None, "field_name": None, "pandas_type": "unicode", "numpy_type": "object",
+                            "metadata": {"encoding": "UTF-8"}}],
+        "columns": [
+            {"name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64",
+             "metadata": None},
+            {"name": None, "field_name": PANDAS_INDEX_COLUMN, "pandas_type": "unicode", "numpy_type": "object",
+             "metadata": None},
+        ],
+        "creator": {"library": "pyarrow", "version": pa.__version__},
+        "pandas_version": PANDAS_VERSION,
+    }
+    return table.replace_schema_metadata({b"pandas": json.dumps(pandas_meta).encode()})
+
+
+def read_tasks(path: Path) -> dict[int, str]:
+    """task_index -> instruction from ``meta/tasks.parquet`` in any of the layouts met: LeRobot's (the
+    text is the pandas index: column ``__index_level_0__``, or a column the pandas metadata names as the
+    index) or ours before 0.2 (a ``task`` column)."""
+    table = _read_table(path)
+    names = table.column_names
+    text_col = None
+    meta = (table.schema.metadata or {}).get(b"pandas")
+    if meta:
+        try:
+            index_cols = [c for c in json.loads(meta).get("index_columns", []) if isinstance(c, str)]
+        except (json.JSONDecodeError, AttributeError):
+            index_cols = []
+        text_col = next((c for c in index_cols if c in names and c != "task_index"), None)
+    if text_col is None:
+        text_col = next((c for c in (PANDAS_INDEX_COLUMN, "task") if c in names), None)
+    if text_col is None or "task_index" not in names:
+        raise DatasetError(f"{path}: no task text (expected the task as the table's index, or a 'task' column) "
+                           f"or no task_index column; has {names}")
+    return dict(zip((int(i) for i in table["task_index"].to_pylist()), table[text_col].to_pylist(), strict=True))
+
+
+def _features(table: pa.Table) -> dict:
     feats: dict = {}
     for name in table.column_names:
         t = table.schema.field(name).type
         if pa.types.is_fixed_size_list(t):
-            feats[name] = {"dtype": "float32", "shape": [t.list_size], "names": None}
-        elif pa.types.is_string(t) or pa.types.is_large_string(t):
-            feats[name] = {"dtype": "string", "shape": [1], "names": None}
+            feats[name] = {"dtype": _dtype(t.value_type), "shape": [t.list_size], "names": None}
         else:
-            feats[name] = {"dtype": str(t.to_pandas_dtype().__name__), "shape": [1], "names": None}
-    for cam in cameras:
-        feats[cam] = {"dtype": "video", "shape": None, "names": ["height", "width", "channels"],
-                      "info": {"video.fps": fps, "video.codec": "h264", "video.pix_fmt": "yuv420p"}}
+            feats[name] = {"dtype": _dtype(t), "shape": [1], "names": None}
     return feats
 
 
+def _dtype(t: pa.DataType) -> str:
+    if pa.types.is_string(t) or pa.types.is_large_string(t):
+        return "string"
+    return str(t.to_pandas_dtype().__name__)
+
+
 # ----------------------------------------------------------------------------- reading
+INFO_KEYS = ("fps", "features", "data_path", "total_episodes", "total_frames")
+
+
+def load_info(root: Path) -> dict:
+    """``meta/info.json``, checked: a :class:`DatasetError` names the file and what is wrong."""
+    path = Path(root) / "meta/info.json"
+    if not path.is_file():
+        raise DatasetError(f"{root} is not an hwm dataset: meta/info.json is missing")
+    try:
+        info = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise DatasetError(f"{path}: malformed JSON: {_one_line(err)}") from None
+    if not isinstance(info, dict):
+        raise DatasetError(f"{path}: expected a JSON object, found {type(info).__name__}")
+    missing = [k for k in INFO_KEYS if k not in info]
+    if missing:
+        raise DatasetError(f"{path}: missing key(s) {missing}")
+    if not isinstance(info["features"], dict) or not all(
+            isinstance(f, dict) and "dtype" in f for f in info["features"].values()):
+        raise DatasetError(f"{path}: 'features' must map each feature to an object with a 'dtype'")
+    if any(f["dtype"] == "video" for f in info["features"].values()) and not info.get("video_path"):
+        raise DatasetError(f"{path}: video features but no 'video_path'")
+    return info
+
+
+def load_stats(root: Path, features: Mapping) -> dict:
+    """``meta/stats.json``, checked against the features (extra or wrongly shaped statistics are an
+    error; statistics missing for a feature are not: :func:`hwm.data.upgrade.check_layout` reports them)."""
+    path = Path(root) / "meta/stats.json"
+    if not path.is_file():
+        raise DatasetError(f"{path} is missing (run `hwm data upgrade {root}`)")
+    try:
+        stats = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise DatasetError(f"{path}: malformed JSON: {_one_line(err)}") from None
+    problems = stats_problems(stats, features)
+    if problems:
+        raise DatasetError(f"{path} does not match the features of meta/info.json: {problems[0]}"
+                           + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""))
+    return stats
+
+
+def stats_problems(stats, features: Mapping) -> list[str]:
+    """What in a stats mapping contradicts the features: unknown features, wrong shapes."""
+    if not isinstance(stats, dict):
+        return [f"expected a JSON object, found {type(stats).__name__}"]
+    out = []
+    for name, st in stats.items():
+        ft = features.get(name)
+        if ft is None:
+            out.append(f"statistics for {name!r}, which is not a feature")
+            continue
+        if not isinstance(st, dict):
+            out.append(f"{name!r}: expected an object of statistics")
+            continue
+        if ft["dtype"] == "string":
+            out.append(f"statistics for the string feature {name!r}")
+            continue
+        if ft["dtype"] in ("video", "image"):
+            want = (3, 1, 1)
+        elif isinstance(ft.get("shape"), list | tuple) and ft["shape"]:
+            want = tuple(int(d) for d in ft["shape"])
+        else:
+            continue
+        for k, v in st.items():
+            try:
+                shape = np.asarray(v, dtype=np.float64).shape
+            except (TypeError, ValueError):
+                out.append(f"{name!r} {k!r} is not numeric")
+                continue
+            expect = (1,) if k == "count" else want
+            if shape != expect:
+                out.append(f"{name!r} {k!r} has shape {list(shape)}, the feature needs {list(expect)}")
+    return out
+
+
 class DatasetReader:
     """Random access to a dataset written by :func:`finalize`; errors name file and episode."""
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
-        info_path = self.root / "meta/info.json"
-        if not info_path.is_file():
-            raise DatasetError(f"{self.root} is not an hwm dataset: meta/info.json is missing")
-        try:
-            self.info = json.loads(info_path.read_text())
-            self.stats = json.loads((self.root / "meta/stats.json").read_text())
-        except (json.JSONDecodeError, FileNotFoundError) as err:
-            raise DatasetError(f"{self.root}/meta: unreadable metadata: {err}") from None
-        self.episodes = self._read_parquet(self.root / "meta/episodes/chunk-000/file-000.parquet").to_pylist()
+        self.info = load_info(self.root)
+        self.stats = load_stats(self.root, self.info["features"])
+        episodes = self._read_parquet(self.root / "meta/episodes/chunk-000/file-000.parquet")
+        for name in ("episode_index", "length", "data/chunk_index", "data/file_index", "tasks"):
+            if name not in episodes.column_names:
+                raise DatasetError(f"{self.root}/meta/episodes/chunk-000/file-000.parquet: no column {name!r}")
+        self.episodes = episodes.select([c for c in episodes.column_names if not c.startswith("stats/")]).to_pylist()
         for ep in self.episodes:
-            ep["hwm"] = json.loads(ep.get("hwm") or "{}")
+            try:
+                ep["hwm"] = json.loads(ep.get("hwm") or "{}")
+            except json.JSONDecodeError:
+                raise DatasetError(f"{self.root}/meta/episodes/chunk-000/file-000.parquet: episode "
+                                   f"{ep['episode_index']} has a malformed 'hwm' column") from None
         self.fps = int(self.info["fps"])
         self.cameras = [k for k, f in self.info["features"].items() if f["dtype"] == "video"]
+        tasks_path = self.root / "meta/tasks.parquet"
+        self.tasks = (read_tasks(tasks_path) if tasks_path.is_file()
+                      else {i: t for i, t in enumerate(dict.fromkeys(e["tasks"][0] for e in self.episodes))})
         self._frames_cache: dict[int, pa.Table] = {}
 
     def __len__(self) -> int:
         return len(self.episodes)
 
     def _read_parquet(self, path: Path, episode: int | None = None) -> pa.Table:
-        where = f" (episode {episode})" if episode is not None else ""
-        if not path.is_file():
-            raise DatasetError(f"missing file {path}{where}")
-        try:
-            return pq.read_table(path)
-        except (pa.ArrowInvalid, OSError) as err:
-            raise DatasetError(f"corrupted file {path}{where}: {err}") from None
+        return _read_table(path, episode)
+
+    def verify(self, episodes: Sequence[int] | None = None, videos: bool = True) -> None:
+        """Check, without decoding, that each episode's data file holds its frames and each video opens
+        with its frame count; raise a :class:`DatasetError` naming the first bad file."""
+        import av
+
+        for ep in range(len(self)) if episodes is None else episodes:
+            if not 0 <= ep < len(self):
+                raise DatasetError(f"{self.root} has no episode {ep} (it has {len(self)})")
+            e = self.episodes[ep]
+            path = self.root / self.info["data_path"].format(chunk_index=e["data/chunk_index"],
+                                                             file_index=e["data/file_index"])
+            if not path.is_file():
+                raise DatasetError(f"missing file {path} (episode {ep})")
+            try:
+                rows = pq.read_metadata(path).num_rows
+            except (pa.ArrowInvalid, OSError) as err:
+                raise DatasetError(f"corrupted file {path} (episode {ep}): {_one_line(err)}") from None
+            if rows != e["length"]:
+                raise DatasetError(f"truncated file {path} (episode {ep}): {rows} frames, expected {e['length']}")
+            for cam in self.cameras if videos else ():
+                vpath = self.video_path(ep, cam)
+                if not vpath.is_file():
+                    raise DatasetError(f"video file missing: {vpath} (episode {ep})")
+                try:
+                    with av.open(str(vpath)) as container:
+                        frames = container.streams.video[0].frames if container.streams.video else -1
+                except (av.error.FFmpegError, ValueError) as err:
+                    raise DatasetError(f"corrupted video file {vpath} (episode {ep}): {_one_line(err)}") from None
+                if frames < 0:
+                    raise DatasetError(f"corrupted video file {vpath} (episode {ep}): no video stream")
+                if frames and frames != e["length"]:
+                    raise DatasetError(f"truncated video file {vpath} (episode {ep}): {frames} frames, "
+                                       f"expected {e['length']}")
+
+    def video_path(self, episode: int, camera: str) -> Path:
+        ep = self.episodes[episode]
+        return self.root / self.info["video_path"].format(
+            video_key=camera, chunk_index=ep[f"videos/{camera}/chunk_index"],
+            file_index=ep[f"videos/{camera}/file_index"])
 
     def frames(self, episode: int) -> pa.Table:
         """The per-frame table of one episode (cached)."""
@@ -238,9 +597,7 @@ class DatasetReader:
         ep = self.episodes[episode]
         if camera not in self.cameras:
             raise DatasetError(f"no camera {camera!r} in {self.root} (has {self.cameras})")
-        path = self.root / self.info["video_path"].format(
-            video_key=camera, chunk_index=ep[f"videos/{camera}/chunk_index"],
-            file_index=ep[f"videos/{camera}/file_index"])
+        path = self.video_path(episode, camera)
         try:
             return read_video(path, expected_frames=ep["length"])
         except HwmError as err:

@@ -57,7 +57,7 @@ def test_layout_and_metadata(dataset):
     frames = pq.read_table(dataset / "data/chunk-000/file-001.parquet").to_pydict()
     assert frames["index"][0] == 12 and frames["episode_index"][0] == 1
     tasks = pq.read_table(dataset / "meta/tasks.parquet").to_pydict()
-    assert tasks["task"] == ["pick up the black bowl"]
+    assert tasks["__index_level_0__"] == ["pick up the black bowl"] and tasks["task_index"] == [0]
 
 
 def test_reader_round_trip(dataset):
