@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export MUJOCO_GL ?= egl
 export LP_NUM_THREADS ?= 1
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test lint bench clean check-lerobot
 
 setup:
 	@bash scripts/setup.sh
@@ -20,6 +20,15 @@ lint: setup
 
 bench: setup
 	$(PY) benchmarks/run.py
+
+# Read a fresh 3-episode dataset with LeRobot's own loader, in its own environment (docs/data.md).
+LEROBOT_VENV ?= runs/lerobot-venv
+LEROBOT_DATA ?= runs/lerobot-check/short-3
+check-lerobot: setup
+	@LEROBOT_VENV=$(LEROBOT_VENV) bash scripts/setup_lerobot.sh
+	$(VENV)/bin/hwm data generate --out $(LEROBOT_DATA) --tasks short --episodes 3
+	$(PY) scripts/check_lerobot.py reference $(LEROBOT_DATA)
+	$(LEROBOT_VENV)/bin/python scripts/check_lerobot.py check $(LEROBOT_DATA)
 
 clean:
 	rm -rf runs .pytest_cache .ruff_cache
