@@ -203,6 +203,7 @@ def annotate(root: str | Path, episodes: list[int] | None = None, write: bool = 
     disagreements: list[dict] = []
     envs: dict[str, TabletopEnv] = {}
     skipped: list[int] = []
+    wrote = False
     for ep in tqdm(episodes, desc="replay"):
         meta = reader.episodes[ep]["hwm"]
         if meta.get("recovery"):  # starts from a state a policy produced: not replayable from its seed
@@ -222,6 +223,7 @@ def annotate(root: str | Path, episodes: list[int] | None = None, write: bool = 
             env.step(actions[t])
         if recorded is None or write:
             _write_labels(reader, ep, derived, meta.get("plan"), env)
+            wrote = True
         if recorded is not None:
             for t, (a, b) in enumerate(zip(recorded, derived, strict=True)):
                 total += 1
@@ -232,6 +234,16 @@ def annotate(root: str | Path, episodes: list[int] | None = None, write: bool = 
     report = {"episodes": len(episodes) - len(skipped), "skipped_recovery_episodes": skipped, "frames": total,
               "agreement": agree / total if total else None,
               "disagreements": disagreements}
+    if wrote:  # new columns: the features, statistics and episodes table follow the data files
+        from hwm.data.upgrade import upgrade
+
+        try:
+            upgrade(root)
+        except DatasetError as err:  # e.g. only some episodes labelled so far
+            import logging
+
+            logging.getLogger("hwm").warning("labels written; metadata not refreshed (%s): run `hwm data "
+                                             "upgrade %s` once every episode has them", err, root)
     Path(root, "meta").mkdir(exist_ok=True)
     Path(root, "meta/annotation_report.json").write_text(json.dumps(report, indent=1))
     return report

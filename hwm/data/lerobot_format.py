@@ -90,6 +90,11 @@ def stage_episode(staging: Path, index: int, episode: Episode, fps: int) -> None
         if len(imgs) != n:
             raise ValueError(f"camera {key!r} has {len(imgs)} frames for {n} frames")
         write_video(folder / f"{key}.mp4", np.stack(imgs), fps=fps)
+    # The image statistics' pixel counts, from the encoded video as `hwm data upgrade` reads it, here
+    # in the worker rather than serially in finalize.
+    counts = {key: video_histogram(folder / f"{key}.mp4", n) for key in episode.images}
+    np.savez(folder / "image_counts.npz", **{k: c for k, (c, _) in counts.items()},
+             **{f"{k}#frames": np.int64(f) for k, (_, f) in counts.items()})
     meta = {"task_name": episode.task_name, "instruction": episode.instruction, "length": n,
             "cameras": sorted(episode.images), **episode.meta}
     (folder / "episode.json").write_text(json.dumps(meta, indent=1))
@@ -117,7 +122,7 @@ def finalize(root: Path, staging: Path, fps: int, robot_type: str = "hwm_floatin
         missing = sorted(set(range(indices[-1] + 1)) - set(indices))
         raise DatasetError(f"episodes {missing[:10]} are not finished yet; rerun generation to resume")
     tasks: dict[str, int] = {}
-    ep_rows, offset = [], 0
+    ep_rows, offset, image_counts = [], 0, {}
     for ep in indices:
         src = staging / f"episode_{ep:06d}"
         meta = json.loads((src / "episode.json").read_text())
@@ -145,6 +150,10 @@ def finalize(root: Path, staging: Path, fps: int, robot_type: str = "hwm_floatin
             vdest = root / VIDEO_PATH.format(video_key=cam, chunk_index=chunk, file_index=file)
             vdest.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(src / f"{cam}.mp4", vdest)
+            if (src / "image_counts.npz").is_file():
+                with np.load(src / "image_counts.npz") as z:
+                    if cam in z:
+                        image_counts[ep, cam] = (z[cam], int(z[f"{cam}#frames"]))
             row |= {f"videos/{cam}/chunk_index": chunk, f"videos/{cam}/file_index": file,
                     f"videos/{cam}/from_timestamp": 0.0, f"videos/{cam}/to_timestamp": n / fps}
         extra = {k: v for k, v in meta.items() if k not in ("instruction", "length", "cameras")}
@@ -153,11 +162,12 @@ def finalize(root: Path, staging: Path, fps: int, robot_type: str = "hwm_floatin
         offset += n
     info = {"codebase_version": CODEBASE_VERSION, "robot_type": robot_type, "fps": fps,
             "data_path": DATA_PATH, "video_path": VIDEO_PATH}
-    return write_metadata(root, info, ep_rows, list(tasks))
+    return write_metadata(root, info, ep_rows, list(tasks), image_counts)
 
 
 # ----------------------------------------------------------------------------- metadata
-def write_metadata(root: Path, info: Mapping, ep_rows: Sequence[Mapping], tasks: Sequence[str]) -> dict:
+def write_metadata(root: Path, info: Mapping, ep_rows: Sequence[Mapping], tasks: Sequence[str],
+                   image_counts: Mapping | None = None) -> dict:
     """Write ``meta/{info.json, tasks.parquet, stats.json, episodes/...}`` as LeRobot v3 writes them.
 
     ``info`` gives ``fps``, ``robot_type``, ``data_path``, ``video_path`` (and any extra keys to keep);
@@ -165,6 +175,7 @@ def write_metadata(root: Path, info: Mapping, ep_rows: Sequence[Mapping], tasks:
     ``meta/episodes/*`` columns are recomputed); ``tasks`` the instructions in task-index order.
     Statistics come from the data files and from frames sampled out of the videos. Everything is
     computed before the first file is written, so an unreadable input leaves the metadata as it was.
+    ``image_counts`` may hold :func:`video_histogram` results by (episode, camera) already computed.
     """
     root = Path(root)
     fps = int(info["fps"])
@@ -196,7 +207,7 @@ def write_metadata(root: Path, info: Mapping, ep_rows: Sequence[Mapping], tasks:
         for cam in cameras:
             vpath = root / video_path.format(video_key=cam, chunk_index=row[f"videos/{cam}/chunk_index"],
                                              file_index=row[f"videos/{cam}/file_index"])
-            hist = video_histogram(vpath, int(row["length"]), ep)
+            hist = (image_counts or {}).get((ep, cam)) or video_histogram(vpath, int(row["length"]), ep)
             hists[cam].append(hist)
             ep_stats[cam] = image_stats(*hist)
         for name, st in ep_stats.items():
