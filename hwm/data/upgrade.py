@@ -67,8 +67,11 @@ def check_layout(root: str | Path) -> list[str]:
         out.append("meta/tasks.parquet is missing")
     else:
         table = _read_table(tasks_path)
-        meta = json.loads((table.schema.metadata or {}).get(b"pandas", b"{}"))
-        if PANDAS_INDEX_COLUMN not in table.column_names or PANDAS_INDEX_COLUMN not in meta.get("index_columns", []):
+        try:
+            index_columns = json.loads((table.schema.metadata or {}).get(b"pandas", b"{}")).get("index_columns", [])
+        except (json.JSONDecodeError, AttributeError):
+            index_columns = []
+        if PANDAS_INDEX_COLUMN not in table.column_names or PANDAS_INDEX_COLUMN not in index_columns:
             out.append("meta/tasks.parquet: the task text is not the table's index (LeRobot reads the index)")
         read_tasks(tasks_path)  # readable at all
     stats_path = root / "meta/stats.json"
