@@ -22,9 +22,9 @@ def _policy():
 
     for c in CANDIDATES:
         if c and (Path(c) / "config.json").is_file():
-            return load_policy_parts(c)[0], c
+            return load_policy_parts(c)[0], c  # prepared for inference (fused weights), as the runtime loads it
     derived = VlaDerived(vocab=build_vocab(suite_texts()), goal_dim=128, goal_tokens=64)
-    return GuidedVLA(preset("tiny", variant="hwm"), derived).eval(), "random-init tiny hwm"
+    return GuidedVLA(preset("tiny", variant="hwm"), derived).prepare_inference(), "random-init tiny hwm"
 
 
 def _median_ms(fn, reps: int) -> float:
@@ -58,6 +58,10 @@ def rows(quick: bool = False) -> list[dict]:
         cached = _median_ms(lambda: model.sample_actions(batch, noise=noise, steps=10), reps)
         uncached = _median_ms(lambda: model.sample_actions(batch, noise=noise, steps=10, use_cache=False), reps)
         head = _median_ms(lambda: model.completion_logit(batch), reps)
+        fused, model._fused = model._fused, None  # the module-by-module path that training runs
+        unfused = _median_ms(lambda: model.sample_actions(batch, noise=noise, steps=10), reps)
+        unfused_head = _median_ms(lambda: model.completion_logit(batch), reps)
+        model._fused = fused
     note = f"{where} ({cfg.variant}, {model.num_parameters / 1e6:.2f}M params), batch 1, 1 thread, median of {reps}"
     return [
         {"name": f"vla chunk of {cfg.chunk_size}, 10 Euler steps, cached prefix", "value": cached, "unit": "ms",
@@ -65,4 +69,7 @@ def rows(quick: bool = False) -> list[dict]:
         {"name": "vla chunk, no cache (prefix recomputed every step)", "value": uncached, "unit": "ms", "note": note},
         {"name": "vla cache speed-up", "value": uncached / cached, "unit": "x", "note": "no cache / cached"},
         {"name": "vla completion head query (understanding expert only)", "value": head, "unit": "ms", "note": note},
+        {"name": "vla chunk, cached, without the fused inference weights", "value": unfused, "unit": "ms",
+         "note": f"{unfused / cached:.2f}x the fused path's time; completion head {unfused_head:.2f} ms "
+                 f"({unfused_head / head:.2f}x)"},
     ]
