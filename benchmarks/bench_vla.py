@@ -58,10 +58,17 @@ def rows(quick: bool = False) -> list[dict]:
         cached = _median_ms(lambda: model.sample_actions(batch, noise=noise, steps=10), reps)
         uncached = _median_ms(lambda: model.sample_actions(batch, noise=noise, steps=10, use_cache=False), reps)
         head = _median_ms(lambda: model.completion_logit(batch), reps)
-        fused, model._fused = model._fused, None  # the module-by-module path that training runs
-        unfused = _median_ms(lambda: model.sample_actions(batch, noise=noise, steps=10), reps)
-        unfused_head = _median_ms(lambda: model.completion_logit(batch), reps)
+        # The fused inference weights against the module-by-module path that training runs, interleaved call by
+        # call so that a change in the machine's speed during the run hits both alike (a paired ratio).
+        fused, pairs = model._fused, []
+        for _ in range(reps):
+            for weights in (fused, None):
+                model._fused = weights
+                t0 = time.perf_counter()
+                model.sample_actions(batch, noise=noise, steps=10)
+                pairs.append(time.perf_counter() - t0)
         model._fused = fused
+        speedup = statistics.median(b / a for a, b in zip(pairs[::2], pairs[1::2], strict=True))
     note = f"{where} ({cfg.variant}, {model.num_parameters / 1e6:.2f}M params), batch 1, 1 thread, median of {reps}"
     return [
         {"name": f"vla chunk of {cfg.chunk_size}, 10 Euler steps, cached prefix", "value": cached, "unit": "ms",
@@ -69,7 +76,6 @@ def rows(quick: bool = False) -> list[dict]:
         {"name": "vla chunk, no cache (prefix recomputed every step)", "value": uncached, "unit": "ms", "note": note},
         {"name": "vla cache speed-up", "value": uncached / cached, "unit": "x", "note": "no cache / cached"},
         {"name": "vla completion head query (understanding expert only)", "value": head, "unit": "ms", "note": note},
-        {"name": "vla chunk, cached, without the fused inference weights", "value": unfused, "unit": "ms",
-         "note": f"{unfused / cached:.2f}x the fused path's time; completion head {unfused_head:.2f} ms "
-                 f"({unfused_head / head:.2f}x)"},
+        {"name": "vla chunk: fused inference weights speed-up", "value": speedup, "unit": "x",
+         "note": f"module-by-module / fused, median of {reps} interleaved pairs"},
     ]
