@@ -267,15 +267,18 @@ BREAKS = [_break_info_missing, _break_info_malformed, _break_info_keys, _break_p
           _break_video, _break_stats_shape, _break_stats_feature]
 
 
-@pytest.mark.parametrize("command", ["inspect", "annotate", "upgrade"])
-@pytest.mark.parametrize("breaks", BREAKS, ids=lambda f: f.__name__.removeprefix("_break_"))
+def _applies(breaks, command: str) -> bool:
+    """Annotation replays actions and never reads the videos; upgrade recomputes the statistics."""
+    return not ((command == "annotate" and breaks is _break_video)
+                or (command == "upgrade" and breaks.__name__.startswith("_break_stats")))
+
+
+@pytest.mark.parametrize(("breaks", "command"),
+                         [(b, c) for c in ("inspect", "annotate", "upgrade") for b in BREAKS if _applies(b, c)],
+                         ids=lambda x: x if isinstance(x, str) else x.__name__.removeprefix("_break_"))
 def test_bad_input_is_one_line_and_writes_nothing(synthetic, breaks, command, capsys):
     import re
 
-    if command == "annotate" and breaks is _break_video:
-        pytest.skip("annotation replays actions and never reads the videos")
-    if command == "upgrade" and breaks.__name__.startswith("_break_stats"):
-        pytest.skip("upgrade recomputes the statistics")
     want = breaks(synthetic)
     before = _files(synthetic)
     capsys.readouterr()
