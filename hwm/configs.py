@@ -165,21 +165,17 @@ def describe(cfg: Any) -> list[tuple[str, str, str, str]]:
             for f in dataclasses.fields(cls)]
 
 
-def route_overrides(parts: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """``parts`` ({part name: config}) with each override applied to the one part that has the field.
+def route_overrides(parts: Mapping[str, Any], overrides: Mapping[str, Any], what: str = "") -> dict[str, Any]:
+    """``parts`` ({part name: config}) with each override applied, typed, to the one part that has the field.
 
-    A model's parts keep their field names distinct, so ``--set lr=3e-4`` needs no part prefix."""
-    owners: dict[str, str] = {}
-    for part, cfg in parts.items():
-        for f in dataclasses.fields(cfg):
-            if f.name in owners:
-                raise ConfigError(f"field {f.name!r} is in both the {owners[f.name]} and the {part} config")
-            owners[f.name] = part
-    per_part: dict[str, dict[str, Any]] = {part: {} for part in parts}
-    for key, value in overrides.items():
-        if key not in owners:
-            close = difflib.get_close_matches(key, list(owners), n=3)
+    A model's parts keep their field names distinct (``hwm.models.common.presets.check_unique_fields``), so
+    ``--set lr=3e-4`` needs no part prefix."""
+    owner = {f.name: part for part, cfg in parts.items() for f in dataclasses.fields(cfg)}
+    for key in overrides:
+        if key not in owner:
+            close = difflib.get_close_matches(key, list(owner), n=3)
             hint = f"; did you mean {', '.join(close)}?" if close else ""
-            raise ConfigError(f"no config field {key!r}{hint} (`hwm config show MODEL` lists them)")
-        per_part[owners[key]][key] = value
-    return {part: apply_overrides(cfg, per_part[part]) for part, cfg in parts.items()}
+            raise ConfigError(f"the {what + ' ' if what else ''}config has no field {key!r}{hint} "
+                              "(`hwm config show` lists them)")
+    return {part: apply_overrides(cfg, {k: v for k, v in overrides.items() if owner[k] == part})
+            for part, cfg in parts.items()}

@@ -58,13 +58,11 @@ def typed_overrides(model: str, preset: str, items: list[str]) -> dict[str, Any]
     raw = parse_overrides(items)
     if not raw:
         return raw
-    from hwm.configs import coerce, route_overrides
+    from hwm.configs import route_overrides
     from hwm.models.registry import config_module
 
-    parts = config_module(model).config_parts(preset)
-    route_overrides(parts, raw)  # unknown keys (with suggestions) and fields in two parts
-    owner = {f: cfg for cfg in parts.values() for f in type(cfg).__dataclass_fields__}
-    return {k: coerce(type(owner[k]), k, v) for k, v in raw.items()}
+    parts = route_overrides(config_module(model).config_parts(preset), raw, model)  # routed, typed, checked
+    return {k: next(getattr(p, k) for p in parts.values() if k in p.__dataclass_fields__) for k in raw}
 
 
 def set_threads(n: int | None) -> None:

@@ -107,7 +107,7 @@ def completion_report(model: Path, data: Path, encoder_path: str | None, out: Pa
 
     torch.set_num_threads(threads)
     net, normalizer, _ = load_policy_parts(model)
-    cfg, training = net.cfg, net.training_config
+    cfg, training = net.cfg, net.training_cfg
     d = build_data(data, cfg, normalizer=normalizer)
     goals = None
     if cfg.uses_goal:

@@ -176,7 +176,7 @@ def test_loss_decreases_and_checkpoint(trained):
 
     rows = [json.loads(line) for line in (tmp / "run/metrics.jsonl").read_text().splitlines()]
     model, norm, _ = load_policy_parts(path)
-    tr = model.training_config
+    tr = model.training_cfg
     assert tr.steps == 40 and model.inference == INFER and model.derived.encoder_path == str(tmp / "enc")
     data = build_data(tmp / "ds", model.cfg, normalizer=norm, cache_dir=tmp / "cache")
     goals = encode_goals(data.goal_images, load_frozen_encoder(tmp / "enc"))
@@ -288,7 +288,7 @@ def test_save_policy_roundtrip_logic(tmp_path):
     norm = _unit_normalizer()
     _save(tmp_path / "p", model, norm)
     again, norm2, _ = load_policy_parts(tmp_path / "p")
-    assert again.derived == model.derived and again.inference == INFER and again.training_config == TRAIN
+    assert again.derived == model.derived and again.inference == INFER and again.training_cfg == TRAIN
     b = _batch(model.cfg)
     noise = torch.randn(3, model.cfg.chunk_size, 5)
     assert torch.allclose(model.sample_actions(b, noise=noise)[0], again.sample_actions(b, noise=noise)[0])

@@ -7,11 +7,10 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import difflib
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
-from hwm.configs import ConfigError, apply_overrides
+from hwm.configs import apply_overrides, route_overrides
 from hwm.errors import HwmError
 
 C = TypeVar("C")
@@ -40,15 +39,4 @@ def pick_parts(presets: Mapping[str, Mapping[str, Any]], name: str, overrides: M
     field (names are unique across the parts); unknown presets, fields and wrong types are errors."""
     if name not in presets:
         raise HwmError(f"unknown {what} preset {name!r}; choose from {sorted(presets)}")
-    parts = dict(presets[name])
-    owner = {f.name: part for part, cfg in parts.items() for f in dataclasses.fields(cfg)}
-    unknown = [k for k in overrides if k not in owner]
-    if unknown:
-        names = sorted(owner)
-        close = difflib.get_close_matches(unknown[0], names, n=3)
-        hint = f"; did you mean {', '.join(close)}?" if close else ""
-        raise ConfigError(f"the {what} config has no field {unknown[0]!r}{hint} (`hwm config show` lists them)")
-    for part, cfg in parts.items():
-        mine = {k: v for k, v in overrides.items() if owner[k] == part}
-        parts[part] = apply_overrides(copy.deepcopy(cfg), mine)
-    return parts
+    return route_overrides(copy.deepcopy(dict(presets[name])), overrides, what)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hwm.errors import HwmError
-from hwm.models.common.presets import pick_preset
+from hwm.models.common.presets import check_unique_fields, pick_parts, pick_preset
 
 VARIANTS = ("unguided", "language", "logic", "hwm")
 IMAGE_TOKENIZERS = ("conv", "phi")
@@ -260,6 +260,9 @@ INFERENCE_PRESETS: dict[str, VlaInferenceConfig] = {
     "paper": VlaInferenceConfig(),
 }
 PART_CLASSES = {"model": VlaConfig, "training": VlaTrainingConfig, "inference": VlaInferenceConfig}
+check_unique_fields(PART_CLASSES)
+PART_PRESETS = {name: {"model": PRESETS[name], "training": TRAINING_PRESETS[name],
+                       "inference": INFERENCE_PRESETS[name]} for name in PRESETS}
 
 
 def preset(name: str, **overrides: Any) -> VlaConfig:
@@ -269,11 +272,6 @@ def preset(name: str, **overrides: Any) -> VlaConfig:
 
 def config_parts(name: str = "tiny", **overrides: Any) -> dict[str, Any]:
     """{"model", "training", "inference"} of a preset; each override goes to the part that has the field."""
-    from hwm.configs import route_overrides
-
-    if name not in PRESETS:
-        raise HwmError(f"unknown vla preset {name!r}; choose from {sorted(PRESETS)}")
-    parts = {"model": PRESETS[name], "training": TRAINING_PRESETS[name], "inference": INFERENCE_PRESETS[name]}
-    parts = route_overrides(parts, overrides)
+    parts = pick_parts(PART_PRESETS, name, overrides, "vla")
     check_fits(parts["model"], parts["inference"])
     return parts

@@ -39,6 +39,7 @@ import torch.nn.functional as F
 from safetensors import safe_open
 
 from hwm.data.normalize import Normalizer
+from hwm.models.common.legacy import legacy_converter
 from hwm.models.io import (
     WEIGHTS_FILE,
     CheckpointError,
@@ -46,7 +47,6 @@ from hwm.models.io import (
     load_weights,
     save_parts,
     save_weights,
-    split_legacy,
 )
 from hwm.models.vla.configuration_vla import (
     DERIVED_FIELDS,
@@ -92,9 +92,8 @@ def save_policy(folder: str | Path, model: GuidedVLA, normalizer: Normalizer, tr
     return folder
 
 
-def _legacy(flat: dict) -> dict:
-    """A format-1 policy config (one flat VlaConfig) as format 2."""
-    return split_legacy(flat, PART_CLASSES, DERIVED_FIELDS, REMOVED_OPTIONS)
+# A format-1 policy config (one flat VlaConfig) as format 2.
+_legacy = legacy_converter(PART_CLASSES, DERIVED_FIELDS, REMOVED_OPTIONS)
 
 
 def read_policy_config(folder: str | Path) -> tuple[dict[str, Any], VlaDerived]:
@@ -142,7 +141,7 @@ def load_policy_parts(folder: str | Path, expected_stats: dict | None = None
     load_weights(folder, model)
     model.prepare_inference()
     model.inference = parts["inference"]
-    model.training_config = parts["training"]
+    model.training_cfg = parts["training"]
     return model, normalizer, meta
 
 
