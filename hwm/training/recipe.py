@@ -20,6 +20,7 @@ import hashlib
 import json
 import logging
 import re
+import shutil
 import time
 import typing
 from collections.abc import Callable
@@ -821,7 +822,19 @@ def _run_package(recipe: Recipe, p: Planned, plans: dict[str, Planned], opts: Ru
         if v["set"]:
             entry["set"] = v["set"]
         spec[name] = entry
-    package(spec, p.folder, limit_mb=p.config["limit_mb"], float16=p.config["float16"])
+    taken = {name for name, v in comps.items() if plans[v["stage"]].source == "from"}
+    if not taken:
+        package(spec, p.folder, limit_mb=p.config["limit_mb"], float16=p.config["float16"])
+        return
+    # Components taken from a packaged folder (--from) are kept byte for byte with their manifest entries (what
+    # made them stays recorded); only the stages rebuilt here are packaged anew.
+    from_dir = next(plans[comps[name]["stage"]].folder.parent for name in sorted(taken))
+    if p.folder.exists():
+        shutil.rmtree(p.folder)
+    shutil.copytree(from_dir, p.folder)
+    rebuilt = sorted(set(comps) - taken)
+    if rebuilt:
+        package(spec, p.folder, limit_mb=p.config["limit_mb"], float16=p.config["float16"], only=rebuilt)
 
 
 def recipe_label(path: Path) -> str:

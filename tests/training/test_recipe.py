@@ -147,9 +147,24 @@ def test_only_with_from_takes_packaged_components_instead_of_their_stages(tmp_pa
     taken = {p.stage.name: p for p in plans if p.source == "from"}
     assert taken["vla-hwm"].product == tiny / "vla-hwm" and taken["state"].product == tiny / "state-estimator"
     assert len(taken) == 10 and not any(p.source == "done" for p in plans if p.stage.kind != "package")
+    # What is taken is kept byte for byte, with the manifest entries that say what made it.
     manifest = json.loads((tmp_path / "out/checkpoints/manifest.json").read_text())
-    entry = manifest["components"]["vla-logic"]
-    assert entry["stage_config"]["taken_from"] == str(tiny / "vla-logic") and entry["source"].startswith("packaged")
+    assert manifest["components"] == json.loads((tiny / "manifest.json").read_text())["components"]
+    assert (tmp_path / "out/checkpoints/vla-logic/model.safetensors").read_bytes() == \
+        (tiny / "vla-logic/model.safetensors").read_bytes()
+
+
+def test_a_stage_rebuilt_with_from_replaces_only_its_component(tmp_path):
+    recipe = load_recipe(RECIPES / "micro.yaml")
+    tiny = ROOT / "checkpoints/tiny"
+    plans = run_recipe(recipe, tmp_path / "out", only=["traces", "traces-valid", "lwm", "checkpoints"],
+                       from_dir=tiny, options=RunOptions(threads=1, echo=str))
+    pkg = next(p for p in plans if p.stage.kind == "package").folder
+    manifest = json.loads((pkg / "manifest.json").read_text())["components"]
+    shipped = json.loads((tiny / "manifest.json").read_text())["components"]
+    assert manifest["lwm"]["stage"] == "lwm" and manifest["lwm"]["recipe"].endswith("micro.yaml")
+    assert manifest["lwm"]["files"] != shipped["lwm"]["files"]
+    assert {k: v for k, v in manifest.items() if k != "lwm"} == {k: v for k, v in shipped.items() if k != "lwm"}
 
 
 def _hwm(*args: str) -> subprocess.CompletedProcess:
