@@ -23,6 +23,11 @@ EMPTY_STATE = "(none)"
 _NAME = re.compile(r"[a-z][a-z0-9_-]*")
 
 
+def is_name(text: str) -> bool:
+    """True if ``text`` can name an object, predicate or action in the canonical form."""
+    return isinstance(text, str) and _NAME.fullmatch(text) is not None
+
+
 # ----------------------------------------------------------------------------- formatting
 def format_term(name: str, args: Iterable[str] = ()) -> str:
     return "(" + " ".join((name, *args)) + ")"

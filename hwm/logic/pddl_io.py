@@ -91,13 +91,23 @@ def _parse_error(path: str, err: Exception) -> DomainError:
     return DomainError(f"{path}: malformed PDDL: {head}")
 
 
+def _read(path: str) -> str:
+    try:
+        return Path(path).read_bytes().decode("utf-8")
+    except OSError as err:
+        raise DomainError(f"{path}: cannot read the PDDL file: {err.strerror or err}") from None
+    except UnicodeDecodeError as err:
+        raise DomainError(f"{path}: not UTF-8 text (byte 0x{err.object[err.start]:02x} at offset "
+                          f"{err.start})") from None
+
+
 def load_domain(path: str | Path) -> Domain:
     """Parse a PDDL domain file into a :class:`Domain`; errors name the file and line."""
     path = str(path)
     if not Path(path).is_file():
         raise DomainError(f"PDDL domain file not found: {path}")
     try:
-        parsed = _domain_parser()(Path(path).read_text())
+        parsed = _domain_parser()(_read(path))
     except (LarkError, ValueError, AssertionError) as err:
         raise _parse_error(path, err) from None
     return _convert_domain(parsed, path)
@@ -114,14 +124,15 @@ def builtin_domain(name: str = DEFAULT_DOMAIN) -> Domain:
 
 
 def load_problem(path: str | Path, domain: Domain) -> Problem:
-    """Parse a PDDL problem file against ``domain``."""
+    """Parse a PDDL problem file against ``domain``; refuse mutually exclusive atoms in init or goal."""
+    from hwm.logic.invariants import first_conflict
     from hwm.logic.validate import check_atoms
 
     path = str(path)
     if not Path(path).is_file():
         raise DomainError(f"PDDL problem file not found: {path}")
     try:
-        parsed = _problem_parser()(Path(path).read_text())
+        parsed = _problem_parser()(_read(path))
     except (LarkError, ValueError, AssertionError) as err:
         raise _parse_error(path, err) from None
     objects = {o.name: _one_type(o.type_tags, f"{path}: object {o.name}") for o in parsed.objects}
@@ -134,6 +145,10 @@ def load_problem(path: str | Path, domain: Domain) -> Problem:
     problem = Problem(domain, objects, init, goal, name=parsed.name)
     check_atoms(problem, init, f"{path}: init")
     check_atoms(problem, goal, f"{path}: goal")
+    for where, atoms in (("init", init), ("goal", goal)):
+        conflict = first_conflict(atoms, domain)
+        if conflict:
+            raise DomainError(f"{path}: {where}: {conflict}")
     return problem
 
 

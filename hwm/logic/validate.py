@@ -1,4 +1,4 @@
-"""Checking atoms against a problem, and plans against the domain's preconditions."""
+"""Checking atoms against a problem, and plans against the domain's preconditions and invariants."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 from hwm.errors import CodecError, PlanError
 from hwm.logic.core import Atom, GroundAction, Problem, did_you_mean
+from hwm.logic.invariants import conflicts, mutex_groups
 
 
 def check_atoms(problem: Problem, atoms: Iterable[Atom], where: str) -> None:
@@ -39,11 +40,14 @@ def check_atoms(problem: Problem, atoms: Iterable[Atom], where: str) -> None:
 class PlanCheck:
     """Outcome of simulating a plan symbolically."""
 
-    valid: bool  # every action applicable in turn
+    valid: bool  # every action applicable in turn, every state free of mutually exclusive atoms
     reaches_goal: bool
-    states: tuple[frozenset[Atom], ...]  # X_0 .. X_k for the applicable prefix
-    failed_step: int | None = None  # 0-based index of the first inapplicable action
+    states: tuple[frozenset[Atom], ...]  # X_0 .. X_k for the valid prefix
+    # 0-based index of the first action that is inapplicable or leads to a contradictory state;
+    # None when every step is fine or the initial state itself is contradictory.
+    failed_step: int | None = None
     message: str = ""
+    conflict: tuple[Atom, ...] = ()  # the mutually exclusive atoms that hold together, if any
 
     @property
     def ok(self) -> bool:
@@ -53,9 +57,18 @@ class PlanCheck:
 def check_plan(
     problem: Problem, plan: Sequence[GroundAction], init: frozenset[Atom] | None = None
 ) -> PlanCheck:
-    """Simulate ``plan`` from ``init`` (default: the problem's); say which step and atom fail."""
+    """Simulate ``plan`` from ``init`` (default: the problem's); say which step and atom fail.
+
+    Besides the preconditions, every state (the initial one included) must be free of mutually
+    exclusive atoms (:mod:`hwm.logic.invariants`): a contradictory state satisfies preconditions it
+    should not, e.g. (handempty) next to (grasped a) lets a second object be picked.
+    """
+    groups = mutex_groups(problem.domain)
     state = problem.init if init is None else init
     states = [state]
+    found = conflicts(state, groups)
+    if found:
+        return PlanCheck(False, False, tuple(states), None, f"initial state: {found[0]}", found[0].atoms)
     for i, action in enumerate(plan):
         missing = action.missing_preconditions(state)
         if missing:
@@ -63,6 +76,10 @@ def check_plan(
             msg = f"step {i + 1} {action}: precondition {atoms} does not hold"
             return PlanCheck(False, False, tuple(states), i, msg)
         state = action.apply(state)
+        found = conflicts(state, groups)
+        if found:
+            msg = f"step {i + 1} {action}: leads to a contradictory state: {found[0]}"
+            return PlanCheck(False, False, tuple(states), i, msg, found[0].atoms)
         states.append(state)
     reached = problem.is_goal(state)
     msg = "" if reached else "plan ends without the goal: missing " + ", ".join(

@@ -49,3 +49,10 @@ def test_problem_with_unknown_object(tmp_path):
                     " (:init (on b t) (on c t)) (:goal (and (grasped b))))\n")
     with pytest.raises(CodecError, match="unknown object 'c'"):
         load_problem(path, builtin_domain())
+
+
+def test_a_pddl_file_that_is_not_utf8_is_refused(tmp_path):
+    path = tmp_path / "p.pddl"
+    path.write_bytes(b"(define (problem p\xff))")
+    with pytest.raises(DomainError, match=r"p.pddl: not UTF-8 text \(byte 0xff"):
+        load_problem(path, builtin_domain())
