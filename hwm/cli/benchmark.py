@@ -6,7 +6,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hwm.cli.args import default_threads, parse_overrides, workers_help
+from hwm.cli import args as types
+from hwm.cli.args import default_threads, workers_help
 from hwm.errors import HwmError
 
 EXAMPLE = """examples:
@@ -22,17 +23,20 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--methods", default="hwm,logic-guided,llm-guided,vla",
                    help="comma-separated methods (see --list); default: the paper's four rows")
     p.add_argument("--suite", default="loho", help="task suite (loho, short) or comma-separated task names")
-    p.add_argument("--episodes", type=int, default=20, help="held-out episodes per method and task (default 20)")
+    p.add_argument("--episodes", type=types.positive_int, default=20,
+                   help="held-out episodes per method and task (default 20)")
     p.add_argument("--split", choices=("eval", "valid"), default="eval",
                    help="layout seeds: eval (held out, for reported figures) or valid (for choosing runtime "
                    "options such as completion_steps without looking at the eval layouts)")
-    p.add_argument("--first-seed", type=int, default=None,
+    p.add_argument("--first-seed", type=types.seed, default=None,
                    help="first layout seed of the split (default: the split's first, 2000000 for eval)")
-    p.add_argument("--workers", type=int, default=default_threads(), help=workers_help())
-    p.add_argument("--videos", type=int, default=1, help="episodes per method and task with a video (default 1)")
+    p.add_argument("--workers", type=types.positive_int, default=default_threads(), help=workers_help())
+    p.add_argument("--videos", type=types.non_negative_int, default=1,
+                   help="episodes per method and task with a video (default 1)")
     p.add_argument("--checkpoints", default="checkpoints/tiny", help="folder of trained components")
-    p.add_argument("--out", type=Path, default=Path("runs/eval/benchmark"), help="output folder (resumable)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+    p.add_argument("--out", type=types.output_dir, default=Path("runs/eval/benchmark"),
+                   help="output folder (resumable)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", type=types.method_option,
                    help="method option (repeatable): runtime (state=true, replan=true, replan_on=hand-empty, "
                         "replan_from=step, subtask_steps=600, completion_steps=10, retry_after=200, retry_from=home, "
                         "max_retries=2), planner search (beam_width=2, "
@@ -56,7 +60,31 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "trained component instead, use `hwm eval MODEL`.",
         epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_benchmark_arguments(p)
+    p.add_check(check_seeds)
+    p.add_check(check_checkpoints, startup=True)
     p.set_defaults(func=run_benchmark_cli)
+
+
+def check_seeds(args: argparse.Namespace) -> str | None:
+    """--first-seed and the episodes after it stay inside the split's seed range (held out means held out)."""
+    from hwm.seeds import RANGES
+
+    r = RANGES[args.split]
+    if args.first_seed is not None and (args.first_seed not in r or args.first_seed + args.episodes - 1 not in r):
+        return (f"--first-seed {args.first_seed}: the {args.split} seeds of {args.episodes} episodes from it must lie "
+                f"in [{r.start}, {r.stop})")
+    return None
+
+
+def check_checkpoints(args: argparse.Namespace) -> str | None:
+    """A method with learned parts reads its components from --checkpoints: the folder must be there."""
+    from hwm.cli.demo import NO_CHECKPOINTS
+
+    needs = [m for m in (m.strip() for m in args.methods.split(",")) if m and m not in NO_CHECKPOINTS]
+    if args.list or args.report_only or not needs or Path(args.checkpoints).is_dir():
+        return None
+    return (f"--checkpoints {args.checkpoints}: no such folder, and {', '.join(needs)} need trained components; "
+            "they ship in checkpoints/tiny of the hwm repository (or use --methods expert)")
 
 
 
@@ -91,7 +119,7 @@ def run_benchmark_cli(args: argparse.Namespace) -> int:
         aggregate(args.out, methods, tasks, args.episodes, first_seed, args.split)
         print((args.out / "table.md").read_text())
         return 0
-    options = parse_overrides(args.set)
+    options = types.method_options(args.set)  # typed and range-checked (Method, SearchConfig, VlaInferenceConfig)
     from hwm.runtime.methods import build_method
 
     for m in methods:  # fail fast (a missing component, a bad option) before any worker starts

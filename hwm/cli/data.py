@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from hwm import seeds
+from hwm.cli import args as types
 from hwm.cli.args import default_threads, workers_help
 
 
@@ -18,21 +19,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Write search/judge/plan trace records (JSON lines) from random problems and "
         "the short task suite. See hwm/data/traces.py for the format. Resumable.",
     )
-    t.add_argument("--out", type=Path, default=Path("runs/traces/train"))
-    t.add_argument("--problems", type=int, default=2000, help="number of random problems")
+    t.add_argument("--out", type=types.output_dir, default=Path("runs/traces/train"))
+    t.add_argument("--problems", type=types.positive_int, default=2000, help="number of random problems")
     t.add_argument("--split", choices=("train", "valid", "eval"), default="train",
                    help="seed range to draw problems from (held-out sets: valid, eval)")
-    t.add_argument("--min-steps", type=int, default=1)
-    t.add_argument("--max-steps", type=int, default=20)
-    t.add_argument("--negatives", type=int, default=3,
+    t.add_argument("--min-steps", type=types.plan_steps, default=1, help="shortest plan, 1-20 (default 1)")
+    t.add_argument("--max-steps", type=types.plan_steps, default=20, help="longest plan, 1-20 (default 20)")
+    t.add_check(types.ordered("--min-steps", "--max-steps"))
+    t.add_argument("--negatives", type=types.non_negative_int, default=3,
                    help="judge negatives per plan step (the first is always a near miss that is not applicable)")
     t.add_argument("--no-short-tasks", action="store_true", help="leave out the short task suite")
-    t.add_argument("--state-dropout", type=float, default=0.0,
+    t.add_argument("--state-dropout", type=types.fraction, default=0.0,
                    help="fraction of search records whose prompt state misses 10-40%% of its atoms")
-    t.add_argument("--detours", type=float, default=0.0,
+    t.add_argument("--detours", type=types.fraction, default=0.0,
                    help="probability per plan step of also writing records from an off-plan state (one random "
                    "other action away), labelled with an optimal step from there: teaches recovery in search")
-    t.add_argument("--workers", type=int, default=default_threads(), help=workers_help())
+    t.add_argument("--workers", type=types.positive_int, default=default_threads(), help=workers_help())
     t.set_defaults(func=cmd_traces)
 
     g = dsub.add_parser(
@@ -41,23 +43,26 @@ def register(sub: argparse._SubParsersAction) -> None:
         "logically synchronized dataset: two camera videos, q, actions, logical state/action, subtask index, "
         "keyframes and completion labels per frame.",
     )
-    g.add_argument("--out", type=Path, default=Path("runs/data/short"))
+    g.add_argument("--out", type=types.output_dir, default=Path("runs/data/short"))
     g.add_argument("--tasks", default="short", help="a suite (short, loho) or comma-separated task names")
-    g.add_argument("--episodes", type=int, default=200)
+    g.add_argument("--episodes", type=types.positive_int, default=200)
     g.add_argument("--split", choices=("train", "valid", "eval"), default="train", help="layout seed range")
-    g.add_argument("--image-size", type=int, default=128)
-    g.add_argument("--imperfect", type=float, default=0.1,
+    g.add_argument("--image-size", type=types.image_size, default=128)
+    g.add_argument("--imperfect", type=types.fraction, default=0.1,
                    help="fraction of episodes with a deliberate missed grasp and a retry")
-    g.add_argument("--aim-error", type=float, default=0.0,
+    g.add_argument("--aim-error", type=types.fraction, default=0.0,
                    help="per pick/take-out, the probability that the expert first comes down beside "
                    "the object (--aim-offset) and then corrects sideways above it (frames of the mistake: "
                    "logic.injected)")
-    g.add_argument("--aim-offset", type=float, nargs=2, default=(0.015, 0.045), metavar=("MIN", "MAX"),
+    g.add_argument("--aim-offset", type=types.non_negative_float, nargs=2, default=(0.015, 0.045),
+                   metavar=("MIN", "MAX"),
                    help="with --aim-error: how far beside the object (m, uniform in [MIN, MAX], random direction)")
-    g.add_argument("--aim-height", type=float, nargs=2, default=(0.0, 0.0), metavar=("MIN", "MAX"),
+    g.add_argument("--aim-height", type=types.fraction, nargs=2, default=(0.0, 0.0), metavar=("MIN", "MAX"),
                    help="with --aim-error: where the off-target descent stops, uniform in [MIN, MAX] of the way "
                    "from just above the object's top (0) up to the transfer height (1); default 0 0 (low)")
-    g.add_argument("--seed-offset", type=int, default=0,
+    g.add_check(types.ordered_pair("--aim-offset"))
+    g.add_check(types.ordered_pair("--aim-height"))
+    g.add_argument("--seed-offset", type=types.non_negative_int, default=0,
                    help="first layout seed = the split's first seed + this (more data without repeating a "
                    "dataset's layouts: e.g. 200 after a 200-episode set)")
     g.add_argument("--plan-order", choices=("reference", "random"), default="reference",
@@ -70,7 +75,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "goes to the same corner), random (any spot as clear as the best, drawn per step: only "
                    "the subgoal image tells where, which H-WM's goal expert is given) or random-surface (random "
                    "on surfaces such as the tray, the rule in containers such as the basket and the drawer)")
-    g.add_argument("--workers", type=int, default=default_threads(), help=workers_help())
+    g.add_argument("--workers", type=types.positive_int, default=default_threads(), help=workers_help())
+    g.add_check(_seeds_in_split)
     g.set_defaults(func=cmd_generate)
 
     r = dsub.add_parser(
@@ -83,16 +89,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         "Train on it together with the "
         "demonstrations: `hwm train vla --data DEMOS RECOVERY`. Resumable.",
     )
-    r.add_argument("--policy", type=Path, required=True,
+    r.add_argument("--policy", type=types.input_dir, required=True,
                    help="guided policy folder (RUN/model): logic-guided, or H-WM, run with f_goal = phi of the "
                    "expert's result of the step (as `hwm eval vla` runs it)")
-    r.add_argument("--encoder", default=None,
+    r.add_argument("--encoder", type=types.input_dir, default=None,
                    help="frozen phi folder for an H-WM policy (default: the encoder_path in its config)")
-    r.add_argument("--out", type=Path, default=Path("runs/data/recovery"))
-    r.add_argument("--episodes", type=int, default=400)
-    r.add_argument("--seed-offset", type=int, default=500_000,
+    r.add_argument("--out", type=types.output_dir, default=Path("runs/data/recovery"))
+    r.add_argument("--episodes", type=types.positive_int, default=400)
+    r.add_argument("--seed-offset", type=types.non_negative_int, default=500_000,
                    help="first TRAIN seed (offset into the range), away from `hwm data generate`'s layouts")
-    r.add_argument("--policy-steps", type=int, default=160, help="control steps before the expert takes over")
+    r.add_argument("--policy-steps", type=types.positive_int, default=160,
+                   help="control steps before the expert takes over")
     r.add_argument("--policy-prefix", action="store_true",
                    help="the policy also runs the step before the grasp, as the runtime does (the head must fire "
                    "10 steps in a row), on the LoHo grasps that follow a put-in/place/close; the expert's prefix "
@@ -100,7 +107,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--cases", nargs="+", default=None, metavar="TASK:STEP",
                    help="the steps to run instead of the built-in grasp cases, as task:plan-step-index of the "
                    "task's reference plan (e.g. loho/t1:4 = its close-drawer); cases rotate over the episodes")
-    r.add_argument("--workers", type=int, default=default_threads(), help=workers_help())
+    r.add_argument("--workers", type=types.positive_int, default=default_threads(), help=workers_help())
+    r.add_check(_seeds_in_split)
     r.set_defaults(func=cmd_recover)
 
     a = dsub.add_parser(
@@ -108,16 +116,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Replay each episode's actions from its layout seed and re-derive the logical state with "
         "the predicate classifiers; report frames where recorded and re-derived labels disagree.",
     )
-    a.add_argument("root", type=Path, help="dataset folder")
-    a.add_argument("--episodes", type=str, default=None, help="e.g. 0-9 or 3,5,8 (default: all)")
+    a.add_argument("root", type=types.input_dir, help="dataset folder")
+    a.add_argument("--episodes", type=types.episode_list, default=None, help="e.g. 0-9 or 3,5,8 (default: all)")
     a.set_defaults(func=cmd_annotate)
 
     i = dsub.add_parser("inspect", help="summarize a dataset and draw a keyframe contact sheet",
                         description="Print episodes, frames, tasks, success rate and label disagreements; "
                         "write a PNG contact sheet of one episode's keyframes.")
-    i.add_argument("root", type=Path)
-    i.add_argument("--episode", type=int, default=0)
-    i.add_argument("--png", type=Path, default=None, help="default: ROOT/contact_sheet_EPISODE.png")
+    i.add_argument("root", type=types.input_dir, help="dataset folder")
+    i.add_argument("--episode", type=types.non_negative_int, default=0, help="episode of the contact sheet (default 0)")
+    i.add_argument("--png", type=types.output_file, default=None, help="default: ROOT/contact_sheet_EPISODE.png")
     i.set_defaults(func=cmd_inspect)
 
     u = dsub.add_parser("upgrade", help="rewrite a dataset's metadata in the LeRobot v3 layout (idempotent)",
@@ -125,7 +133,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "table of a dataset written before hwm 0.2 as LeRobot v3 writes them (statistics of every "
                         "feature from the data files and from frames sampled out of the videos). Frames and "
                         "videos are not touched; running it again changes nothing.")
-    u.add_argument("root", type=Path)
+    u.add_argument("root", type=types.input_dir, help="dataset folder")
     u.add_argument("--check", action="store_true", help="only list what deviates; exit 1 if anything does")
     u.set_defaults(func=cmd_upgrade)
 
@@ -149,13 +157,17 @@ def cmd_traces(args: argparse.Namespace) -> int:
 
 
 def _episode_list(text: str | None) -> list[int] | None:
-    if not text:
-        return None
-    out: list[int] = []
-    for part in text.split(","):
-        lo, _, hi = part.partition("-")
-        out += list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
-    return out
+    return types.parse_episode_list(text)
+
+
+def _seeds_in_split(args: argparse.Namespace) -> str | None:
+    """The first layout seed (the split's first + --seed-offset) must stay inside the split's range."""
+    split = getattr(args, "split", "train")
+    r = seeds.RANGES[split]
+    if r.start + args.seed_offset not in r:
+        return (f"--seed-offset {args.seed_offset}: the first seed {r.start + args.seed_offset} is outside the "
+                f"{split} range [{r.start}, {r.stop}); give at most {len(r) - 1}")
+    return None
 
 
 def _task_list(text: str) -> list[str]:
@@ -193,7 +205,8 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
     job = RecoveryJob(out=str(args.out), policy=str(args.policy), episodes=args.episodes,
                       seed_start=seeds.check_range(seeds.TRAIN.start + args.seed_offset, "train"),
-                      policy_steps=args.policy_steps, policy_prefix=args.policy_prefix, encoder=args.encoder,
+                      policy_steps=args.policy_steps, policy_prefix=args.policy_prefix,
+                      encoder=str(args.encoder) if args.encoder else None,
                       policy_loader="hwm.models.vla.policy_vla:load_for_recovery", completion_steps=COMPLETION_STEPS)
     if args.cases:
         job.cases = [list(c) for c in parse_cases(args.cases)]

@@ -7,7 +7,9 @@ completion head says when to move on. It prints the plan and each subtask live, 
 the decision trace, a storyboard (``storyboard.png``: the agent view as each subtask begins and at the
 end) and a one-task results table to ``--out``.
 
-``--method expert`` runs the classical planner and the scripted expert instead (no learned part).
+``--method expert`` runs the classical planner and the scripted expert instead (no learned part). Any other
+method needs the trained components: a missing or unverifiable ``--checkpoints`` folder is an error, never a
+quiet fallback to another method.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ import argparse
 import json
 from pathlib import Path
 
+from hwm.cli import args as types
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -23,11 +27,36 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--task", default="loho/t1", help="task to run (default: loho/t1)")
-    p.add_argument("--seed", type=int, default=2_000_000, help="layout seed (default: the first EVAL seed)")
-    p.add_argument("--method", default="hwm", help="method to run (default: hwm; see `hwm benchmark --list`)")
-    p.add_argument("--checkpoints", default="checkpoints/tiny", help="folder of trained components")
-    p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default: runs/demo)")
+    p.add_argument("--seed", type=types.seed, default=2_000_000, help="layout seed (default: the first EVAL seed)")
+    p.add_argument("--method", default="hwm",
+                   help="method to run (default: hwm; expert: the planner and scripted expert, no checkpoints; see "
+                   "`hwm benchmark --list`)")
+    p.add_argument("--checkpoints", default="checkpoints/tiny",
+                   help="folder of trained components with its manifest.json (default: checkpoints/tiny, shipped "
+                   "in the repository)")
+    p.add_argument("--out", type=types.output_dir, default=Path("runs/demo"),
+                   help="output folder (default: runs/demo)")
+    p.add_check(check_checkpoints, startup=True)
     p.set_defaults(func=run)
+
+
+# Methods that run without trained components (hwm.runtime.methods: the classical planner and scripted expert).
+NO_CHECKPOINTS = ("expert",)
+
+
+def check_checkpoints(args: argparse.Namespace) -> str | None:
+    """A method with learned parts needs a packaged checkpoints folder (its manifest.json lists and checksums
+    each file); without one the demo stops rather than run something else."""
+    if args.method in NO_CHECKPOINTS:
+        return None
+    folder = Path(args.checkpoints)
+    how = ("the trained components ship in checkpoints/tiny of the hwm repository (run from its root or give "
+           "--checkpoints PATH/checkpoints/tiny), or run without them: --method expert")
+    if not folder.is_dir():
+        return f"--checkpoints {folder}: no such folder; {how}"
+    if not (folder / "manifest.json").is_file():
+        return f"--checkpoints {folder}: no manifest.json, so its components cannot be verified; {how}"
+    return None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -48,10 +77,6 @@ def run(args: argparse.Namespace) -> int:
     spec = load_task(args.task)
     console.print(f"[bold]{spec.name}[/bold] ({args.method}, seed {args.seed}): {spec.instruction}")
     name = args.method
-    if name == "hwm" and not (Path(args.checkpoints) / "manifest.json").is_file():
-        console.print(f"[yellow]no trained components in {args.checkpoints} (manifest.json missing): running the "
-                      "classical planner + scripted expert instead (--method expert)[/yellow]")
-        name = "expert"
     with console.status("loading components"):
         method = build_method(name, args.checkpoints)
     env = gym.make("hwm/Tabletop-v0", task=spec, image_size=128)

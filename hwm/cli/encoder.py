@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hwm.cli.args import THREADS_HELP, add_training_arguments, default_threads, set_threads, typed_overrides
+from hwm.cli import args as types
+from hwm.cli.args import add_threads_argument, add_training_arguments, set_threads, typed_overrides
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -16,10 +17,10 @@ def register_train(sub: argparse._SubParsersAction) -> None:
         "from the newest checkpoint in --out; the frozen encoder is written to OUT/model. With --preset paper "
         "it only writes the config that points at a local SigLIP folder (--set pretrained_path=...).",
     )
-    p.add_argument("--data", type=Path, nargs="+", required=True, help="dataset folder(s)")
-    p.add_argument("--out", type=Path, default=Path("runs/encoder/tiny"))
-    p.add_argument("--frame-stride", type=int, default=2, help="use every n-th frame")
-    p.add_argument("--max-episodes", type=int, default=None)
+    p.add_argument("--data", type=types.input_dir, nargs="+", required=True, help="dataset folder(s)")
+    p.add_argument("--out", type=types.output_dir, default=Path("runs/encoder/tiny"))
+    p.add_argument("--frame-stride", type=types.positive_int, default=2, help="use every n-th frame")
+    p.add_argument("--max-episodes", type=types.positive_int, default=None)
     add_training_arguments(p, checkpoint_every=200, model="encoder")
     p.set_defaults(func=cmd_train)
 
@@ -46,10 +47,11 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("encoder", help="reconstruction error of the tiny encoder and a PNG of reconstructions",
                        description="Masked-patch reconstruction error of a pretrained tiny encoder on a dataset's "
                        "frames, and a PNG of (masked input, reconstruction, original) rows.")
-    p.add_argument("--model", type=Path, required=True, help="run folder (with checkpoints/), the --out of training")
-    p.add_argument("--data", type=Path, required=True, help="dataset folder")
-    p.add_argument("--episodes", type=int, default=5)
-    p.add_argument("--threads", type=int, default=default_threads(), help=THREADS_HELP)
+    p.add_argument("--model", type=types.input_dir, required=True,
+                   help="run folder (with checkpoints/), the --out of training")
+    p.add_argument("--data", type=types.input_dir, required=True, help="dataset folder")
+    p.add_argument("--episodes", type=types.positive_int, default=5)
+    add_threads_argument(p)
     p.set_defaults(func=cmd_eval)
 
 
@@ -68,12 +70,12 @@ def register_cache(sub: argparse._SubParsersAction) -> None:
         "pooled vectors in fp16 safetensors, one file per episode (resumable). Read them with "
         "hwm.models.encoder.features.FeatureCache(path).tokens(episode, frame, camera).",
     )
-    p.add_argument("dataset", type=Path, help="dataset folder")
-    p.add_argument("--encoder", type=Path, required=True,
+    p.add_argument("dataset", type=types.input_dir, help="dataset folder")
+    p.add_argument("--encoder", type=types.input_dir, required=True,
                    help="frozen encoder folder (OUT/model of `hwm train encoder`)")
-    p.add_argument("--out", type=Path, default=None, help="default: DATASET/features/phi")
-    p.add_argument("--batch-size", type=int, default=256, help="frames per forward pass (default 256)")
-    p.add_argument("--threads", type=int, default=default_threads(), help=THREADS_HELP)
+    p.add_argument("--out", type=types.output_dir, default=None, help="default: DATASET/features/phi")
+    p.add_argument("--batch-size", type=types.positive_int, default=256, help="frames per forward pass (default 256)")
+    add_threads_argument(p)
     p.set_defaults(func=cmd_cache)
 
 

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from rich.console import Console
 from rich.table import Table
 
+from hwm.cli import args as types
 from hwm.cli.args import THREADS_HELP, default_threads
 from hwm.logic.codec import format_action, format_state, parse_plan
 from hwm.logic.metrics import q_score
@@ -31,18 +31,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--method", choices=METHODS, default="astar", help="search (default: astar)")
     p.add_argument("--heuristic", choices=HEURISTICS, default="lmcut",
                    help="heuristic for astar/gbfs (default: lmcut)")
-    p.add_argument("--pddl", type=Path, help="also write the problem as a PDDL file here")
+    p.add_argument("--pddl", type=types.output_file, help="also write the problem as a PDDL file here")
     p.add_argument("--quiet", action="store_true", help="print only the plan")
-    p.add_argument("--model", type=Path, default=None,
+    p.add_argument("--model", type=types.input_dir, default=None,
                    help="plan with a trained logical world model (folder) instead of the classical planner")
-    p.add_argument("--threads", type=int, default=default_threads(), help="with --model: " + THREADS_HELP)
+    p.add_argument("--threads", type=types.positive_int, default=default_threads(),
+                   help="with --model: " + THREADS_HELP)
     p.add_argument("--greedy", action="store_true", help="with --model: greedy decoding, no search")
     p.add_argument("--verifier", action="store_true", help="with --model: symbolic verifier in the loop")
     p.add_argument("--strategy", choices=["beam", "best-first"], default=None,
                    help="with --model: beam search, or best-first tree search (default: SearchConfig's)")
-    p.add_argument("--drop", type=float, default=0.0,
-                   help="remove this fraction of the initial atoms (robustness to incomplete labels)")
-    p.add_argument("--seed", type=int, default=0, help="sampling seed (with --model) and --drop seed")
+    p.add_argument("--drop", type=types.fraction, default=0.0,
+                   help="remove this fraction of the initial atoms, in [0, 1] (robustness to incomplete labels)")
+    p.add_argument("--seed", type=types.seed, default=0, help="sampling seed (with --model) and --drop seed")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser(
@@ -51,16 +52,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         "'(pick butter_1 table) (put-in butter_1 drawer_1)'; says which step and atom fail.",
     )
     p.add_argument("--task", required=True, help="task name or YAML path")
-    p.add_argument("--plan", required=True, help="the plan text, or @FILE to read it from a file")
+    p.add_argument("--plan", required=True, type=types.plan_text,
+                   help="the plan text, or @FILE to read it from a file (UTF-8)")
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser(
         "random", help="generate a random problem (1-20 steps)",
         description="Generate a random tabletop problem with an optimal plan; deterministic per seed.",
     )
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--min-steps", type=int, default=1)
-    p.add_argument("--max-steps", type=int, default=20)
+    p.add_argument("--seed", type=types.seed, default=0, help="problem seed (default 0)")
+    p.add_argument("--min-steps", type=types.plan_steps, default=1, help="shortest plan, 1-20 (default 1)")
+    p.add_argument("--max-steps", type=types.plan_steps, default=20, help="longest plan, 1-20 (default 20)")
+    p.add_check(types.ordered("--min-steps", "--max-steps"))
     p.set_defaults(func=cmd_random)
 
 
@@ -126,7 +129,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
     spec = load_task(args.task)
     problem = spec.problem()
-    text = Path(args.plan[1:]).read_text().strip() if args.plan.startswith("@") else args.plan
+    text = types.plan_source(args.plan)
     actions = parse_plan(text, problem)
     result = check_plan(problem, actions)
     console = Console(highlight=False, soft_wrap=True)

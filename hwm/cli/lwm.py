@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from hwm.cli.args import add_training_arguments, default_threads, set_threads, typed_overrides, workers_help
+from hwm.cli import args as types
+from hwm.cli.args import add_training_arguments, add_workers_argument, set_threads, typed_overrides
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -15,9 +16,10 @@ def register_train(sub: argparse._SubParsersAction) -> None:
         description="Supervised fine-tuning of the logical world model (loss on the model's part of each "
         "trace). Resumes from the newest checkpoint in --out. The usable model is written to OUT/model.",
     )
-    p.add_argument("--traces", type=Path, required=True, help="folder of trace .jsonl files (`hwm data traces`)")
-    p.add_argument("--val-traces", type=Path, default=None, help="held-out traces for the validation loss")
-    p.add_argument("--out", type=Path, default=Path("runs/lwm/tiny"))
+    p.add_argument("--traces", type=types.input_dir, required=True,
+                   help="folder of trace .jsonl files (`hwm data traces`)")
+    p.add_argument("--val-traces", type=types.input_dir, default=None, help="held-out traces for the validation loss")
+    p.add_argument("--out", type=types.output_dir, default=Path("runs/lwm/tiny"))
     p.add_argument("--style", choices=("cot", "language"), default=None,
                    help="cot (H-WM) or language (the LLM-guided baseline)")
     add_training_arguments(p, checkpoint_every=250, model="lwm")
@@ -47,36 +49,26 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
         "held-out short tasks and random EVAL-seed problems; robustness to removed initial atoms vs the "
         "classical planner; ablations (greedy, no judge, symbolic verifier).",
     )
-    p.add_argument("--model", type=Path, required=True, help="model folder (OUT/model of `hwm train lwm`)")
-    p.add_argument("--out", type=Path, default=Path("runs/lwm/eval"), help="output folder (default runs/lwm/eval)")
-    p.add_argument("--random", type=int, default=30, help="random problems of 10-20 steps")
-    p.add_argument("--loho-seeds", type=int, default=20, help="sampling seeds per LoHo task")
+    p.add_argument("--model", type=types.input_dir, required=True, help="model folder (OUT/model of `hwm train lwm`)")
+    p.add_argument("--out", type=types.output_dir, default=Path("runs/lwm/eval"),
+                   help="output folder (default runs/lwm/eval)")
+    p.add_argument("--random", type=types.non_negative_int, default=30, help="random problems of 10-20 steps")
+    p.add_argument("--loho-seeds", type=types.non_negative_int, default=20, help="sampling seeds per LoHo task")
     p.add_argument("--no-ablations", action="store_true")
-    p.add_argument("--dropouts", default="0.1,0.2,0.4",
+    p.add_argument("--dropouts", type=types.FloatList(types.fraction), default="0.1,0.2,0.4",
                    help="fractions of initial atoms removed for the robustness rows ('' = none)")
-    p.add_argument("--dropout-draws", type=int, default=1,
+    p.add_argument("--dropout-draws", type=types.positive_int, default=1,
                    help="different random removals per problem and fraction")
-    p.add_argument("--workers", type=int, default=default_threads(), help=workers_help())
-    p.add_argument("--language-model", type=Path, default=None,
+    add_workers_argument(p)
+    p.add_argument("--language-model", type=types.input_dir, default=None,
                    help="also evaluate the language-decomposition baseline (a model trained with --style language)")
-    p.add_argument("--search", nargs="*", default=[], metavar="KEY=VALUE",
+    p.add_argument("--search", nargs="*", default=[], metavar="KEY=VALUE", type=types.search_setting,
                    help="override SearchConfig fields in every configuration, e.g. best_of=3 restarts=2")
     p.set_defaults(func=cmd_eval)
 
 
 def _search_overrides(items: list[str]) -> dict:
-    import dataclasses
-
-    from hwm.cli.args import parse_overrides
-    from hwm.errors import HwmError
-    from hwm.models.lwm.search_lwm import SearchConfig
-
-    out = parse_overrides(items)
-    known = {f.name for f in dataclasses.fields(SearchConfig)}
-    unknown = sorted(set(out) - known)
-    if unknown:
-        raise HwmError(f"--search: unknown SearchConfig fields {unknown}; known: {sorted(known)}")
-    return out
+    return types.search_overrides(items)  # typed SearchConfig fields; an unknown key names the closest
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -86,7 +78,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     LogicalWorldModel.load(args.model)  # fail fast, with a clear message, before starting workers
     results = evaluate(args.model, args.out, n_random=args.random, loho_seeds=args.loho_seeds,
                        ablations=not args.no_ablations, workers=args.workers,
-                       dropouts=tuple(float(x) for x in args.dropouts.split(",") if x.strip()),
+                       dropouts=args.dropouts,
                        dropout_draws=args.dropout_draws, search_overrides=_search_overrides(args.search))
     if args.language_model:
         from hwm.evaluation.lwm import evaluate_language

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+
+from hwm.cli import args as types
 
 DESCRIPTION = """\
 Run a task in the built-in MuJoCo simulator.
@@ -26,29 +27,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--task", default="loho/t1", help="task name or task file (default: loho/t1)")
-    p.add_argument("--seed", type=int, default=0, help="layout seed (default: 0)")
+    p.add_argument("--seed", type=types.seed, default=0, help="layout seed (default: 0)")
     p.add_argument("--expert", action="store_true", help="run the scripted expert through the plan")
     p.add_argument("--plan", choices=("reference", "planner"), default="reference",
                    help="which plan the expert executes (default: the task's reference plan)")
-    p.add_argument("--video", type=Path, help="write an mp4 of both cameras with the step text")
-    p.add_argument("--image-size", type=int, default=128, help="camera size in px (default: 128)")
-    p.add_argument("--steps", type=int, default=100,
+    p.add_argument("--video", type=types.output_file, help="write an mp4 of both cameras with the step text")
+    p.add_argument("--image-size", type=types.image_size, default=128, help="camera size in px (default: 128)")
+    p.add_argument("--steps", type=types.positive_int, default=100,
                    help="control steps of random actions without --expert (default: 100)")
-    p.add_argument("--missed-grasp", type=float, default=0.0, metavar="P",
+    p.add_argument("--missed-grasp", type=types.fraction, default=0.0, metavar="P",
                    help="probability of a deliberate missed first grasp, then a retry (default 0)")
-    p.add_argument("--max-attempts", type=int, default=3, help="expert attempts per step (default 3)")
+    p.add_argument("--max-attempts", type=types.positive_int, default=3, help="expert attempts per step (default 3)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     import hwm.sim  # noqa: F401  (selects the GL backend before mujoco loads)
     from hwm.logic.codec import format_action, format_state
-    from hwm.sim.errors import SimError
     from hwm.tasks import load_task
 
     spec = load_task(args.task)
-    if not 0.0 <= args.missed_grasp <= 1.0:
-        raise SimError(f"--missed-grasp must be in [0, 1], got {args.missed_grasp}")
     print(f"{spec.name} (scene {spec.scene}, seed {args.seed}): {spec.instruction}")
     if args.expert:
         from hwm.sim.demo import record_expert

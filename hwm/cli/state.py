@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from hwm.cli.args import THREADS_HELP, add_training_arguments, default_threads, set_threads, typed_overrides
+from hwm.cli import args as types
+from hwm.cli.args import add_threads_argument, add_training_arguments, set_threads, typed_overrides
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -15,9 +16,11 @@ def register_train(sub: argparse._SubParsersAction) -> None:
         description="A small classifier over each scene's candidate atoms from the φ tokens of both cameras and q "
         "(needs `hwm data cache-features` for every dataset). The usable model is written to OUT/model.",
     )
-    p.add_argument("--data", type=Path, nargs="+", required=True, help="dataset folder(s), with cached features")
-    p.add_argument("--val-data", type=Path, default=None, help="held-out dataset: accuracy at subtask boundaries")
-    p.add_argument("--out", type=Path, default=Path("runs/state/tiny"))
+    p.add_argument("--data", type=types.input_dir, nargs="+", required=True,
+                   help="dataset folder(s), with cached features")
+    p.add_argument("--val-data", type=types.input_dir, default=None,
+                   help="held-out dataset: accuracy at subtask boundaries")
+    p.add_argument("--out", type=types.output_dir, default=Path("runs/state/tiny"))
     add_training_arguments(p, checkpoint_every=250, model="state",
                            preset_help="micro or tiny (paper = a VLM, not trained here)")
     p.set_defaults(func=cmd_train)
@@ -40,10 +43,10 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("state", help="state estimator: per-atom F1 and exact-state accuracy at subtask boundaries",
                        description="Evaluate the tiny state estimator on the frames at subtask boundaries (first "
                        "frame of each subtask, keyframes, last frame) of a held-out dataset with cached features.")
-    p.add_argument("--model", type=Path, required=True, help="model folder (OUT/model of `hwm train state`)")
-    p.add_argument("--data", type=Path, required=True, help="held-out dataset, with cached features")
+    p.add_argument("--model", type=types.input_dir, required=True, help="model folder (OUT/model of `hwm train state`)")
+    p.add_argument("--data", type=types.input_dir, required=True, help="held-out dataset, with cached features")
     p.add_argument("--all-frames", action="store_true", help="every frame, not only subtask boundaries")
-    p.add_argument("--threads", type=int, default=default_threads(), help=THREADS_HELP)
+    add_threads_argument(p)
     p.set_defaults(func=cmd_eval)
 
 

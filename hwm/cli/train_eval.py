@@ -55,9 +55,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _register_recipe(tsub: argparse._SubParsersAction) -> None:
-    from pathlib import Path
-
-    from hwm.cli.args import THREADS_HELP, default_threads, workers_help
+    from hwm.cli import args as types
+    from hwm.cli.args import add_threads_argument, add_workers_argument
 
     p = tsub.add_parser(
         "recipe", help="rebuild a set of packaged checkpoints from one recipe file (stages, seeds, budgets)",
@@ -66,17 +65,18 @@ def _register_recipe(tsub: argparse._SubParsersAction) -> None:
         "resolved config and inputs); a finished stage is skipped on a rerun and an interrupted one resumes. The "
         "whole file is validated first; --dry-run stops there and prints each train stage's parameter count.",
         epilog="example: hwm train recipe recipes/micro.yaml --out runs/recipes/micro")
-    p.add_argument("recipe", type=Path, help="the recipe file (YAML)")
-    p.add_argument("--out", type=Path, default=None, help="working folder (default runs/recipes/RECIPE_NAME)")
+    p.add_argument("recipe", type=types.input_file, help="the recipe file (YAML)")
+    p.add_argument("--out", type=types.output_dir, default=None,
+                   help="working folder (default runs/recipes/RECIPE_NAME)")
     p.add_argument("--only", nargs="+", default=None, metavar="STAGE",
                    help="run only these stages; the others they read must be done in --out or packaged in --from")
-    p.add_argument("--from", dest="from_dir", type=Path, default=None, metavar="FOLDER",
+    p.add_argument("--from", dest="from_dir", type=types.input_dir, default=None, metavar="FOLDER",
                    help="with --only: a train stage whose component is packaged in FOLDER (e.g. checkpoints/tiny) "
                    "is taken from it")
     p.add_argument("--dry-run", action="store_true",
                    help="resolve and validate every stage and print parameter counts; run nothing, load no weights")
-    p.add_argument("--threads", type=int, default=default_threads(), help=THREADS_HELP)
-    p.add_argument("--workers", type=int, default=default_threads(), help=workers_help("data-generation workers"))
+    add_threads_argument(p)
+    add_workers_argument(p, "data-generation workers")
     p.set_defaults(func=_cmd_recipe)
 
 

@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from hwm.cli.args import add_training_arguments, default_threads, parse_overrides, set_help, set_threads, workers_help
+from hwm.cli import args as types
+from hwm.cli.args import add_training_arguments, add_workers_argument, set_help, set_threads, typed_overrides
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -21,14 +22,15 @@ def register_train(sub: argparse._SubParsersAction) -> None:
         "--out runs/vla/logic --set steps=4000 n_action_steps=2",
     )
     p.add_argument("--variant", choices=("unguided", "language", "logic", "hwm"), required=True)
-    p.add_argument("--data", type=Path, nargs="+", required=True,
+    p.add_argument("--data", type=types.input_dir, nargs="+", required=True,
                    help="one or more datasets (e.g. demonstrations + `hwm data recover` output); the first one's "
                    "statistics normalize all of them")
-    p.add_argument("--val-data", type=Path, default=None, help="held-out dataset for validation metrics")
-    p.add_argument("--out", type=Path, default=None, help="run folder (default runs/vla/VARIANT)")
-    p.add_argument("--encoder", default=None,
+    p.add_argument("--val-data", type=types.input_dir, default=None, help="held-out dataset for validation metrics")
+    p.add_argument("--out", type=types.output_dir, default=None, help="run folder (default runs/vla/VARIANT)")
+    p.add_argument("--encoder", type=types.input_dir, default=None,
                    help="frozen phi folder (hwm variant, or image_tokenizer=phi), e.g. checkpoints/tiny/encoder")
-    p.add_argument("--max-episodes", type=int, default=None, help="at most this many episodes of each dataset")
+    p.add_argument("--max-episodes", type=types.positive_int, default=None,
+                   help="at most this many episodes of each dataset")
     add_training_arguments(p, checkpoint_every=500, model="vla")
     p.set_defaults(func=cmd_train)
 
@@ -38,11 +40,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     from hwm.training.vla import train_vla
 
     set_threads(args.threads)
-    overrides = parse_overrides(args.set)
+    overrides = typed_overrides("vla", args.preset, args.set)
     overrides["variant"] = args.variant
     parts = config_parts(args.preset, **overrides)
     out = args.out or Path("runs/vla") / args.variant
-    path = train_vla(parts["model"], parts["training"], args.data, out, args.val_data, encoder_path=args.encoder,
+    encoder = str(args.encoder) if args.encoder else None
+    path = train_vla(parts["model"], parts["training"], args.data, out, args.val_data, encoder_path=encoder,
                      inference=parts["inference"], resume=not args.no_resume, max_minutes=args.max_minutes,
                      checkpoint_every=args.checkpoint_every, max_episodes=args.max_episodes)
     print(f"policy saved to {path}")
@@ -57,37 +60,50 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
         "primitive, and completion-head precision/recall/F1 per step. --completion-data also scores the head "
         "on every frame of held-out episodes. --layouts 1 --primitive P --video-dir D runs one subtask with a video.",
     )
-    p.add_argument("--model", type=Path, required=True, help="policy folder (RUN/model)")
-    p.add_argument("--out", type=Path, default=None, help="report folder (default runs/eval-vla/MODEL_NAME)")
-    p.add_argument("--layouts", type=int, default=50, help="held-out layouts per primitive")
+    p.add_argument("--model", type=types.input_dir, required=True, help="policy folder (RUN/model)")
+    p.add_argument("--out", type=types.output_dir, default=None,
+                   help="report folder (default runs/eval-vla/MODEL_NAME)")
+    p.add_argument("--layouts", type=types.non_negative_int, default=50,
+                   help="held-out layouts per primitive (0: only --completion-data)")
     p.add_argument("--split", choices=("eval", "valid"), default="eval",
                    help="layout seeds: eval (held out, for reported figures) or valid (for choosing inference "
                         "settings such as n_action_steps without looking at the eval layouts)")
     p.add_argument("--primitive", action="append", default=None, help="only these (e.g. 'pick table')")
-    p.add_argument("--max-steps", type=int, default=250)
-    p.add_argument("--encoder", default=None, help="frozen phi for f_goal (default: the policy's encoder_path)")
-    p.add_argument("--vwm", default=None, help="use f_pred from this visual world model instead of the true f_goal")
-    p.add_argument("--completion-data", type=Path, default=None, help="held-out dataset for completion F1")
-    p.add_argument("--video-dir", type=Path, default=None, help="write one video per primitive here")
-    p.add_argument("--workers", type=int, default=default_threads(), help=workers_help())
+    p.add_argument("--max-steps", type=types.positive_int, default=250)
+    p.add_argument("--encoder", type=types.input_dir, default=None,
+                   help="frozen phi for f_goal (default: the policy's encoder_path)")
+    p.add_argument("--vwm", type=types.input_dir, default=None,
+                   help="use f_pred from this visual world model instead of the true f_goal")
+    p.add_argument("--completion-data", type=types.input_dir, default=None, help="held-out dataset for completion F1")
+    p.add_argument("--video-dir", type=types.output_dir, default=None, help="write one video per primitive here")
+    add_workers_argument(p)
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="overrides",
+                   type=types.inference_setting,
                    help="inference settings of the trained policy in place of its own, e.g. n_action_steps=2 "
                         "num_denoise_steps=5; " + set_help("vla"))
+    p.add_check(_something_to_evaluate)
     p.set_defaults(func=cmd_eval)
 
 
+def _something_to_evaluate(args: argparse.Namespace) -> str | None:
+    if args.layouts == 0 and args.completion_data is None:
+        return "--layouts 0 without --completion-data evaluates nothing; give layouts, a dataset or both"
+    return None
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
-    from hwm.cli.args import parse_overrides
     from hwm.evaluation.vla import evaluate, format_report
 
     out = args.out or Path("runs/eval-vla") / args.model.name
+    encoder = str(args.encoder) if args.encoder else None
+    vwm = str(args.vwm) if args.vwm else None
     report = []
     if args.completion_data:
-        report.append(completion_report(args.model, args.completion_data, args.encoder, out))
+        report.append(completion_report(args.model, args.completion_data, encoder, out))
     if args.layouts > 0:
         summary = evaluate(args.model, out, layouts=args.layouts, max_steps=args.max_steps, workers=args.workers,
-                           encoder_path=args.encoder, primitives=args.primitive, video_dir=args.video_dir,
-                           vwm_path=args.vwm, overrides=parse_overrides(args.overrides), split=args.split)
+                           encoder_path=encoder, primitives=args.primitive, video_dir=args.video_dir,
+                           vwm_path=vwm, overrides=types.inference_overrides(args.overrides), split=args.split)
         goal = f", f_pred from {args.vwm}" if args.vwm else ""
         which = "held-out" if args.split == "eval" else "VALID"
         report.append(format_report(f"{args.model} ({args.layouts} {which} layouts per primitive{goal})", summary))

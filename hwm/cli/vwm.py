@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hwm.cli.args import THREADS_HELP, add_training_arguments, default_threads, set_threads, typed_overrides
+from hwm.cli import args as types
+from hwm.cli.args import add_threads_argument, add_training_arguments, set_threads, typed_overrides
 
 
 def register_train(sub: argparse._SubParsersAction) -> None:
@@ -16,12 +17,12 @@ def register_train(sub: argparse._SubParsersAction) -> None:
         "`hwm data cache-features DATASET` first. Resumes from the newest checkpoint in --out; the usable model "
         "is written to OUT/model.",
     )
-    p.add_argument("--data", type=Path, nargs="+", required=True,
+    p.add_argument("--data", type=types.input_dir, nargs="+", required=True,
                    help="one or more datasets, sampled as one (each with its DATA/features/phi cache)")
-    p.add_argument("--cache", type=Path, default=None,
+    p.add_argument("--cache", type=types.input_dir, default=None,
                    help="feature cache of a single --data (default DATA/features/phi)")
-    p.add_argument("--val-data", type=Path, default=None, help="held-out dataset (with its feature cache)")
-    p.add_argument("--out", type=Path, default=Path("runs/vwm/tiny"))
+    p.add_argument("--val-data", type=types.input_dir, default=None, help="held-out dataset (with its feature cache)")
+    p.add_argument("--out", type=types.output_dir, default=Path("runs/vwm/tiny"))
     add_training_arguments(p, checkpoint_every=250, model="vwm")
     p.set_defaults(func=cmd_train)
 
@@ -30,8 +31,8 @@ def register_train(sub: argparse._SubParsersAction) -> None:
         description="A small FiLM-conditioned U-Net that predicts the goal camera's subgoal image from obs_m, the "
         "action/next-state text and q (L1 loss); its φ features serve as the goal in `hwm eval vwm --pixel`.",
     )
-    x.add_argument("--data", type=Path, required=True, help="dataset folder")
-    x.add_argument("--out", type=Path, default=Path("runs/vwm/pixel"))
+    x.add_argument("--data", type=types.input_dir, required=True, help="dataset folder")
+    x.add_argument("--out", type=types.output_dir, default=Path("runs/vwm/pixel"))
     add_training_arguments(x, checkpoint_every=250, preset_help="micro or tiny", model="vwm-pixel")
     x.set_defaults(func=cmd_train_pixel)
 
@@ -70,15 +71,16 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
         "pixel-level variant; state-estimator per-atom F1 and exact-state accuracy at subtask boundaries; one "
         "query's latency; a PNG of obs_m / true subgoal / nearest keyframe to f_pred.",
     )
-    p.add_argument("--model", type=Path, required=True, help="model folder (OUT/model of `hwm train vwm`)")
-    p.add_argument("--data", type=Path, required=True, help="held-out dataset (with its feature cache)")
-    p.add_argument("--train-data", type=Path, required=True,
+    p.add_argument("--model", type=types.input_dir, required=True, help="model folder (OUT/model of `hwm train vwm`)")
+    p.add_argument("--data", type=types.input_dir, required=True, help="held-out dataset (with its feature cache)")
+    p.add_argument("--train-data", type=types.input_dir, required=True,
                    help="training dataset (cached), for the mean-goal baseline")
-    p.add_argument("--pixel", type=Path, default=None, help="pixel-level variant model folder")
-    p.add_argument("--state", type=Path, default=None, help="state estimator model folder")
-    p.add_argument("--encoder", type=Path, default=None, help="φ for the pixel variant (default: the cache's)")
-    p.add_argument("--out", type=Path, default=Path("runs/vwm/eval"))
-    p.add_argument("--threads", type=int, default=default_threads(), help=THREADS_HELP)
+    p.add_argument("--pixel", type=types.input_dir, default=None, help="pixel-level variant model folder")
+    p.add_argument("--state", type=types.input_dir, default=None, help="state estimator model folder")
+    p.add_argument("--encoder", type=types.input_dir, default=None,
+                   help="φ for the pixel variant (default: the cache's)")
+    p.add_argument("--out", type=types.output_dir, default=Path("runs/vwm/eval"))
+    add_threads_argument(p)
     p.set_defaults(func=cmd_eval)
 
 
