@@ -1,5 +1,7 @@
 """Saved models are folders: ``config.json`` and ``model.safetensors``; loading checks both and names any
-mismatch. No pickles anywhere.
+mismatch. No pickles anywhere. Every load also runs the file checks of :mod:`hwm.models.integrity` (the
+packaged folder's manifest when the folder is part of one, a weight file that parses, matches its recorded
+digest and holds no NaN or inf).
 
 ``config.json`` (format version 2) holds the model's ``type``, then one section per config part, each a
 typed dataclass (``model``: what rebuilding the network needs; ``training``; ``inference`` where the model
@@ -16,17 +18,20 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 
-from hwm.errors import HwmError
+from hwm.models.integrity import (
+    DIGEST_KEY,
+    CheckpointError,
+    read_header,
+    read_safetensors,
+    tensors_digest,
+    verify_component,
+)
 
 T = TypeVar("T")
 CONFIG_FILE, WEIGHTS_FILE = "config.json", "model.safetensors"
 PARTS_VERSION = 2
-
-
-class CheckpointError(HwmError):
-    """A saved model is missing, of another type or version, or does not fit its config."""
 
 
 def save_config(folder: str | Path, cfg: Any) -> None:
@@ -38,12 +43,7 @@ def save_config(folder: str | Path, cfg: Any) -> None:
 
 def load_config(folder: str | Path, cls: type[T]) -> T:
     path = Path(folder) / CONFIG_FILE
-    if not path.is_file():
-        raise CheckpointError(f"{folder} is not a saved model: {CONFIG_FILE} is missing")
-    try:
-        d = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise CheckpointError(f"{path}: malformed JSON: {err}") from None
+    d = read_config_json(folder)
     want_type, want_version = cls.type, cls.format_version  # type: ignore[attr-defined]
     if d.get("type") != want_type:
         raise CheckpointError(f"{path}: a {d.get('type')!r} model, expected {want_type!r}")
@@ -55,7 +55,10 @@ def load_config(folder: str | Path, cls: type[T]) -> T:
     unknown = sorted(set(d) - fields - {"type", "format_version"})
     if unknown:
         raise CheckpointError(f"{path}: unknown config field(s) {unknown}")
-    return cls(**{k: v for k, v in d.items() if k in fields})
+    try:
+        return cls(**{k: v for k, v in d.items() if k in fields})
+    except (TypeError, ValueError) as err:
+        raise CheckpointError(f"{path}: bad config: {err}") from None
 
 
 def save_parts(folder: str | Path, type_name: str, parts: Mapping[str, Any],
@@ -99,13 +102,17 @@ def split_legacy(flat: Mapping[str, Any], classes: Mapping[str, type], derived_k
 
 
 def read_config_json(folder: str | Path) -> dict[str, Any]:
-    """``config.json`` of a saved model as a dict, with a clear error when it is missing or malformed."""
+    """``config.json`` of a saved model as a dict, with a clear error when it is missing or malformed. Every
+    loader starts here, so this is where a packaged component's files are checked against the manifest (once
+    per process; :func:`hwm.models.integrity.verify_component`)."""
     path = Path(folder) / CONFIG_FILE
     if not path.is_file():
-        raise CheckpointError(f"{folder} is not a saved model: {CONFIG_FILE} is missing")
+        gone = "" if Path(folder).is_dir() else " (the folder does not exist)"
+        raise CheckpointError(f"{folder} is not a saved model: {CONFIG_FILE} is missing{gone}")
+    verify_component(folder)
     try:
-        d = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
+        d = json.loads(path.read_bytes())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise CheckpointError(f"{path}: malformed JSON: {err}") from None
     if not isinstance(d, dict):
         raise CheckpointError(f"{path}: expected a JSON object, got {type(d).__name__}")
@@ -132,6 +139,8 @@ def load_parts(folder: str | Path, type_name: str, classes: Mapping[str, type],
     parts = {}
     for part, cls in classes.items():
         section = d.get(part, {})
+        if not isinstance(section, dict):
+            raise CheckpointError(f"{path}: the {part} section is a {type(section).__name__}, not an object")
         names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
         unknown = sorted(set(section) - names)
         if unknown:
@@ -140,10 +149,14 @@ def load_parts(folder: str | Path, type_name: str, classes: Mapping[str, type],
             parts[part] = cls(**section)
         except (TypeError, ValueError) as err:
             raise CheckpointError(f"{path}: bad {part} config: {err}") from None
-    return parts, dict(d.get("derived", {}))
+    derived = d.get("derived", {})
+    if not isinstance(derived, dict):
+        raise CheckpointError(f"{path}: the derived section is a {type(derived).__name__}, not an object")
+    return parts, dict(derived)
 
 
 def save_weights(folder: str | Path, module: torch.nn.Module, metadata: dict[str, str] | None = None) -> None:
+    """``model.safetensors`` with the tensors' digest in its metadata (checked at every load)."""
     state = {k: v.detach().contiguous().cpu() for k, v in module.state_dict().items()}
     # safetensors refuses shared storage (tied embeddings): store each tensor once.
     seen: dict[int, str] = {}
@@ -153,14 +166,36 @@ def save_weights(folder: str | Path, module: torch.nn.Module, metadata: dict[str
             state.pop(k)
         else:
             seen[ptr] = k
-    save_file(state, str(Path(folder) / WEIGHTS_FILE), metadata=metadata)
+    meta = {**(metadata or {}), DIGEST_KEY: tensors_digest(state)}
+    save_file(state, str(Path(folder) / WEIGHTS_FILE), metadata=meta)
+
+
+def _weights_path(folder: str | Path) -> Path:
+    path = Path(folder) / WEIGHTS_FILE
+    if not path.is_file():
+        gone = "" if Path(folder).is_dir() else " (the folder does not exist)"
+        raise CheckpointError(f"{folder}: {WEIGHTS_FILE} is missing{gone}")
+    return path
+
+
+def read_weights(folder: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
+    """The tensors and metadata of a folder's ``model.safetensors``, checked (the packaged folder's manifest when
+    the folder is part of one, a header that parses, the recorded digest, no NaN or inf). Also for folders
+    without ``config.json`` (training checkpoints, warm-start sources)."""
+    path = _weights_path(folder)
+    return read_safetensors(path, vouched=verify_component(folder))
+
+
+def weights_metadata(folder: str | Path) -> dict[str, str]:
+    """The metadata of a folder's ``model.safetensors`` (header only; CheckpointError when it does not parse)."""
+    path = _weights_path(folder)
+    verify_component(folder)
+    return read_header(path)
 
 
 def load_weights(folder: str | Path, module: torch.nn.Module, strict: bool = True) -> None:
     path = Path(folder) / WEIGHTS_FILE
-    if not path.is_file():
-        raise CheckpointError(f"{folder}: {WEIGHTS_FILE} is missing")
-    state = load_file(str(path))
+    state, _ = read_weights(folder)
     own = module.state_dict()
     missing = [k for k in own if k not in state]
     # Tied weights are stored once; accept a missing key whose tensor is shared with a stored one.

@@ -35,6 +35,9 @@ def register(name: str, doc: str) -> Callable[[Builder], Builder]:
 
 def component(root: str | Path, name: str) -> Path:
     path = Path(root) / name
+    if not Path(root).is_dir():
+        raise HwmError(f"the checkpoints folder {root} does not exist (the method needs its component {name!r}); "
+                       "point --checkpoints at a folder of trained components")
     if not (path / "config.json").is_file():
         raise HwmError(f"component {name!r} not found at {path} (expected a saved model folder with config.json); "
                        "train it (see the README) or point --checkpoints at a folder that has it")
@@ -190,8 +193,10 @@ def build_method(name: str, checkpoints: str | Path = "checkpoints/tiny", **opts
     unknown = sorted(set(opts) - set(OPTION_KEYS))
     if unknown:
         raise HwmError(f"unknown method option(s) {unknown}; known: {list(OPTION_KEYS)}")
-    if (Path(checkpoints) / "manifest.json").is_file():
-        from hwm.runtime.checkpoints import verify
+    if Path(checkpoints).exists():  # a method with no learned part (expert) needs no folder
+        from hwm.runtime.checkpoints import open_checkpoints
 
-        verify(checkpoints)  # shipped checkpoints: a corrupt file is an error here, not a silent bad result
+        # A malformed manifest stops here; each component's files are checked against it as the component
+        # loads (the models' loaders), so a corrupt file is an error, not a silent bad result.
+        open_checkpoints(checkpoints)
     return METHODS[name][1](checkpoints, **opts)

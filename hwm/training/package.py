@@ -12,7 +12,6 @@ loading, so a truncated or edited file is a loud error).
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import shutil
 import subprocess
@@ -20,8 +19,16 @@ from pathlib import Path
 from typing import Any
 
 from hwm.errors import HwmError
+from hwm.models.integrity import (
+    DIGEST_KEY,
+    MANIFEST,
+    file_sha256,
+    read_manifest,
+    read_safetensors,
+    tensors_digest,
+    verify_component,
+)
 
-MANIFEST = "manifest.json"
 LIMIT_MB = 50.0
 # With float16=True, float32 tensors of at least this many elements are stored as float16 (the
 # loaders copy them into the float32 parameters); biases, norms and statistics stay float32.
@@ -29,11 +36,7 @@ HALF_MIN_ELEMENTS = 1024
 
 
 def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    return file_sha256(path)  # hashed once per process while the file is unchanged
 
 
 def _commit() -> str:
@@ -43,19 +46,16 @@ def _commit() -> str:
         return "unknown"
 
 
-def _store_half(src: Path, dst: Path) -> None:
+def _store_half(src: Path, dst: Path, vouched: bool = False) -> None:
     import torch
-    from safetensors import safe_open
     from safetensors.torch import save_file
 
-    with safe_open(str(src), "pt") as f:
-        meta = f.metadata() or {}
-        tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (safe_open is not a dict)
-
+    tensors, meta = read_safetensors(src, vouched)  # a corrupt or non-finite source is refused, not packaged
     for k, t in tensors.items():
         if t.dtype == torch.float32 and t.numel() >= HALF_MIN_ELEMENTS:
             tensors[k] = t.half()
-    save_file(tensors, str(dst), metadata={**meta, "hwm_stored_dtype": f"float16 (tensors >= {HALF_MIN_ELEMENTS})"})
+    save_file(tensors, str(dst), metadata={**meta, "hwm_stored_dtype": f"float16 (tensors >= {HALF_MIN_ELEMENTS})",
+                                           DIGEST_KEY: tensors_digest(tensors)})  # the digest of what is stored
 
 
 CONFIG_SECTIONS = ("model", "training", "inference")  # the option sections of a format-2 config.json
@@ -133,10 +133,13 @@ def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float 
             shutil.rmtree(dst)
         files = [p for p in sorted(src.iterdir()) if p.is_file() and p.suffix in (".json", ".safetensors", ".txt")]
         dst.mkdir(parents=True)
+        vouched = verify_component(src)  # a source that is itself a packaged component matches its manifest
         for p in files:
             if float16 and p.suffix == ".safetensors":
-                _store_half(p, dst / p.name)
+                _store_half(p, dst / p.name, vouched)
             else:
+                if p.suffix == ".safetensors":
+                    read_safetensors(p, vouched)  # the checks of every load: package nothing that would not load
                 shutil.copy2(p, dst / p.name)
         if spec.get("set"):
             _set_config(name, dst / "config.json", spec["set"])
@@ -163,7 +166,8 @@ def _files(folder: Path) -> tuple[dict[str, Any], list[tuple[str, str, Path, dic
     if not path.is_file():
         raise HwmError(f"{folder}: {MANIFEST} is missing (package checkpoints with `hwm train recipe` or "
                        "python -m hwm.training.package)")
-    manifest = json.loads(path.read_text())
+    manifest = read_manifest(path)  # a malformed file is one error naming it
+    assert manifest is not None
     rows = []
     for name, entry in manifest["components"].items():
         for fname, info in entry["files"].items():

@@ -113,12 +113,25 @@ def grounding_errors(model: GuidedVLA, data: VlaData, training: VlaTrainingConfi
 
 def _init_vocab(folder: str | Path) -> list[str]:
     """The vocabulary of a policy folder (config.json) or of a checkpoint's run (RUN/run_config.json)."""
+    from hwm.models.io import read_config_json
+
     folder = Path(folder)
-    for cfg_file in (folder / "config.json", folder.parent.parent / "run_config.json"):
-        if cfg_file.is_file():
-            d = json.loads(cfg_file.read_text())
-            return list(d.get("derived", d).get("vocab") or [])  # format 2, or a format-1 flat config
-    return []
+    if not folder.is_dir():
+        raise CheckpointError(f"init_from: no saved policy at {folder}: the folder does not exist")
+    if (folder / "config.json").is_file():
+        d = read_config_json(folder)  # checked against its manifest when it is a packaged component
+    elif (folder.parent.parent / "run_config.json").is_file():
+        run_cfg = folder.parent.parent / "run_config.json"
+        try:
+            d = json.loads(run_cfg.read_bytes())
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise CheckpointError(f"init_from: {run_cfg}: malformed JSON: {err}") from None
+    else:
+        return []
+    derived = d.get("derived", d) if isinstance(d, dict) else None  # format 2, or a format-1 flat config
+    if not isinstance(derived, dict):
+        raise CheckpointError(f"init_from: {folder}: the config has no derived values")
+    return list(derived.get("vocab") or [])
 
 
 WIDENED_INPUT = "state_proj.weight"  # may grow columns between a source policy and this one
@@ -187,14 +200,18 @@ def warm_start(model: GuidedVLA, init_from: InitFrom | Path) -> int:
 
 
 def _warm_start_one(model: GuidedVLA, folder: str | Path, only: tuple[str, ...] | None = None) -> set[str]:
-    from safetensors.torch import load_file
-
-    from hwm.models.io import WEIGHTS_FILE
+    from hwm.models.io import WEIGHTS_FILE, read_weights
 
     path = Path(folder) / WEIGHTS_FILE
     if not path.is_file():
         raise CheckpointError(f"init_from: {path} is missing")
-    src, own = load_file(str(path)), model.state_dict()
+    try:
+        # The checks of every load: the manifest of a packaged source, a header that parses, the recorded
+        # digest, finite weights (a corrupt source would otherwise start the training from garbage).
+        src, _ = read_weights(folder)
+    except CheckpointError as err:
+        raise CheckpointError(f"init_from: {err}") from None
+    own = model.state_dict()
     if only is not None:
         src = {k: v for k, v in src.items() if k.startswith(only)}
         if not src:

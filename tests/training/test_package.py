@@ -112,3 +112,43 @@ def test_refresh_re_records_rewritten_configs_but_never_a_changed_weight_file(tm
     weights.write_bytes(weights.read_bytes()[:-1] + b"\0")
     with pytest.raises(HwmError, match="only re-records config.json"):
         refresh(tmp_path / "ckpt")
+
+
+def test_a_malformed_manifest_is_one_error_naming_it(tmp_path):
+    VisionEncoder(preset("micro")).save(tmp_path / "run" / "a")
+    package({"a": {"source": str(tmp_path / "run" / "a"), "command": "x", "seed": 0}}, tmp_path / "ckpt")
+    manifest = tmp_path / "ckpt" / "manifest.json"
+    manifest.write_text(manifest.read_text()[:40])
+    with pytest.raises(HwmError, match="malformed JSON") as err:
+        verify(tmp_path / "ckpt")
+    assert str(manifest) in str(err.value) and "\n" not in str(err.value)
+    manifest.write_text("[1, 2]")
+    with pytest.raises(HwmError, match="not a checkpoints manifest"):
+        verify(tmp_path / "ckpt")
+
+
+def test_float16_packaging_records_the_digest_of_what_it_stores(tmp_path):
+    from hwm.models.encoder.modeling_encoder import load_frozen_encoder
+    from hwm.models.integrity import DIGEST_KEY
+    from hwm.models.io import read_weights
+
+    VisionEncoder(preset("micro")).save(tmp_path / "run" / "a")
+    package({"a": {"source": str(tmp_path / "run" / "a"), "command": "x", "seed": 0}}, tmp_path / "ckpt",
+            float16=True)
+    (tmp_path / "ckpt" / "manifest.json").unlink()  # without its manifest the file still vouches for itself
+    _, meta = read_weights(tmp_path / "ckpt" / "a")
+    assert meta[DIGEST_KEY] != read_weights(tmp_path / "run" / "a")[1][DIGEST_KEY]
+    load_frozen_encoder(tmp_path / "ckpt" / "a")
+
+
+@pytest.mark.parametrize("float16", [False, True])
+def test_packaging_refuses_weights_that_would_not_load(tmp_path, float16):
+    import torch
+
+    enc = VisionEncoder(preset("micro"))
+    with torch.no_grad():
+        next(p for p in enc.parameters() if p.dim() > 1).view(-1)[0] = float("nan")
+    enc.save(tmp_path / "run" / "a")
+    with pytest.raises(HwmError, match="non-finite"):
+        package({"a": {"source": str(tmp_path / "run" / "a"), "command": "x", "seed": 0}}, tmp_path / "ckpt",
+                float16=float16)

@@ -20,6 +20,12 @@ import torch
 import torch.nn.functional as F
 from transformers.models.qwen3.modeling_qwen3 import apply_rotary_pos_emb
 
+from hwm.errors import HwmError
+
+
+class NonFiniteOutput(HwmError):
+    """The model computed NaN or inf where it samples (weights that overflow, or corrupt inputs)."""
+
 
 @dataclass
 class Decoded:
@@ -160,6 +166,9 @@ class FastDecoder:
                 logits = logits.masked_fill(~allowed.to(dev), -torch.inf)
             if temperature > 0:
                 probs = torch.softmax(logits.float() / temperature, dim=-1)
+                if not bool(torch.isfinite(probs).all()):  # torch.multinomial would stop with a traceback
+                    raise NonFiniteOutput(f"the next-token probabilities of decoding step {t} are not finite "
+                                          "(NaN or inf)")
                 nxt = torch.multinomial(probs, 1, generator=generator).squeeze(1)
             else:
                 nxt = logits.argmax(-1)

@@ -57,6 +57,7 @@ class LogicalWorldModel(nn.Module):
         if lm is None:
             lm = self._build_lm(cfg, tokenizer, self.training_cfg.seed)
         self.lm = lm
+        self.source = "(not loaded from a folder)"  # the folder it was loaded from: errors name it
 
     # ------------------------------------------------------------------ construction
     @staticmethod
@@ -196,22 +197,36 @@ class LogicalWorldModel(nn.Module):
             if any(len(w) not in (1, 2) for w in bad_words_ids or []):
                 raise ValueError("the fast decoder bans single tokens and token pairs only (bad_words_ids of "
                                  "length 1 or 2)")
-            dec = fast.decode(prompt_ids, max_new_tokens, self._stop_ids(stop_word), self.tokenizer.pad_token_id,
-                              temperature, suppress, gen, repeats=per, suppress_after=pairs, constraint=constraint)
+            from hwm.models.lwm.decode_lwm import NonFiniteOutput
+
+            try:
+                dec = fast.decode(prompt_ids, max_new_tokens, self._stop_ids(stop_word), self.tokenizer.pad_token_id,
+                                  temperature, suppress, gen, repeats=per, suppress_after=pairs, constraint=constraint)
+            except NonFiniteOutput as err:
+                raise NonFiniteOutput(f"logical world model {self.source}: {err}; its weights or its prompt are "
+                                      "corrupt") from None
             texts = self.tokenizer.batch_decode(dec.tokens, skip_special_tokens=True)
             groups = [texts[i * per:(i + 1) * per] for i in range(len(prompts))]
             return [g * (num_samples if not sample else 1) for g in groups]
         ids, mask = self._left_pad([self.prompt_ids(p) for p in prompts])
         if seed is not None:
             torch.manual_seed(seed)
-        out = self.lm.generate(
-            input_ids=ids, attention_mask=mask, max_new_tokens=max_new_tokens, do_sample=sample,
-            temperature=temperature if sample else None, top_p=None, top_k=None,
-            num_return_sequences=num_samples if sample else 1, eos_token_id=self._stop_ids(stop_word),
-            pad_token_id=self.tokenizer.pad_token_id, bad_words_ids=bad_words_ids,
-            prefix_allowed_tokens_fn=None if constraint is None else
-            lambda row, seq: constraint.prefix_allowed(row, seq[ids.shape[1]:].tolist()),
-        )
+        try:
+            out = self.lm.generate(
+                input_ids=ids, attention_mask=mask, max_new_tokens=max_new_tokens, do_sample=sample,
+                temperature=temperature if sample else None, top_p=None, top_k=None,
+                num_return_sequences=num_samples if sample else 1, eos_token_id=self._stop_ids(stop_word),
+                pad_token_id=self.tokenizer.pad_token_id, bad_words_ids=bad_words_ids,
+                prefix_allowed_tokens_fn=None if constraint is None else
+                lambda row, seq: constraint.prefix_allowed(row, seq[ids.shape[1]:].tolist()),
+            )
+        except RuntimeError as err:
+            if "inf" not in str(err) or "nan" not in str(err):  # torch.multinomial's message on NaN probabilities
+                raise
+            from hwm.models.lwm.decode_lwm import NonFiniteOutput
+
+            raise NonFiniteOutput(f"logical world model {self.source}: the next-token probabilities are not finite "
+                                  "(NaN or inf); its weights or its prompt are corrupt") from None
         texts = self.tokenizer.batch_decode(out[:, ids.shape[1]:], skip_special_tokens=True)
         groups = [texts[i * per:(i + 1) * per] for i in range(len(prompts))]
         return [g * (num_samples if not sample else 1) for g in groups]
@@ -323,6 +338,7 @@ class LogicalWorldModel(nn.Module):
 
             base = model.lm.get_base_model() if hasattr(model.lm, "get_base_model") else model.lm
             model.lm = PeftModel.from_pretrained(base, str(folder / "backbone"))
+        model.source = str(folder)
         return model
 
 

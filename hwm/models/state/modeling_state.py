@@ -17,7 +17,7 @@ import torch
 from torch import nn
 
 from hwm.models.common.legacy import legacy_converter
-from hwm.models.io import CheckpointError, load_parts, load_weights, save_parts, save_weights
+from hwm.models.io import CheckpointError, load_parts, load_weights, save_parts, save_weights, weights_metadata
 from hwm.models.state.atoms import global_atoms, structured_decode
 from hwm.models.state.configuration_state import CLASSES, DERIVED, REMOVED, StateConfig, StateTrainingConfig
 from hwm.models.vwm.text_vwm import WORD, SymbolTokenizer
@@ -130,14 +130,9 @@ class StateClassifier(nn.Module):
             raise CheckpointError(f"{folder}/config.json: derived lacks {missing}")
         model = cls(parts["model"], feature_dim=int(derived["feature_dim"]),
                     feature_tokens=int(derived["feature_tokens"]), training=parts["training"])
-        from safetensors import safe_open
-
-        weights = folder / "model.safetensors"
-        if weights.is_file():
-            with safe_open(str(weights), "pt") as f:
-                saved = (f.metadata() or {}).get("atoms", "")
-            if saved and saved != " ".join(model.atoms):
-                raise CheckpointError(f"{folder}: saved with another atom vocabulary than this hwm's task suite")
+        saved = weights_metadata(folder).get("atoms", "")
+        if saved and saved != " ".join(model.atoms):
+            raise CheckpointError(f"{folder}: saved with another atom vocabulary than this hwm's task suite")
         load_weights(folder, model)
         return model.eval()
 

@@ -36,17 +36,16 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
-from safetensors import safe_open
 
 from hwm.data.normalize import Normalizer
 from hwm.models.common.legacy import legacy_converter
 from hwm.models.io import (
-    WEIGHTS_FILE,
     CheckpointError,
     load_parts,
     load_weights,
     save_parts,
     save_weights,
+    weights_metadata,
 )
 from hwm.models.vla.configuration_vla import (
     DERIVED_FIELDS,
@@ -121,11 +120,7 @@ def load_policy_parts(folder: str | Path, expected_stats: dict | None = None
         normalizer = Normalizer.from_dict(d)
     except (json.JSONDecodeError, KeyError) as err:
         raise CheckpointError(f"{norm_path}: malformed normalization statistics: {err}") from None
-    weights = folder / WEIGHTS_FILE
-    if not weights.is_file():
-        raise CheckpointError(f"{folder}: {WEIGHTS_FILE} is missing")
-    with safe_open(str(weights), "pt") as f:
-        meta = f.metadata() or {}
+    meta = weights_metadata(folder)  # CheckpointError when missing or its header does not parse
     trained_fp = meta.get("normalizer_fingerprint")
     if trained_fp != normalizer.fingerprint():
         raise CheckpointError(f"{norm_path}: statistics (fingerprint {normalizer.fingerprint()}) differ from those "
