@@ -2,8 +2,8 @@
 
     logic <- tasks <- sim <- data <- models <- training <- runtime <- evaluation <- cli
 
-The base modules (hwm, hwm.errors, hwm.seeds, hwm.parallel, hwm.configs) may be imported from any
-layer and import only each other. Every import counts: at the top of a module, inside a function, or a
+The base modules (hwm, hwm.errors, hwm.seeds, hwm.parallel, hwm.configs, hwm.fileio, hwm.provenance) may be
+imported from any layer and import only each other. Every import counts: at the top of a module, inside a function, or a
 constant ``importlib.import_module("hwm....")``.
 """
 
@@ -15,7 +15,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "hwm"
 LAYERS = ("logic", "tasks", "sim", "data", "models", "training", "runtime", "evaluation", "cli")
-BASE = ("hwm", "hwm.errors", "hwm.seeds", "hwm.parallel", "hwm.configs")
+BASE = ("hwm", "hwm.errors", "hwm.seeds", "hwm.parallel", "hwm.configs", "hwm.fileio", "hwm.provenance")
 
 
 def module_name(path: Path) -> str:

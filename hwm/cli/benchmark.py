@@ -46,6 +46,10 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--report-only", action="store_true",
                    help="run nothing: write the table, chart and results.json from the episodes already in --out "
                    "(an interrupted or still running evaluation; the caption gives the episodes per cell)")
+    p.add_argument("--force-new", action="store_true",
+                   help="start afresh in --out even if it holds episodes made with other --set options or other "
+                   "checkpoint files (refused otherwise, see OUT/run.json): the old episodes, tables and run.json "
+                   "are moved to OUT/replaced-TIME/, not deleted")
 
 
 # The flags only the benchmark has: given to `hwm eval`, they mean the old spelling of `hwm benchmark`.
@@ -126,7 +130,7 @@ def run_benchmark_cli(args: argparse.Namespace) -> int:
         build_method(m, args.checkpoints, **options)
     cfg = BenchmarkConfig(methods, tasks, args.episodes, first_seed,
                           args.workers, args.videos, args.checkpoints, options, split=args.split)
-    results = run_benchmark(cfg, args.out)
+    results = run_benchmark(cfg, args.out, force_new=args.force_new)
     print((args.out / "table.md").read_text())
     print(f"results: {args.out / 'results.json'}, chart: {args.out / 'chart.png'}")
     return 0 if results["methods"] else 1

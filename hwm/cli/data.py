@@ -76,6 +76,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "the subgoal image tells where, which H-WM's goal expert is given) or random-surface (random "
                    "on surfaces such as the tray, the rule in containers such as the basket and the drawer)")
     g.add_argument("--workers", type=types.positive_int, default=default_threads(), help=workers_help())
+    g.add_argument("--force-new", action="store_true",
+                   help="start afresh in --out even if it holds a dataset made with other settings (refused "
+                   "otherwise, see OUT/run.json): the old dataset (meta, data, videos, staging, features, "
+                   "job.json, run.json) is moved to OUT/replaced-TIME/, not deleted")
     g.add_check(_seeds_in_split)
     g.set_defaults(func=cmd_generate)
 
@@ -108,6 +112,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the steps to run instead of the built-in grasp cases, as task:plan-step-index of the "
                    "task's reference plan (e.g. loho/t1:4 = its close-drawer); cases rotate over the episodes")
     r.add_argument("--workers", type=types.positive_int, default=default_threads(), help=workers_help())
+    r.add_argument("--force-new", action="store_true",
+                   help="start afresh in --out even if it holds a dataset made with other settings (refused "
+                   "otherwise, see OUT/run.json): the old dataset (meta, data, videos, staging, features, "
+                   "job.json, run.json) is moved to OUT/replaced-TIME/, not deleted")
     r.add_check(_seeds_in_split)
     r.set_defaults(func=cmd_recover)
 
@@ -191,7 +199,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
                       aim_error=args.aim_error, aim_offset=tuple(args.aim_offset),
                       aim_height=tuple(args.aim_height), plan_order=args.plan_order,
                       place_spot=args.place_spot)
-    info = generate(job, workers=args.workers)
+    info = generate(job, workers=args.workers, force_new=args.force_new)
     gen = info["generation"]
     print(f"{info['total_episodes']} episodes, {info['total_frames']} frames in {args.out}; this run: "
           f"{gen['episodes_this_run']} episodes in {gen['seconds_this_run']:.0f} s "
@@ -212,7 +220,7 @@ def cmd_recover(args: argparse.Namespace) -> int:
         job.cases = [list(c) for c in parse_cases(args.cases)]
     elif args.policy_prefix:
         job.cases = [list(c) for c in AFTER_STEP_CASES]
-    info = generate_recovery(job, workers=args.workers)
+    info = generate_recovery(job, workers=args.workers, force_new=args.force_new)
     gen = info["generation"]
     kinds = ", ".join(f"{k} {n}" for k, n in sorted(takeover_counts(str(args.out)).items()))
     print(f"{info['total_episodes']} recovery episodes, {info['total_frames']} frames in {args.out} "

@@ -27,11 +27,13 @@ from hwm.data.lerobot_format import (
     DatasetReader,
     Episode,
     finalize,
+    load_info,
     stage_episode,
     staged_episodes,
 )
 from hwm.errors import HwmError
-from hwm.parallel import parallel_map
+from hwm.fileio import atomic_path, atomic_write_json
+from hwm.parallel import interrupted, parallel_map
 
 FPS = 20
 PLAN_ORDERS = ("reference", "random")
@@ -155,17 +157,48 @@ def _init_worker() -> None:
         pass
 
 
-def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False) -> dict:
-    """Record ``job.episodes`` episodes (``job.record(i)``; any job dataclass with ``out``/``episodes``)."""
+# What a dataset folder holds; ``force_new`` moves these aside (hwm.provenance.start_run).
+DATASET_FILES = ("meta", "data", "videos", "staging", "features", "job.json", "contact_sheet_*.png")
+CHECKPOINT_FIELDS = ("policy", "encoder")  # job fields naming model folders (RecoveryJob): hashed, compared
+
+
+def start_generation(job, out: Path, force_new: bool = False, command: str = "hwm data generate") -> Path | None:
+    """Check ``out`` against the settings it was generated with and record this start (``run.json``,
+    :mod:`hwm.provenance`; ``job.json`` keeps the settings alone, as before).
+
+    Every job field counts (they all change what is recorded, and the episode count changes the finished
+    layout), except ``out``; so do the files of the model folders a job reads (``policy``, ``encoder``).
+    Recorded only: the workers (each episode is recorded in one process, seeded by its index). Fields added
+    since a folder was made read as their defaults."""
+    from hwm.provenance import checkpoint_hashes, start_run
+
+    defaults = {f.name: f.default for f in fields(job) if f.default is not MISSING}
+    options = {k: v for k, v in json.loads(json.dumps(asdict(job))).items() if k != "out"}
+    checkpoints = {f"--{name}": checkpoint_hashes(getattr(job, name)) for name in CHECKPOINT_FIELDS
+                   if getattr(job, name, None)}
+    job_file = out / "job.json"
+    legacy = None
+    if job_file.is_file() and not force_new:
+        legacy = (job_file, {k: v for k, v in _saved_job(job_file, job).items() if k != "out"})
+    moved = start_run(out, command, options, checkpoints, {}, DATASET_FILES, force_new=force_new,
+                      legacy=legacy, defaults={k: v for k, v in json.loads(json.dumps(defaults)).items() if k != "out"})
+    atomic_write_json(job_file, asdict(job))
+    return moved
+
+
+def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False, force_new: bool = False,
+             command: str = "hwm data generate") -> dict:
+    """Record ``job.episodes`` episodes (``job.record(i)``; any job dataclass with ``out``/``episodes``).
+
+    A folder generated with other settings is refused (one line naming the difference) unless ``force_new``,
+    which moves its dataset to ``out/replaced-TIME/`` and starts afresh. Ctrl-C stops the workers and raises
+    :class:`hwm.parallel.Interrupted`; the episodes staged so far are kept and the same call resumes."""
     out = Path(job.out)
     out.mkdir(parents=True, exist_ok=True)
-    job_file = out / "job.json"
-    if job_file.exists() and _saved_job(job_file, job) != json.loads(json.dumps(asdict(job))):
-        raise HwmError(f"{out} was generated with other settings ({job_file}); use another --out")
-    job_file.write_text(json.dumps(asdict(job), indent=1))
+    start_generation(job, out, force_new, command)
     info_file = out / "meta/info.json"
     if info_file.is_file() and not (out / "staging").exists():  # finished earlier: nothing to do
-        info = json.loads(info_file.read_text())
+        info = load_info(out)
         if info["total_episodes"] == job.episodes:
             info["generation"] = {"seconds_this_run": 0.0, "episodes_this_run": 0, "successes_this_run": 0,
                                   "workers": workers}
@@ -181,7 +214,7 @@ def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False) -> 
     info = finalize(out, staging, fps=FPS)
     info["generation"] = {"seconds_this_run": elapsed, "episodes_this_run": len(todo),
                           "successes_this_run": ok, "workers": workers}
-    (out / "meta/generation.json").write_text(json.dumps(info["generation"], indent=1))
+    atomic_write_json(out / "meta/generation.json", info["generation"])
     if not keep_staging:
         import shutil
 
@@ -191,49 +224,73 @@ def generate(job: GenerateJob, workers: int = 2, keep_staging: bool = False) -> 
 
 # ----------------------------------------------------------------------------- annotation
 def annotate(root: str | Path, episodes: list[int] | None = None, write: bool = False) -> dict:
-    """Replay episodes and compare recorded logical states with re-derived ones."""
+    """Replay episodes and compare recorded logical states with re-derived ones; returns the report.
+
+    The results are merged per episode into ``meta/annotation_report.json`` (:mod:`hwm.data.report`): a
+    selection replaces those episodes' results and keeps the others'. An empty selection is refused, and so is
+    a partial one over an older report without per-episode results (it would shrink it). A Ctrl-C keeps the
+    episodes replayed so far (merged) and raises :class:`hwm.parallel.Interrupted`."""
+    from hwm.data import report as reports
     from hwm.logic.codec import format_state
     from hwm.sim.env import TabletopEnv
     from hwm.sim.predicates import logical_state
 
     reader = DatasetReader(root)
+    if episodes is not None:
+        episodes = list(episodes)
+        if not episodes:
+            raise DatasetError(f"{root}: the episode selection is empty, nothing to replay (the report in "
+                               f"{reports.REPORT} is left as it is)")
     episodes = list(range(len(reader))) if episodes is None else episodes
     reader.verify(episodes, videos=False)  # a bad file stops here, before any label or report is written
-    total = agree = 0
-    disagreements: list[dict] = []
+    try:
+        old = reports.read_report(root)
+    except DatasetError as err:  # unreadable: it holds nothing a merge could keep
+        import logging
+
+        logging.getLogger("hwm").warning("%s; replacing it", err)
+        old = None
+    if old is not None and "per_episode" not in old and sorted(set(episodes)) != list(range(len(reader))):
+        raise DatasetError(f"{Path(root) / reports.REPORT} holds results of {old.get('episodes')} episodes without "
+                           "per-episode results, which a partial annotation cannot merge into: annotate every "
+                           "episode (no --episodes) to replace it")
     envs: dict[str, TabletopEnv] = {}
-    skipped: list[int] = []
+    results: dict[int, dict] = {}
     wrote = False
-    for ep in tqdm(episodes, desc="replay"):
-        meta = reader.episodes[ep]["hwm"]
-        if meta.get("recovery"):  # starts from a state a policy produced: not replayable from its seed
-            skipped.append(ep)
-            continue
-        task, seed = meta.get("task"), meta.get("seed")
-        if task is None or seed is None:
-            raise DatasetError(f"episode {ep} has no task/seed in its metadata: cannot replay it")
-        env = envs.setdefault(task, TabletopEnv(task, cameras=(), terminate_on_success=False,
-                                                max_steps=10**9))
-        env.reset(seed=int(seed))
-        actions = reader.column(ep, "action")
-        recorded = reader.column(ep, "logic.state") if "logic.state" in reader.frames(ep).column_names else None
-        derived = []
-        for t in range(len(actions)):
-            derived.append(format_state(logical_state(env.scene, env.data)))
-            env.step(actions[t])
-        if recorded is None or write:
-            _write_labels(reader, ep, derived, meta.get("plan"), env)
-            wrote = True
-        if recorded is not None:
-            for t, (a, b) in enumerate(zip(recorded, derived, strict=True)):
-                total += 1
-                if a == b:
-                    agree += 1
-                elif len(disagreements) < 200:
-                    disagreements.append({"episode": ep, "frame": t, "recorded": a, "derived": b})
-    report = {"episodes": len(episodes) - len(skipped), "skipped_recovery_episodes": skipped, "frames": total,
-              "agreement": agree / total if total else None,
-              "disagreements": disagreements}
+    try:
+        for ep in tqdm(episodes, desc="replay"):
+            meta = reader.episodes[ep]["hwm"]
+            length = int(reader.episodes[ep]["length"])
+            if meta.get("recovery"):  # starts from a state a policy produced: not replayable from its seed
+                results[ep] = {"length": length, "skipped": "recovery"}
+                continue
+            task, seed = meta.get("task"), meta.get("seed")
+            if task is None or seed is None:
+                raise DatasetError(f"episode {ep} has no task/seed in its metadata: cannot replay it")
+            env = envs.setdefault(task, TabletopEnv(task, cameras=(), terminate_on_success=False,
+                                                    max_steps=10**9))
+            env.reset(seed=int(seed))
+            actions = reader.column(ep, "action")
+            recorded = reader.column(ep, "logic.state") if "logic.state" in reader.frames(ep).column_names else None
+            derived = []
+            for t in range(len(actions)):
+                derived.append(format_state(logical_state(env.scene, env.data)))
+                env.step(actions[t])
+            if recorded is None or write:
+                _write_labels(reader, ep, derived, meta.get("plan"), env)
+                wrote = True
+            if recorded is not None:
+                listed = [{"episode": ep, "frame": t, "recorded": a, "derived": b}
+                          for t, (a, b) in enumerate(zip(recorded, derived, strict=True)) if a != b]
+                results[ep] = {"length": length, "frames": len(recorded), "agree": len(recorded) - len(listed),
+                               "disagreements": listed[:reports.LISTED_PER_EPISODE]}
+            else:  # labels written just now: nothing recorded to compare with
+                results[ep] = {"length": length, "frames": 0, "agree": 0, "disagreements": []}
+    except KeyboardInterrupt:
+        path = reports.write_report(root, reports.merge(old, results, len(reader)))
+        raise interrupted(f"interrupted after {len(results)} of {len(episodes)} episodes (their results are merged "
+                          f"into {path}): run the same command again to replay the selection") from None
+    report = reports.merge(old, results, len(reader))
     if wrote:  # new columns: the features, statistics and episodes table follow the data files
         from hwm.data.upgrade import upgrade
 
@@ -244,8 +301,7 @@ def annotate(root: str | Path, episodes: list[int] | None = None, write: bool = 
 
             logging.getLogger("hwm").warning("labels written; metadata not refreshed (%s): run `hwm data "
                                              "upgrade %s` once every episode has them", err, root)
-    Path(root, "meta").mkdir(exist_ok=True)
-    Path(root, "meta/annotation_report.json").write_text(json.dumps(report, indent=1))
+    reports.write_report(root, report)
     return report
 
 
@@ -284,7 +340,8 @@ def _write_labels(reader: DatasetReader, ep: int, states: list[str], plan_text: 
     e = reader.episodes[ep]
     path = reader.root / reader.info["data_path"].format(chunk_index=e["data/chunk_index"],
                                                          file_index=e["data/file_index"])
-    pq.write_table(table, path)
+    with atomic_path(path, keep_suffix=False) as tmp:  # a Ctrl-C mid-write leaves the old file
+        pq.write_table(table, tmp)
     reader._frames_cache.pop(ep, None)
 
 

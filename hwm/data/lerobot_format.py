@@ -32,6 +32,7 @@ import pyarrow.parquet as pq
 
 from hwm.data.video import read_video, write_video
 from hwm.errors import HwmError
+from hwm.fileio import atomic_path, atomic_write_json
 
 CODEBASE_VERSION = "v3.0"
 CHUNK_SIZE = 1000
@@ -85,7 +86,8 @@ def stage_episode(staging: Path, index: int, episode: Episode, fps: int) -> None
         shutil.rmtree(folder)  # a leftover from a killed run
     folder.mkdir(parents=True)
     table = {k: _column(k, v) for k, v in episode.frames.items()}
-    pq.write_table(pa.table(table), folder / "frames.parquet")
+    with atomic_path(folder / "frames.parquet", keep_suffix=False) as tmp:
+        pq.write_table(pa.table(table), tmp)
     for key, imgs in episode.images.items():
         if len(imgs) != n:
             raise ValueError(f"camera {key!r} has {len(imgs)} frames for {n} frames")
@@ -93,12 +95,13 @@ def stage_episode(staging: Path, index: int, episode: Episode, fps: int) -> None
     # The image statistics' pixel counts, from the encoded video as `hwm data upgrade` reads it, here
     # in the worker rather than serially in finalize.
     counts = {key: video_histogram(folder / f"{key}.mp4", n) for key in episode.images}
-    np.savez(folder / "image_counts.npz", **{k: c for k, (c, _) in counts.items()},
-             **{f"{k}#frames": np.int64(f) for k, (_, f) in counts.items()})
+    with atomic_path(folder / "image_counts.npz") as tmp:  # np.savez appends .npz to other names
+        np.savez(tmp, **{k: c for k, (c, _) in counts.items()},
+                 **{f"{k}#frames": np.int64(f) for k, (_, f) in counts.items()})
     meta = {"task_name": episode.task_name, "instruction": episode.instruction, "length": n,
             "cameras": sorted(episode.images), **episode.meta}
-    (folder / "episode.json").write_text(json.dumps(meta, indent=1))
-    (folder / "done").write_text("")
+    atomic_write_json(folder / "episode.json", meta)
+    (folder / "done").write_text("")  # last: only a complete episode is marked done
 
 
 def staged_episodes(staging: Path) -> list[int]:
@@ -139,8 +142,8 @@ def finalize(root: Path, staging: Path, fps: int, robot_type: str = "hwm_floatin
         }
         full = pa.table({**base, **{c: table[c] for c in table.column_names}})
         dest = root / DATA_PATH.format(chunk_index=chunk, file_index=file)
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        pq.write_table(full, dest)
+        with atomic_path(dest, keep_suffix=False) as tmp:
+            pq.write_table(full, tmp)
         row = {
             "episode_index": ep, "tasks": [meta["instruction"]], "length": n,
             "data/chunk_index": chunk, "data/file_index": file,
@@ -148,8 +151,8 @@ def finalize(root: Path, staging: Path, fps: int, robot_type: str = "hwm_floatin
         }
         for cam in meta["cameras"]:
             vdest = root / VIDEO_PATH.format(video_key=cam, chunk_index=chunk, file_index=file)
-            vdest.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(src / f"{cam}.mp4", vdest)
+            with atomic_path(vdest, keep_suffix=False) as tmp:
+                shutil.copyfile(src / f"{cam}.mp4", tmp)
             if (src / "image_counts.npz").is_file():
                 with np.load(src / "image_counts.npz") as z:
                     if cam in z:
@@ -243,18 +246,13 @@ def write_metadata(root: Path, info: Mapping, ep_rows: Sequence[Mapping], tasks:
     episodes_table = pa.Table.from_pylist(rows)
     tasks_table = tasks_table_lerobot(tasks)
     meta_dir = root / "meta"
-    (meta_dir / "episodes/chunk-000").mkdir(parents=True, exist_ok=True)
-    _write_atomic(meta_dir / "episodes/chunk-000/file-000.parquet", lambda p: pq.write_table(episodes_table, p))
-    _write_atomic(meta_dir / "tasks.parquet", lambda p: pq.write_table(tasks_table, p))
-    _write_atomic(meta_dir / "stats.json", lambda p: p.write_text(json.dumps(stats, indent=4, ensure_ascii=False)))
-    _write_atomic(meta_dir / "info.json", lambda p: p.write_text(json.dumps(new_info, indent=4, ensure_ascii=False)))
+    with atomic_path(meta_dir / "episodes/chunk-000/file-000.parquet", keep_suffix=False) as tmp:
+        pq.write_table(episodes_table, tmp)
+    with atomic_path(meta_dir / "tasks.parquet", keep_suffix=False) as tmp:
+        pq.write_table(tasks_table, tmp)
+    atomic_write_json(meta_dir / "stats.json", stats, indent=4, ensure_ascii=False)
+    atomic_write_json(meta_dir / "info.json", new_info, indent=4, ensure_ascii=False)  # last: it is read first
     return new_info
-
-
-def _write_atomic(path: Path, write) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    tmp.replace(path)
 
 
 def _read_table(path: Path, episode: int | None = None) -> pa.Table:
@@ -445,6 +443,24 @@ def _dtype(t: pa.DataType) -> str:
 INFO_KEYS = ("fps", "features", "data_path", "total_episodes", "total_frames")
 
 
+def _count(v: object) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+# The fields of info.json that readers compute with, typed: a wrong one is one line naming it, not a traceback.
+INFO_TYPES = {
+    "fps": (lambda v: _count(v) and v > 0, "a positive integer (frames per second)"),
+    "total_episodes": (_count, "a non-negative integer"),
+    "total_frames": (_count, "a non-negative integer"),
+    "total_tasks": (_count, "a non-negative integer"),
+    "chunks_size": (lambda v: _count(v) and v > 0, "a positive integer"),
+    "data_path": (lambda v: isinstance(v, str) and "{" in v, "a path template such as " + json.dumps(DATA_PATH)),
+    "video_path": (lambda v: v is None or (isinstance(v, str) and "{" in v),
+                   "null or a path template such as " + json.dumps(VIDEO_PATH)),
+    "features": (lambda v: isinstance(v, dict), "an object mapping each feature to its description"),
+}
+
+
 def load_info(root: Path) -> dict:
     """``meta/info.json``, checked: a :class:`DatasetError` names the file and what is wrong."""
     path = Path(root) / "meta/info.json"
@@ -459,6 +475,9 @@ def load_info(root: Path) -> dict:
     missing = [k for k in INFO_KEYS if k not in info]
     if missing:
         raise DatasetError(f"{path}: missing key(s) {missing}")
+    for key, (check, want) in INFO_TYPES.items():
+        if key in info and not check(info[key]):
+            raise DatasetError(f"{path}: field {key!r} must be {want}, got {json.dumps(info[key])}")
     if not isinstance(info["features"], dict) or not all(
             isinstance(f, dict) and "dtype" in f for f in info["features"].values()):
         raise DatasetError(f"{path}: 'features' must map each feature to an object with a 'dtype'")

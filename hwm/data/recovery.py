@@ -280,12 +280,13 @@ def record_recovery(job: RecoveryJob, index: int) -> Episode:
     return ep
 
 
-def generate_recovery(job: RecoveryJob, workers: int = 2) -> dict:
-    """Record ``job.episodes`` recovery episodes with the demonstrations' generator (staged, resumable)."""
+def generate_recovery(job: RecoveryJob, workers: int = 2, force_new: bool = False) -> dict:
+    """Record ``job.episodes`` recovery episodes with the demonstrations' generator (staged, resumable; the
+    policy's and encoder's files are hashed into ``run.json``, so a retrained policy is not mixed in)."""
     from hwm.data.generate import generate
 
     load_policy(job)  # fail here, before starting workers, if the policy cannot drive this generator
-    return generate(job, workers=workers)
+    return generate(job, workers=workers, force_new=force_new, command="hwm data recover")
 
 
 def takeover_counts(root: str) -> dict[str, int]:

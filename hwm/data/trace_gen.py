@@ -13,7 +13,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hwm.data.traces import TraceRecord, traces_for_plan, write_jsonl
+from hwm.errors import HwmError
+from hwm.fileio import atomic_write_json
 from hwm.parallel import parallel_map
+from hwm.provenance import code_version, differences
 from hwm.tasks import list_tasks, load_task, random_problem
 
 
@@ -65,13 +68,17 @@ def generate_traces(job: TraceJob, workers: int = 2) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     manifest = out / "manifest.json"
     if manifest.exists():
-        old = json.loads(manifest.read_text())
-        if old.get("job") != job.__dict__:
-            from hwm.errors import HwmError
-
-            raise HwmError(f"{out} holds traces made with other settings ({old.get('job')}); "
-                           "use another --out or delete it")
-    manifest.write_text(json.dumps({"job": job.__dict__, "complete": False}, indent=2))
+        try:
+            old = json.loads(manifest.read_text())
+        except json.JSONDecodeError as err:
+            raise HwmError(f"{manifest}: malformed JSON ({err}); use another --out or delete it") from None
+        if not isinstance(old, dict) or old.get("job") != job.__dict__:
+            was = (old.get("job") or {}) if isinstance(old, dict) else {}
+            diffs = differences(was, job.__dict__, str(manifest))
+            raise HwmError(f"{out} holds traces made with other settings: {'; '.join(diffs)}; use another --out "
+                           "or delete it")
+    # The manifest is this folder's provenance: the job's settings (compared above) and the code version.
+    atomic_write_json(manifest, {"job": job.__dict__, "complete": False, "code": code_version()}, indent=2)
     n_shards = (job.n_problems + job.shard_size - 1) // job.shard_size
     if job.include_short_tasks:
         short = out / "short-tasks.jsonl"
@@ -88,6 +95,7 @@ def generate_traces(job: TraceJob, workers: int = 2) -> dict:
         pass
     files = sorted(out.glob("*.jsonl"))
     count = sum(1 for f in files for _ in f.open())
-    info = {"job": job.__dict__, "complete": True, "files": [f.name for f in files], "records": count}
-    manifest.write_text(json.dumps(info, indent=2))
+    info = {"job": job.__dict__, "complete": True, "files": [f.name for f in files], "records": count,
+            "code": code_version()}
+    atomic_write_json(manifest, info, indent=2)
     return info

@@ -331,15 +331,13 @@ def _detour_records(problem: Problem, state: frozenset[Atom], plan_states: froze
 
 
 def write_jsonl(records: Iterable[TraceRecord], path: str | Path) -> int:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
+    from hwm.fileio import atomic_path
+
     n = 0
-    with tmp.open("w") as f:
+    with atomic_path(path, keep_suffix=False) as tmp, tmp.open("w") as f:  # never half a file under the name
         for r in records:
             f.write(r.to_json() + "\n")
             n += 1
-    tmp.replace(path)  # never leave a half-written file under the final name
     return n
 
 

@@ -101,11 +101,25 @@ def check_layout(root: str | Path) -> list[str]:
         columns = pq.read_schema(episodes_path).names
     except OSError as err:
         raise DatasetError(f"corrupted file {episodes_path}: {err}") from None
+    out += count_deviations(info, _read_table(episodes_path))
     lacks = [c for c in ("meta/episodes/chunk_index", "meta/episodes/file_index") if c not in columns]
     lacks += [n for n in numeric if f"stats/{n}/mean" not in columns]
     if lacks:
         out.append(f"{EPISODES_FILE} lacks the columns " + ", ".join(
             c if c.startswith("meta/") else f"stats/{c}/*" for c in lacks))
+    return out
+
+
+def count_deviations(info: dict, episodes) -> list[str]:
+    """Where info.json's totals disagree with the episodes table (whose lengths :meth:`DatasetReader.verify`
+    checks against the data files' row counts): readers size buffers and splits from them."""
+    out = []
+    n = episodes.num_rows
+    frames = sum(int(x) for x in episodes["length"].to_pylist()) if "length" in episodes.column_names else None
+    if info["total_episodes"] != n:
+        out.append(f"meta/info.json: total_episodes is {info['total_episodes']}, the episodes table has {n}")
+    if frames is not None and info["total_frames"] != frames:
+        out.append(f"meta/info.json: total_frames is {info['total_frames']}, the episodes hold {frames} frames")
     return out
 
 

@@ -8,6 +8,7 @@ import av
 import numpy as np
 
 from hwm.errors import HwmError
+from hwm.fileio import atomic_path
 
 
 def write_video(path: str | Path, frames: np.ndarray, fps: int = 20, crf: int = 18) -> None:
@@ -15,10 +16,8 @@ def write_video(path: str | Path, frames: np.ndarray, fps: int = 20, crf: int = 
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
         raise ValueError(f"expected (T, H, W, 3) uint8 frames, got {frames.shape} {frames.dtype}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    with av.open(str(tmp), "w") as container:
+    # The suffix stays last: PyAV picks the container from it.
+    with atomic_path(path) as tmp, av.open(str(tmp), "w") as container:
         stream = container.add_stream("libx264", rate=fps)
         stream.height, stream.width = frames.shape[1], frames.shape[2]
         stream.pix_fmt = "yuv420p"
@@ -29,7 +28,6 @@ def write_video(path: str | Path, frames: np.ndarray, fps: int = 20, crf: int = 
                 container.mux(packet)
         for packet in stream.encode():
             container.mux(packet)
-    tmp.replace(path)
 
 
 def read_video(path: str | Path, expected_frames: int | None = None) -> np.ndarray:

@@ -7,6 +7,7 @@ from pathlib import Path
 import torch
 
 from hwm.errors import HwmError
+from hwm.fileio import atomic_path
 from hwm.models.encoder.modeling_encoder import _LEGACY, MaskedPatchAutoencoder, _model_folder, patchify
 from hwm.models.io import load_parts, load_weights
 
@@ -46,7 +47,8 @@ def evaluate_encoder(run: str | Path, dataset: str | Path, episodes: int = 5) ->
     axes[1, 0].set_title("reconstruction (unmasked)")
     fig.tight_layout()
     png = run / "reconstructions.png"
-    fig.savefig(png, dpi=90)
+    with atomic_path(png) as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
     return (f"{len(frames)} frames: masked-patch MSE {float(m['recon_masked']):.4f}, all patches "
             f"{float(m['recon_all']):.4f} (pixels in [-1, 1]); {png}")

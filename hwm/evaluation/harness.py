@@ -2,8 +2,11 @@
 
 Each finished episode is one JSON file under ``out/episodes/<method>/<task>/<seed>.json`` (written
 atomically), so an interrupted run resumes where it stopped and a rerun with the same seeds gives the
-same numbers. Aggregation writes ``results.json``, ``table.md`` (the paper's Table 1 format) and
-``chart.png``.
+same numbers; an episode file that cannot be read (cut short by a crash of an older version, edited) is
+run again, with a warning. ``out/run.json`` (:mod:`hwm.provenance`) records the options and checkpoints the
+episodes were made with: a rerun with other ``--set`` options or other checkpoint files is refused, so one
+table never mixes them. Aggregation writes ``results.json``, ``table.md`` (the paper's Table 1 format),
+``subtasks.md`` and ``chart.png``, each atomically.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from hwm.errors import HwmError
+from hwm.fileio import atomic_path, atomic_write_json, atomic_write_text
+from hwm.provenance import checkpoint_hashes, start_run
 from hwm.seeds import EVAL, RANGES
 
 log = logging.getLogger(__name__)
@@ -39,6 +44,28 @@ class EpisodeJob:
 
 def episode_path(out: Path, method: str, task: str, seed: int) -> Path:
     return out / "episodes" / method / task.replace("/", "_") / f"{seed}.json"
+
+
+EPISODE_KEYS = ("success", "q_score", "state_exact", "plan_ok", "seconds", "control_steps")
+
+
+def read_episode(path: Path) -> dict[str, Any] | None:
+    """An episode file's result, or None (with a warning) for one that is missing, cut short or malformed:
+    such a file is no finished episode, so the benchmark runs it again and the table leaves it out."""
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        log.warning("%s: unreadable episode file (%s): it counts as not done and runs again", path,
+                    type(err).__name__)
+        return None
+    missing = [k for k in EPISODE_KEYS if not isinstance(data, dict) or k not in data]
+    if missing:
+        log.warning("%s: not an episode result (no %s): it counts as not done and runs again", path,
+                    ", ".join(missing))
+        return None
+    return data
 
 
 @dataclass
@@ -110,21 +137,42 @@ def run_job(job: EpisodeJob) -> dict[str, Any]:
         if writer is not None:
             writer.close()
     data = result.to_json()
-    job.path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = job.path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    tmp.replace(job.path)
+    atomic_write_json(job.path, data)  # written last: the file exists only for a finished episode
     return data
 
 
 # ----------------------------------------------------------------------------- driver side
-def run_benchmark(cfg: BenchmarkConfig, out: str | Path) -> dict[str, Any]:
+# What a benchmark folder holds; --force-new moves these aside (hwm.provenance.start_run).
+RESULT_FILES = ("episodes", "results.json", "table.md", "subtasks.md", "chart.png")
+
+
+def start_benchmark_run(cfg: BenchmarkConfig, out: Path, force_new: bool = False) -> Path | None:
+    """Check ``out/run.json`` against this run and (re)write it; see :mod:`hwm.provenance`.
+
+    Compared: the ``--set`` options (they change every episode) and the checkpoint files (their sha256). Only
+    recorded: the methods, tasks, episodes, first seed and split (they choose *which* episode files exist, and
+    each file is one (method, task, seed), so adding methods or episodes to a folder mixes nothing), the
+    checkpoints path (the same files elsewhere are the same checkpoints), workers (every episode runs in one
+    single-threaded process whatever their number) and videos (recording frames does not change the
+    simulation; an episode resumed without a video just has none)."""
+    options = {f"--set {k}": v for k, v in sorted(cfg.options.items())}
+    recorded = {"--methods": cfg.methods, "--tasks": cfg.tasks, "--episodes": cfg.episodes,
+                "--first-seed": cfg.first_seed, "--split": cfg.split, "--workers": cfg.workers,
+                "--videos": cfg.videos, "--checkpoints": str(cfg.checkpoints)}
+    return start_run(out, "hwm benchmark", options, {"--checkpoints": checkpoint_hashes(cfg.checkpoints)},
+                     recorded, RESULT_FILES, force_new=force_new)
+
+
+def run_benchmark(cfg: BenchmarkConfig, out: str | Path, force_new: bool = False) -> dict[str, Any]:
+    """Run the episodes not yet in ``out`` and aggregate. ``force_new``: start afresh, moving the old results
+    to ``out/replaced-TIME/`` (otherwise a folder made with other options is refused)."""
     from hwm.parallel import parallel_map
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = cfg.jobs(out)
-    todo = [j for j in jobs if not j.path.is_file()]
+    start_benchmark_run(cfg, out, force_new)
+    todo = [j for j in jobs if read_episode(j.path) is None]
     if len(todo) < len(jobs):
         log.info("resuming: %d of %d episodes already done in %s", len(jobs) - len(todo), len(jobs), out)
     # Interleave methods and tasks so a partial run already covers every row.
@@ -165,8 +213,9 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
             eps = []
             for i in range(episodes):
                 p = episode_path(out, m, t, first_seed + i)
-                if p.is_file():
-                    eps.append(json.loads(p.read_text()))
+                e = read_episode(p)
+                if e is not None:
+                    eps.append(e)
                     if p.with_suffix(".jsonl").is_file():
                         traces.append(p.with_suffix(".jsonl"))
             if not eps:
@@ -194,12 +243,13 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
     results = {"methods": rows, "tasks": tasks, "episodes": episodes, "first_seed": first_seed, "split": split,
                "subtasks": subtasks, "first_failures": failures, "grasp_endings": grasps,
                "place_endings": places, "retries": retries}
-    (out / "results.json").write_text(json.dumps(results, indent=1))
-    (out / "table.md").write_text(write_table(results))
-    (out / "subtasks.md").write_text(write_subtask_table(subtasks) + "\n" + write_first_failure_table(failures)
-                                     + ("\n" + write_grasp_ending_table(grasps) if any(grasps.values()) else "")
-                                     + ("\n" + write_place_ending_table(places) if any(places.values()) else "")
-                                     + ("\n" + write_retry_table(retries) if any(retries.values()) else ""))
+    atomic_write_json(out / "results.json", results)
+    atomic_write_text(out / "table.md", write_table(results))
+    atomic_write_text(out / "subtasks.md", write_subtask_table(subtasks) + "\n" + write_first_failure_table(failures)
+                      + ("\n" + write_grasp_ending_table(grasps) if any(grasps.values()) else "")
+                      + ("\n" + write_place_ending_table(places) if any(places.values()) else "")
+                      + ("\n" + write_retry_table(retries) if any(retries.values()) else ""))
     if rows:
-        write_chart(results, out / "chart.png")
+        with atomic_path(out / "chart.png") as tmp:  # savefig picks the format from the suffix: kept
+            write_chart(results, tmp)
     return results

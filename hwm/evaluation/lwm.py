@@ -8,7 +8,6 @@ classical planner given the same incomplete state (its plan is checked from the 
 from __future__ import annotations
 
 import dataclasses
-import json
 import random
 import statistics
 import zlib
@@ -17,6 +16,7 @@ from pathlib import Path
 
 from hwm import seeds
 from hwm.errors import PlanningFailed
+from hwm.fileio import atomic_write_json
 from hwm.logic.core import Atom, Problem
 from hwm.logic.planner import plan
 from hwm.logic.validate import check_plan
@@ -50,6 +50,13 @@ def eval_problems(n_random: int = 30, min_steps: int = 10, max_steps: int = 20) 
 
 
 def drop_atoms(state: frozenset[Atom], fraction: float, seed: int) -> frozenset[Atom]:
+    """``state`` less ``fraction`` of its atoms, drawn by ``seed``; a fraction outside [0, 1] (NaN, inf, a
+    non-number) is an HwmError, not a ValueError from random.sample."""
+    from hwm.errors import HwmError
+
+    # NaN fails both comparisons, so the range test refuses it too
+    if isinstance(fraction, bool) or not isinstance(fraction, int | float) or not 0.0 <= fraction <= 1.0:
+        raise HwmError(f"drop_atoms: fraction must be a number in [0, 1], got {fraction!r}")
     atoms = sorted(state)
     k = round(len(atoms) * fraction)
     return frozenset(atoms) - frozenset(random.Random(seed).sample(atoms, k))
@@ -172,8 +179,8 @@ def evaluate(model_dir: str | Path, out: Path, n_random: int = 30, loho_seeds: i
         per_task.setdefault(r["problem"], []).append(r["success"])
     results["search"]["loho_per_task"] = {k: sum(v) / len(v) for k, v in per_task.items()}
     out.mkdir(parents=True, exist_ok=True)
-    (out / "lwm_eval.json").write_text(json.dumps(results, indent=2))
-    (out / "lwm_eval_rows.json").write_text(json.dumps({f"{n}|{s}": rs for (n, s), rs in rows.items()}, indent=1))
+    atomic_write_json(out / "lwm_eval.json", results, indent=2)
+    atomic_write_json(out / "lwm_eval_rows.json", {f"{n}|{s}": rs for (n, s), rs in rows.items()})
     return results
 
 

@@ -18,7 +18,6 @@ Per rollout we record:
 from __future__ import annotations
 
 import functools
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ import numpy as np
 
 from hwm import seeds
 from hwm.errors import HwmError
+from hwm.fileio import atomic_write_json
 from hwm.runtime.controller import COMPLETION_STEPS
 
 # Primitive type -> (task, step index) cases; layouts rotate over the cases.
@@ -267,5 +267,5 @@ def evaluate(model: str | Path, out: str | Path, layouts: int = 50, max_steps: i
     results = list(parallel_map(run_job, jobs, workers=workers, desc="vla eval", initializer=init))
     summary = summarize(results)
     name = "vla_eval_fpred.json" if vwm_path else "vla_eval.json"
-    (out / name).write_text(json.dumps({"summary": summary, "results": results}))
+    atomic_write_json(out / name, {"summary": summary, "results": results}, indent=None)
     return summary

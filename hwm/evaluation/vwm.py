@@ -12,7 +12,6 @@ over the training subtasks).
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import torch
 import torch.nn.functional as F
 
 from hwm import seeds
+from hwm.fileio import atomic_path, atomic_write_json, atomic_write_text
 from hwm.models.common.swd import random_projections, sliced_wasserstein
 from hwm.models.vwm.data_vwm import SubtaskData
 from hwm.models.vwm.metrics_vwm import retrieval_hits
@@ -119,8 +119,8 @@ def evaluate_vwm(model_path: str | Path, dataset: str | Path, train_dataset: str
         results["state_estimator"] = evaluate_frames(clf, frames)
     results["png"] = str(_png(data, items, results["rows"]["vwm (latent)"], f_pred, goals, model, pix_imgs,
                               out / "vwm_subgoals.png", png_rows))
-    (out / "vwm_eval.json").write_text(json.dumps(results, indent=1))
-    (out / "vwm_eval.md").write_text(format_report(results) + "\n")
+    atomic_write_json(out / "vwm_eval.json", results)
+    atomic_write_text(out / "vwm_eval.md", format_report(results) + "\n")
     return results
 
 
@@ -173,7 +173,8 @@ def _png(data, items, row, f_pred, goals, model, pix_imgs, path: Path, n_rows: i
     fig.suptitle(f"held-out subtasks ({data.reader.root.name}); retrieval top-1 {row['retrieval_top1']:.1%}",
                  fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
     return path
 

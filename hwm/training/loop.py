@@ -3,6 +3,11 @@
 Checkpoints (``run_dir/checkpoints/step-XXXXXX``) hold the model weights, the optimizer state and
 the EMA weights in safetensors, plus ``trainer_state.json``; ``resume=True`` continues from the
 newest one. Metrics go to ``run_dir/metrics.jsonl`` and a curve to ``run_dir/curve.png``.
+
+Ctrl-C (SIGINT) ends the step in progress, saves a checkpoint at that step and raises
+:class:`hwm.parallel.Interrupted` after one line saying how to resume (``hwm`` exits with status 130); the
+same command then continues from that step and ends with the weights of an uninterrupted run. A second
+Ctrl-C stops at once, without that checkpoint.
 """
 
 from __future__ import annotations
@@ -14,10 +19,14 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import torch
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
+
+from hwm.fileio import atomic_path
+from hwm.parallel import RESUME, StopRequest, interrupted
 
 
 @dataclass
@@ -93,7 +102,9 @@ class Trainer:
         return self.run_dir / "checkpoints"
 
     def latest_checkpoint(self) -> Path | None:
-        done = sorted(p.parent for p in self.checkpoint_dir.glob("step-*/trainer_state.json"))
+        # A step-*.tmp folder is one being written (renamed when complete): never a checkpoint to resume from.
+        done = sorted(p.parent for p in self.checkpoint_dir.glob("step-*/trainer_state.json")
+                      if not p.parent.name.endswith(".tmp"))
         return done[-1] if done else None
 
     def save_checkpoint(self) -> Path:
@@ -151,42 +162,57 @@ class Trainer:
                    disable=not self.accelerator.is_main_process)
         self.model.train()
         log_f = (self.run_dir / "metrics.jsonl").open("a")
-        while self.step < cfg.steps:
-            batch = next(batches)
-            for g in self.optimizer.param_groups:
-                g["lr"] = lr_at(self.step, cfg)
-            loss, metrics = loss_fn(self.model, batch)
-            self.optimizer.zero_grad(set_to_none=True)
-            self.accelerator.backward(loss)
-            if cfg.grad_clip:
-                self.accelerator.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
-            self.optimizer.step()
-            self.step += 1
-            if self.ema is not None:
-                with torch.no_grad():
-                    for k, v in self._raw().state_dict().items():
-                        if k in self.ema:
-                            self.ema[k].mul_(cfg.ema_decay).add_(v.detach(), alpha=1 - cfg.ema_decay)
-            if self.step % cfg.log_every == 0 or self.step == cfg.steps:
-                row = {"step": self.step, "loss": float(loss.detach()), "lr": lr_at(self.step - 1, cfg),
-                       "minutes": (time.time() - t0) / 60,
-                       **{k: float(v) for k, v in metrics.items()}}
-                self.history.append(row)
-                log_f.write(json.dumps(row) + "\n")
-                log_f.flush()
-                bar.set_postfix(loss=f"{row['loss']:.4f}")
-            bar.update(1)
-            out_of_time = cfg.max_minutes is not None and (time.time() - t0) / 60 > cfg.max_minutes
-            if self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps or out_of_time:
-                if on_checkpoint:
-                    on_checkpoint(self)  # e.g. validation metrics, recorded in this checkpoint
-                self.save_checkpoint()
-                self.plot_curve()
-            if out_of_time:
-                break
-        bar.close()
-        log_f.close()
+        try:
+            with StopRequest() as stop:
+                while self.step < cfg.steps:
+                    self._train_step(next(batches), loss_fn, log_f, bar, t0)
+                    out_of_time = cfg.max_minutes is not None and (time.time() - t0) / 60 > cfg.max_minutes
+                    if self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps or out_of_time:
+                        if on_checkpoint:
+                            on_checkpoint(self)  # e.g. validation metrics, recorded in this checkpoint
+                        folder = self.save_checkpoint()
+                        self.plot_curve()
+                    elif stop.requested:
+                        # No on_checkpoint here: validation may draw random numbers, and the resumed run must
+                        # go on exactly as an uninterrupted one would from this step.
+                        folder = self.save_checkpoint()
+                        self.plot_curve()
+                    if stop.requested:
+                        bar.close()
+                        raise interrupted(f"interrupted at step {self.step} of {cfg.steps}: checkpoint saved in "
+                                          f"{folder}; {RESUME}")
+                    if out_of_time:
+                        break
+        finally:
+            bar.close()
+            log_f.close()
         return self.history
+
+    def _train_step(self, batch: Any, loss_fn: Callable, log_f: Any, bar: tqdm, t0: float) -> None:
+        cfg = self.cfg
+        for g in self.optimizer.param_groups:
+            g["lr"] = lr_at(self.step, cfg)
+        loss, metrics = loss_fn(self.model, batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        self.accelerator.backward(loss)
+        if cfg.grad_clip:
+            self.accelerator.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
+        self.optimizer.step()
+        self.step += 1
+        if self.ema is not None:
+            with torch.no_grad():
+                for k, v in self._raw().state_dict().items():
+                    if k in self.ema:
+                        self.ema[k].mul_(cfg.ema_decay).add_(v.detach(), alpha=1 - cfg.ema_decay)
+        if self.step % cfg.log_every == 0 or self.step == cfg.steps:
+            row = {"step": self.step, "loss": float(loss.detach()), "lr": lr_at(self.step - 1, cfg),
+                   "minutes": (time.time() - t0) / 60,
+                   **{k: float(v) for k, v in metrics.items()}}
+            self.history.append(row)
+            log_f.write(json.dumps(row) + "\n")
+            log_f.flush()
+            bar.set_postfix(loss=f"{row['loss']:.4f}")
+        bar.update(1)
 
     def plot_curve(self) -> Path | None:
         if not self.history or not self.accelerator.is_main_process:
@@ -208,6 +234,7 @@ class Trainer:
         ax.legend()
         fig.tight_layout()
         path = self.run_dir / "curve.png"
-        fig.savefig(path, dpi=100)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=100)
         plt.close(fig)
         return path

@@ -33,6 +33,8 @@ import yaml
 from hwm import seeds
 from hwm.configs import ConfigError, coerce, type_name
 from hwm.errors import HwmError
+from hwm.fileio import atomic_write_json
+from hwm.parallel import Interrupted
 
 log = logging.getLogger(__name__)
 
@@ -643,18 +645,22 @@ def run_recipe(recipe: Recipe, out: str | Path, only: list[str] | None = None, f
         inputs = {role: {"stage": t, "key": by_name[t].key} for role, t in p.stage.refs().items()}
         record = {"recipe": str(recipe.path), "recipe_name": recipe.name, "stage": p.stage.name, "kind": p.stage.kind,
                   "key": p.key, "inputs": inputs, "config": p.config}
-        (p.folder / STAGE_FILE).write_text(json.dumps(record, indent=1, sort_keys=True))
+        atomic_write_json(p.folder / STAGE_FILE, record, sort_keys=True)
         if opts.before_stage:
             opts.before_stage(p)
         t0 = time.time()
         try:
             RUNNERS[p.stage.kind](recipe, p, by_name, opts)
-        except KeyboardInterrupt:
-            opts.echo(f"interrupted in stage {p.stage.name}: run the same command again to resume it")
+        except KeyboardInterrupt as err:
+            # A trainer or the parallel map has already said how to resume (hwm.parallel.Interrupted); a stage
+            # left without done.json runs again and resumes from its checkpoints or staged episodes.
+            how = "" if isinstance(err, Interrupted) else ": run the same command again to resume it"
+            opts.echo(f"interrupted in stage {p.stage.name}{how}")
             raise
         seconds = time.time() - t0
-        (p.folder / DONE_FILE).write_text(json.dumps({"finished": time.strftime("%Y-%m-%d %H:%M:%S"),
-                                                      "seconds": round(seconds, 1)}))
+        # Atomic: a done.json cut short by a kill must not mark an unfinished stage as done.
+        atomic_write_json(p.folder / DONE_FILE, {"finished": time.strftime("%Y-%m-%d %H:%M:%S"),
+                                                 "seconds": round(seconds, 1)}, indent=None)
         _link(out, p)
         opts.echo(f"      {p.stage.name} done in {format_seconds(seconds).lstrip('~')}")
         p.source = "done"

@@ -136,6 +136,50 @@ def test_an_interrupted_training_stage_resumes_to_the_same_weights_as_an_uninter
     assert state["step"] == 8
 
 
+
+def test_ctrl_c_in_a_training_stage_stops_with_a_checkpoint_and_the_same_command_resumes_to_the_same_weights(
+        tmp_path, caplog):
+    """A real SIGINT to `hwm train recipe` (its whole process group, as a terminal sends it) mid training."""
+    import logging
+    import os
+    import signal
+    import time
+
+    import torch
+    from safetensors.torch import load_file
+
+    path = _write(tmp_path, TRACES + LWM.replace("steps: 8", "steps: 60").replace("checkpoint_every: 4",
+                                                                                  "checkpoint_every: 1000"))
+    cut = tmp_path / "cut"
+    code = "import sys; from hwm.cli import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.Popen([sys.executable, "-c", code, "train", "recipe", str(path), "--out", str(cut),
+                             "--workers", "1", "--threads", "1"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None and not any(
+            m.stat().st_size for m in cut.glob("lwm-*/run/metrics.jsonl")):  # training is under way
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert "interrupted at step" in err and "run the same command again to resume" in err, err[-2000:]
+    (ckpt,) = cut.glob("lwm-*/run/checkpoints/step-*")  # checkpoint_every 1000: the one Ctrl-C saved
+    step = int(ckpt.name.split("-")[1])
+    assert 10 <= step < 60
+    threads = torch.get_num_threads()
+    try:  # the rerun of the same command, and an uninterrupted run, here with the same single thread
+        with caplog.at_level(logging.INFO, logger="hwm.training.lwm"):
+            resumed = {p.stage.name: p for p in run_recipe(load_recipe(path), cut,
+                                                           options=RunOptions(threads=1, workers=1, echo=str))}
+        whole = {p.stage.name: p for p in run_recipe(load_recipe(path), tmp_path / "whole",
+                                                     options=RunOptions(threads=1, workers=1, echo=str))}
+    finally:
+        torch.set_num_threads(threads)
+    assert f"resumed from step {step}" in caplog.text
+    a = load_file(str(whole["lwm"].product / "model.safetensors"))
+    b = load_file(str(resumed["lwm"].product / "model.safetensors"))
+    assert a.keys() == b.keys() and all((a[k] == b[k]).all() for k in a)
+
 def test_only_with_from_takes_packaged_components_instead_of_their_stages(tmp_path):
     recipe = load_recipe(RECIPES / "micro.yaml")
     tiny = ROOT / "checkpoints/tiny"
