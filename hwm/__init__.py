@@ -13,7 +13,8 @@ tests/test_import_graph.py keeps it so):
 - ``hwm.evaluation``  the benchmark harness, its reports and the per-component evaluations
 - ``hwm.cli``         the ``hwm`` command line
 
-``hwm.errors``, ``hwm.seeds``, ``hwm.parallel`` and ``hwm.configs`` are shared by every layer.
+``hwm.errors``, ``hwm.seeds``, ``hwm.parallel``, ``hwm.configs``, ``hwm.fileio`` (atomic writes) and
+``hwm.provenance`` (what made an output folder) are shared by every layer.
 """
 
 __version__ = "0.2.0"

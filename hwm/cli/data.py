@@ -231,10 +231,14 @@ def cmd_recover(args: argparse.Namespace) -> int:
 def cmd_annotate(args: argparse.Namespace) -> int:
     from hwm.data.generate import annotate
 
-    report = annotate(args.root, _episode_list(args.episodes))
+    selection = _episode_list(args.episodes)
+    report = annotate(args.root, selection)
     agreement = report["agreement"]
-    print(f"replayed {report['episodes']} episodes, {report['frames']} frames; recorded labels reproduced on "
-          f"{100 * agreement:.2f}% of frames" if agreement is not None else "no recorded labels to compare")
+    replayed = f"replayed {len(selection)} episodes; " if selection is not None else ""
+    # The report merges per episode: its totals cover every episode annotated so far, not only this selection.
+    print(f"{replayed}the report covers {report['episodes']} episodes, {report['frames']} frames; recorded labels "
+          f"reproduced on {100 * agreement:.2f}% of frames" if agreement is not None
+          else f"{replayed}no recorded labels to compare")
     for d in report["disagreements"][:10]:
         print(f"  episode {d['episode']} frame {d['frame']}:")
         print(f"    recorded {d['recorded']}\n    derived  {d['derived']}")

@@ -517,7 +517,9 @@ def plan(recipe: Recipe, out: str | Path, only: list[str] | None = None, from_di
         manifest = Path(from_dir) / MANIFEST
         if not manifest.is_file():
             raise RecipeError(f"--from {from_dir}: {MANIFEST} is missing (not a packaged checkpoints folder)")
-        packaged = json.loads(manifest.read_text())["components"]
+        from hwm.models.integrity import read_manifest
+
+        packaged = read_manifest(manifest)["components"]
     names = recipe.packaged_names()
     plans: dict[str, Planned] = {}
     for name, st in recipe.stages.items():
@@ -565,8 +567,8 @@ def estimate_seconds(st: Stage, cfg: dict[str, Any], workers: int = 2) -> float 
     if st.kind == "demonstrations":
         per = 8.0 if any(t.startswith("loho/") for t in cfg["tasks"]) else 3.0
         return per * s.episodes * (s.image_size / 128) ** 2 / workers + 5
-    if st.kind == "traces":
-        return 0.02 * s.problems / workers + 3
+    if st.kind == "traces":  # 3000 tiny-recipe problems took 31 min with 2 workers on a busy 2-core machine
+        return 0.6 * s.problems / workers + 3
     if st.kind == "features":
         return 30.0
     if st.kind == "recovery":
