@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from hwm.configs import Checked, fraction, ranged
 from hwm.errors import HwmError
 from hwm.logic.codec import format_action, format_state
 from hwm.logic.core import Atom
@@ -35,27 +36,30 @@ SUBTASK_STEPS = 600  # see Method.subtask_steps
 REPLAN_ON = ("step-limit", "hand-empty", "any")
 REPLAN_FROM = ("estimate", "step")
 RETRY_FROM = ("start", "home")
+CHOICES = {"replan_on": REPLAN_ON, "replan_from": REPLAN_FROM, "retry_from": RETRY_FROM}  # Method's named settings
 
 
 @dataclass
-class Method:
-    """One row of Table 1: which parts run (``None`` = the part is absent)."""
+class Method(Checked):
+    """One row of Table 1: which parts run (``None`` = the part is absent). Building one checks every setting
+    (its type, a finite number, its range: ``hwm.configs.check_fields``), so that a bad value from the Python API,
+    a recipe or the command line is one clear HwmError, not a TypeError or a silent 0% run."""
 
     name: str
     estimator: StateEstimator
     planner: Planner | None  # None: one subtask conditioned on the whole instruction (unguided VLA)
     subgoal: SubgoalModel | None
     policy: SubtaskPolicy
-    completion_threshold: float = 0.5
+    completion_threshold: float = fraction(0.5)
     # Consecutive steps above the threshold before the runtime advances. In the demonstrations a
     # subtask goes on for a few frames after its effect first holds (a pick lifts, a put-in backs
     # off), and those frames are the completion head's positives; advancing on the first of them
     # hands the next policy a state it never saw at the start of a segment (a pick barely lifted:
     # the place policy opens the gripper). 10 was chosen on VALID layouts (measured: average
     # Q-Score 26.8 with 2, 42.1 with 6, 44.0 with 10; `hwm eval --split valid`).
-    completion_steps: int = COMPLETION_STEPS
+    completion_steps: int = ranged(COMPLETION_STEPS, lo=1)
     replan: bool = False
-    max_replans: int = 3
+    max_replans: int = ranged(3, lo=0)
     # Which subtask ends may trigger a replan: "step-limit" (only those the completion head did not end),
     # "hand-empty" (those too, and every subtask that should leave the gripper empty: a place, put-in, open or
     # close, whose scene is at rest when the head fires) or "any". In LoHo traces with "any", 61 of
@@ -73,7 +77,7 @@ class Method:
     # Chosen on VALID seeds with the shipped checkpoints (50 LoHo episodes, Q-Score / success): first 400
     # (82.8 / 48.0% against 71.1 / 36.0% with 250: the struggling picks often grasp on a later approach), then
     # 600 (83.6 / 54.0% against 81.2 / 52.0% with 400 on that machine; loho/t5 71.4 / 30 -> 84.3 / 50).
-    subtask_steps: int = SUBTASK_STEPS
+    subtask_steps: int = ranged(SUBTASK_STEPS, lo=1)
     # Not in the paper: a subtask that starts with the hand empty (pick, take-out, open, close) whose completion
     # head has not fired after ``retry_after`` policy steps is started over: the scripted motion of
     # ``Expert.return_to`` takes the gripper to the episode's first pose (``retry_from="home"``) or back to where
@@ -81,19 +85,20 @@ class Method:
     # subtask afresh, at most ``max_retries`` times, inside the same ``subtask_steps`` budget. 0 = off (the paper's
     # runtime; the ``hwm-retry`` method turns it on). Measured on VALID LoHo, retry_after=200: a pick still going
     # after 200 steps held in the end in 32 of 43 from "home", 22 of 41 from "start", 23 of 41 without retries.
-    retry_after: int = 0
-    max_retries: int = 2
+    retry_after: int = ranged(0, lo=0)
+    max_retries: int = ranged(2, lo=0)
     retry_from: str = "home"
 
     def __post_init__(self) -> None:
-        if self.replan_on not in REPLAN_ON:
-            raise HwmError(f"replan_on must be one of {REPLAN_ON}, got {self.replan_on!r}")
-        if self.replan_from not in REPLAN_FROM:
-            raise HwmError(f"replan_from must be one of {REPLAN_FROM}, got {self.replan_from!r}")
-        if self.retry_from not in RETRY_FROM:
-            raise HwmError(f"retry_from must be one of {RETRY_FROM}, got {self.retry_from!r}")
-        if self.retry_after < 0 or self.max_retries < 0:
-            raise HwmError(f"retry_after and max_retries must be >= 0, got {self.retry_after}, {self.max_retries}")
+        super().__post_init__()  # types, finite numbers, the ranges declared above
+        for name in CHOICES:
+            check_choice(name, getattr(self, name))
+
+
+def check_choice(name: str, value: str) -> None:
+    """Refuse a value of one of Method's named settings (:data:`CHOICES`) that is not one of its choices."""
+    if value not in CHOICES[name]:
+        raise HwmError(f"Method.{name} must be one of {', '.join(CHOICES[name])}, got {value!r}")
 
 
 @dataclass

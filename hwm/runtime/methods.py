@@ -6,8 +6,10 @@ A method is built from a folder of trained components (``checkpoints/tiny`` by d
     lwm-language/      the language-decomposition planner     hwm train lwm --set style=language
     ...                the visual world model, state estimator and policies (see their docs/ files)
 
-Options: ``state="true"`` plans from the simulator's true state instead of the estimated one (the row
-that shows estimation errors), ``replan=True`` re-estimates and replans after each subtask.
+Options: ``state="true"`` (or ``state=True``) plans from the simulator's true state instead of the estimated
+one (the row that shows estimation errors), ``replan=True`` re-estimates and replans after each subtask; the
+search's (SearchConfig), the runtime's (Method) and the policy's (VlaInferenceConfig) settings by field name.
+:func:`build_method` checks every option's type and range before a component loads.
 """
 
 from __future__ import annotations
@@ -17,10 +19,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from hwm.configs import check_value
 from hwm.errors import HwmError
+from hwm.models.lwm.search_config import SearchConfig
 from hwm.models.vla.configuration_vla import VlaInferenceConfig
 from hwm.runtime.components import ClassicalPlanner, ExpertPolicy, GroundTruthState
-from hwm.runtime.controller import Method
+from hwm.runtime.controller import CHOICES, Method, check_choice
 
 Builder = Callable[..., Method]
 METHODS: dict[str, tuple[str, Builder]] = {}
@@ -50,7 +54,7 @@ def component(root: str | Path, name: str) -> Path:
 RUNTIME_BEST_OF = 3
 # And 8 proposals per beam, the search's default (with 4, the loho/t3 and t5 plans reached the goal in 26 of 40
 # episodes, with 8 in 39 of 40). `--set proposals=4` for the planner of the earliest runtime rows.
-RUNTIME_PROPOSALS = 8  # = SearchConfig().proposals (a test checks; importing it here costs 4 s of imports)
+RUNTIME_PROPOSALS = SearchConfig().proposals
 
 
 SEARCH_KEYS = ("beam_width", "proposals", "temperature", "verifier", "use_judge", "seed", "restarts", "best_of")
@@ -59,6 +63,7 @@ METHOD_KEYS = ("replan", "replan_on", "replan_from", "completion_threshold", "co
 # How every guided VLA of the method acts: the fields of its inference config.
 POLICY_KEYS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(VlaInferenceConfig))
 OPTION_KEYS = ("state", *SEARCH_KEYS, *METHOD_KEYS, *POLICY_KEYS)
+STATE_SOURCES = ("estimated", "true")  # the state option; a bool means "true" (True) or "estimated" (False)
 
 
 def _search_options(opts: dict[str, Any]) -> dict[str, Any]:
@@ -178,8 +183,31 @@ def _oracle_plan_logic(root: str | Path, **opts: Any) -> Method:
                   **_method_options(opts))
 
 
+def _true_state(opts: dict[str, Any]) -> bool:
+    """Whether the ``state`` option asks for the simulator's true state: "true" / True, or "estimated" / False
+    (a YAML or JSON ``true`` arrives as a bool, which once fell through to the estimate unnoticed)."""
+    state = opts.get("state", "estimated")
+    if isinstance(state, bool):
+        return state
+    if isinstance(state, str) and state in STATE_SOURCES:
+        return state == "true"
+    raise HwmError(f"method option state takes one of {', '.join(STATE_SOURCES)} (or a bool), got {state!r}")
+
+
+def check_options(opts: dict[str, Any]) -> None:
+    """Refuse an option of the wrong type or outside its range (the field's own check: SearchConfig, Method,
+    VlaInferenceConfig), so that a bad value stops before any component loads."""
+    _true_state(opts)
+    SearchConfig(**_search_options(opts))
+    for key, value in _method_options(opts).items():
+        check_value(Method, key, value)
+        if key in CHOICES:
+            check_choice(key, value)
+    VlaInferenceConfig(**{k: opts[k] for k in POLICY_KEYS if k in opts})
+
+
 def _estimator(root: str | Path, opts: dict[str, Any]) -> Any:
-    if opts.get("state", "estimated") == "true":
+    if _true_state(opts):
         return GroundTruthState()
     from hwm.runtime.learned import LearnedStateEstimator
 
@@ -193,6 +221,7 @@ def build_method(name: str, checkpoints: str | Path = "checkpoints/tiny", **opts
     unknown = sorted(set(opts) - set(OPTION_KEYS))
     if unknown:
         raise HwmError(f"unknown method option(s) {unknown}; known: {list(OPTION_KEYS)}")
+    check_options(opts)
     if Path(checkpoints).exists():  # a method with no learned part (expert) needs no folder
         from hwm.runtime.checkpoints import open_checkpoints
 

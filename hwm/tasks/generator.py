@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import numbers
 import random
 from dataclasses import dataclass
 
-from hwm.errors import PlanningFailed
+from hwm.errors import HwmError, PlanningFailed
 from hwm.logic.core import Atom
 from hwm.logic.planner import PlanResult, plan
 from hwm.tasks.spec import TaskSpec
@@ -23,6 +24,7 @@ MOVABLE_CLASSES = (
 SURFACE_CLASSES = ("wooden_tray", "plate", "cabinet_top")
 CONTAINER_CLASSES = ("basket",)
 DRAWER_CLASSES = ("drawer",)
+MAX_STEPS = 20  # the longest plans the generator is built for (docs/logic.md; `hwm random --max-steps`)
 
 
 @dataclass(frozen=True)
@@ -110,6 +112,21 @@ def _sample(rng: random.Random, target: int, name: str) -> TaskSpec:
     )
 
 
+def _check_arguments(**values: int) -> None:
+    """Refuse an argument of random_problem that is no whole number or lies outside its range."""
+    lowest = {"seed": 0, "min_steps": 1, "max_steps": 1, "max_tries": 1, "optimal_budget": 0}
+    for name, value in values.items():
+        if not isinstance(value, numbers.Integral) or isinstance(value, bool):
+            raise HwmError(f"random_problem: {name} takes a whole number, got {value!r}")
+        if value < lowest[name]:
+            raise HwmError(f"random_problem: {name} must be >= {lowest[name]}, got {value}")
+    if values["max_steps"] > MAX_STEPS:
+        raise HwmError(f"random_problem: max_steps must be <= {MAX_STEPS}, got {values['max_steps']}")
+    if values["min_steps"] > values["max_steps"]:
+        raise HwmError(f"random_problem: min_steps must be <= max_steps, got {values['min_steps']} > "
+                       f"{values['max_steps']}")
+
+
 def random_problem(
     seed: int, min_steps: int = 1, max_steps: int = 20, max_tries: int = 12,
     optimal_budget: int = 3000,
@@ -119,9 +136,15 @@ def random_problem(
     A target length is drawn uniformly first, so lengths spread across the range. The plan comes
     from GBFS (fast); A* with LM-cut then tries, within ``optimal_budget`` expansions, to find a
     shorter one or prove it optimal (``solution.optimal`` says which).
+
+    A bad argument is an HwmError naming it; no problem of a fitting length within ``max_tries`` samples is
+    PlanningFailed.
     """
-    if not 1 <= min_steps <= max_steps:
-        raise ValueError(f"need 1 <= min_steps <= max_steps, got {min_steps}, {max_steps}")
+    _check_arguments(seed=seed, min_steps=min_steps, max_steps=max_steps, max_tries=max_tries,
+                     optimal_budget=optimal_budget)
+    # numpy integers pass the check; random.Random takes only Python ints
+    seed, min_steps, max_steps = int(seed), int(min_steps), int(max_steps)
+    max_tries, optimal_budget = int(max_tries), int(optimal_budget)
     rng = random.Random(seed)
     target = rng.randint(min_steps, max_steps)
     best: tuple[int, TaskSpec, PlanResult] | None = None
@@ -141,7 +164,8 @@ def random_problem(
         if gap == 0:
             break
     if best is None:
-        raise RuntimeError(f"no problem with {min_steps}-{max_steps} steps after {max_tries} tries")
+        raise PlanningFailed(f"random_problem(seed={seed}): no problem with a plan of {min_steps}-{max_steps} steps "
+                             f"after {max_tries} tries; allow more tries (max_tries) or a wider range of steps")
     _, spec, result = best
     ref = tuple((a.name, a.args) for a in result.actions)
     spec = dataclasses.replace(spec, reference_plan=ref, plan_length=len(ref))

@@ -399,7 +399,7 @@ def test_a_camera_with_shift_zero_is_never_moved():
     assert moved[:, 0].abs().max() > 0 and not torch.equal(out[:, 0], img[:, 0])
     with pytest.raises(HwmError, match="3 values for 2 cameras"):
         config_parts("micro", shift_pixels=[1, 2, 3])["training"].camera_shifts(cfg.cameras)
-    with pytest.raises(HwmError, match="non-negative"):
+    with pytest.raises(HwmError, match="shift_pixels must be >= 0"):
         config_parts("micro", shift_pixels=[-1, 0])
 
 

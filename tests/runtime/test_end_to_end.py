@@ -54,7 +54,7 @@ def micro_checkpoints(tmp_path_factory):
 
 def test_hwm_and_oracle_rows_run_end_to_end_and_log(micro_checkpoints, tmp_path):
     cfg = BenchmarkConfig(["oracle-plan", "hwm"], [TASK], episodes=1, workers=1, videos=1,
-                          checkpoints=str(micro_checkpoints), options={"subtask_steps": 4, "completion_threshold": 1.1})
+                          checkpoints=str(micro_checkpoints), options={"subtask_steps": 4, "completion_threshold": 1.0})
     results = run_benchmark(cfg, tmp_path)
     assert set(results["methods"]) == {"oracle-plan", "hwm"}
     ep = tmp_path / "episodes" / "oracle-plan" / TASK.replace("/", "_")
@@ -83,7 +83,7 @@ def test_an_episode_depends_on_its_seed_only_not_on_the_episodes_run_before(micr
         return np.stack(seen)
 
     env = gym.make("hwm/Tabletop-v0", task=TASK, image_size=32)
-    opts = {"subtask_steps": 6, "completion_threshold": 1.1}
+    opts = {"subtask_steps": 6, "completion_threshold": 1.0}  # the head never fires: it must exceed 1
     reused = build_method("oracle-plan", str(micro_checkpoints), **opts)
     states(reused, 2_000_001)  # another episode first
     after_another = states(reused, 2_000_000)
@@ -122,7 +122,7 @@ def test_method_options_reach_the_policy_and_unknown_ones_are_refused(micro_chec
     assert policy.inference.n_action_steps == 1
     with pytest.raises(HwmError, match="unknown method option"):
         build_method("hwm", str(micro_checkpoints), subtask_step=300)  # a typo is an error, not ignored
-    with pytest.raises(HwmError, match="n_action_steps and num_denoise_steps must be >= 1"):
+    with pytest.raises(HwmError, match=r"VlaInferenceConfig\.n_action_steps must be >= 1"):
         build_method("oracle-plan", str(micro_checkpoints), n_action_steps=0)
 
 

@@ -9,32 +9,34 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from hwm.configs import Checked, fraction, positive, ranged, seed_field
 from hwm.errors import HwmError
 from hwm.models.common.presets import check_unique_fields, pick_parts, pick_preset
 
 
 @dataclass
-class EncoderConfig:
+class EncoderConfig(Checked):
     type: ClassVar[str] = "encoder"
 
     backbone: str = "tiny"
     """"tiny": a random-init SiglipVisionModel pretrained here on simulator frames; "pretrained": a local SigLIP."""
     pretrained_path: str | None = None
     """Local SigLIP folder of the pretrained backbone (nothing is downloaded)."""
-    image_size: int = 128
+    image_size: int = ranged(128, lo=1)
     """Input pixels per side; objects are ~8-12 px across at 128 px, so frames are not downsampled further."""
-    patch_size: int = 16
+    patch_size: int = ranged(16, lo=1)
     """Pixels per patch side: 128 / 16 = 8 x 8 = 64 tokens (the token count, not the pixels, sets the cost)."""
-    hidden_size: int = 128
+    hidden_size: int = ranged(128, lo=1)
     """Width of the transformer and of every output token (the feature dimension D)."""
-    num_layers: int = 4
+    num_layers: int = ranged(4, lo=1)
     """Transformer layers."""
-    num_heads: int = 4
+    num_heads: int = ranged(4, lo=1)
     """Attention heads per layer."""
-    intermediate_size: int = 256
+    intermediate_size: int = ranged(256, lo=1)
     """Hidden width of each layer's MLP."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.backbone not in ("tiny", "pretrained"):
             raise HwmError(f"encoder backbone must be 'tiny' or 'pretrained', got {self.backbone!r}")
         if self.backbone == "pretrained" and not self.pretrained_path:
@@ -48,23 +50,19 @@ class EncoderConfig:
 
 
 @dataclass
-class EncoderTrainingConfig:
-    mask_ratio: float = 0.3
+class EncoderTrainingConfig(Checked):
+    mask_ratio: float = fraction(0.3, hi_open=True)
     """Fraction of patches hidden (set to grey) in the masked-patch pretraining (MaskedPatchAutoencoder)."""
-    steps: int = 3000
+    steps: int = ranged(3000, lo=0)
     """Optimizer steps (0: only write the config, as for a pretrained SigLIP)."""
-    batch_size: int = 48
+    batch_size: int = ranged(48, lo=1)
     """Frames per step."""
-    lr: float = 1e-3
+    lr: float = positive(1e-3)
     """Peak learning rate (AdamW, cosine decay)."""
-    warmup_steps: int = 100
+    warmup_steps: int = ranged(100, lo=0)
     """Linear warm-up steps of the learning rate."""
-    seed: int = 0
+    seed: int = seed_field(0)
     """Seed of the batch order and the masks."""
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.mask_ratio < 1.0:
-            raise HwmError(f"mask_ratio must be in [0, 1), got {self.mask_ratio}")
 
 
 CLASSES: dict[str, type] = {"model": EncoderConfig, "training": EncoderTrainingConfig}

@@ -11,39 +11,40 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
+from hwm.configs import Checked, fraction, positive, ranged, seed_field
 from hwm.errors import HwmError
 from hwm.models.common.presets import check_unique_fields, pick_parts, pick_preset
 
 
 @dataclass
-class LwmConfig:
+class LwmConfig(Checked):
     type: ClassVar[str] = "lwm"
 
     backbone: str = "tiny"
     """"tiny": a random-init Qwen3 with our tokenizer; "pretrained": a local Hugging Face checkpoint (the paper)."""
     pretrained_path: str | None = None
     """Local folder of the pretrained backbone (the paper: Qwen3-4B-Instruct); nothing is downloaded."""
-    hidden_size: int = 192
+    hidden_size: int = ranged(192, lo=1)
     """Width of the tiny Qwen3."""
-    num_layers: int = 4
+    num_layers: int = ranged(4, lo=1)
     """Decoder layers of the tiny Qwen3."""
-    num_heads: int = 4
+    num_heads: int = ranged(4, lo=1)
     """Query heads per layer."""
-    num_kv_heads: int = 2
+    num_kv_heads: int = ranged(2, lo=1)
     """Key/value heads per layer (grouped-query attention; divides num_heads)."""
-    head_dim: int = 48
+    head_dim: int = ranged(48, lo=1)
     """Width of one attention head."""
-    intermediate_size: int = 512
+    intermediate_size: int = ranged(512, lo=1)
     """Hidden width of each layer's MLP."""
-    max_length: int = 448
+    max_length: int = ranged(448, lo=1)
     """Longest prompt + completion in tokens; longer training records are dropped (and counted)."""
     chat_format: bool = False
     """Wrap each prompt in the backbone's chat template (pretrained instruction-tuned backbones)."""
-    lora_rank: int = 0
+    lora_rank: int = ranged(0, lo=0)
     """LoRA rank of a pretrained backbone (0: full fine-tuning)."""
-    lora_alpha: int = 32
+    lora_alpha: int = ranged(32, lo=1)
     """LoRA scaling numerator (the update is scaled by lora_alpha / lora_rank)."""
-    lora_dropout: float = 0.05
+    lora_dropout: float = fraction(0.05, hi_open=True)
     """Dropout on the LoRA input."""
     lora_targets: list[str] = field(default_factory=lambda: [
         "q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj"])
@@ -54,6 +55,7 @@ class LwmConfig:
     """Add a <missing> line (the goal atoms the state lacks) to every prompt, in training and search alike."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.backbone not in ("tiny", "pretrained"):
             raise HwmError(f"lwm backbone must be 'tiny' or 'pretrained', got {self.backbone!r}")
         if self.backbone == "pretrained" and not self.pretrained_path:
@@ -65,24 +67,24 @@ class LwmConfig:
 
 
 @dataclass
-class LwmTrainingConfig:
-    search_repeats: int = 2
+class LwmTrainingConfig(Checked):
+    search_repeats: int = ranged(2, lo=1)
     """Copies of each search record: every step has one search and several judge records, so the proposer
     is not starved by the judge's data."""
-    steps: int = 2400
+    steps: int = ranged(2400, lo=1)
     """Optimizer steps."""
-    batch_size: int = 32
+    batch_size: int = ranged(32, lo=1)
     """Records per step (batched by similar length)."""
-    lr: float = 2e-3
+    lr: float = positive(2e-3)
     """Peak learning rate (AdamW, cosine decay)."""
-    warmup_steps: int = 100
+    warmup_steps: int = ranged(100, lo=0)
     """Linear warm-up steps of the learning rate."""
-    seed: int = 0
+    seed: int = seed_field(0)
     """Seed of the initial weights and of the batch order."""
 
 
 @dataclass
-class LwmInferenceConfig:
+class LwmInferenceConfig(Checked):
     fast_decode: bool = True
     """Decode the tiny backbone with our KV-cached loop (decode_lwm.py) instead of transformers' generate():
     the same greedy output with several times less Python overhead per token."""

@@ -26,76 +26,7 @@ from hwm.errors import HwmError
 from hwm.logic.codec import EMPTY_STATE, format_action, format_atom, parse_action, parse_state
 from hwm.logic.core import Atom, GroundAction, Problem
 from hwm.models.lwm.modeling_lwm import LogicalWorldModel
-
-
-@dataclass
-class SearchConfig:
-    beam_width: int = 2
-    # Sampled proposals per beam and step. 8 rather than 4: LoHo plan success 95% against 88%, and
-    # with each prompt read once for all its samples a LoHo plan takes 1.83 s (median), not 2.12 s.
-    proposals: int = 8
-    temperature: float = 0.7
-    max_steps: int = 30
-    use_judge: bool = True
-    verifier: bool = False
-    left_weight: float = 0.5
-    seed: int = 0
-    constrain_objects: bool = True  # never decode the name of an object the problem does not have
-    # Drop a candidate whose predicted state was already reached in this search: a pick followed by
-    # a place back where it was is a loop, and beams otherwise fill up with such loops.
-    avoid_revisits: bool = True
-    # When every proposal of a step is unusable, draw again (hotter) this many times before giving up.
-    resample: int = 2
-    # Reject a proposal that contradicts the state it was proposed from: its stated reasons
-    # ("because") must hold there and its "del" atoms must be there. This checks the model's output
-    # against its own state only; it knows nothing of the action schemas (that is the verifier).
-    self_consistent: bool = True
-    # The start state may lack true atoms (a state estimator's miss, the robustness eval's dropout).
-    # Then a stated reason or "del" atom absent from the state is not a contradiction but the
-    # model's inference of a hidden fact: it is believed (added to the state) instead of rejected.
-    # Only reasons that contradict the state ("(not p)" with p present) still reject, and claims about an object
-    # the state already describes (believed_state).
-    incomplete_state: bool = False
-    # Decode each proposal's positive reasons from its state's atoms (hwm/models/lwm/constrain_lwm.py), so
-    # that a sample which would copy a goal atom as a reason names a true fact instead. Only with
-    # self_consistent (it enforces while decoding what that check would reject) and a complete state.
-    ground_reasons: bool = True
-    # With incomplete_state: every atom a proposal asks us to believe costs this much log-score along the
-    # path, so that a proposal that needs no hidden fact wins over one that invents one (measured: a
-    # model that samples more freely "put in" the object it does not hold, believing it grasped).
-    believe_weight: float = 1.0
-    # When no beam has a usable child, continue from the best alternatives set aside at the latest
-    # step that had some (depth-first backtracking), instead of giving up.
-    backtrack: bool = True
-    # Rank also by the goal atoms still missing from the *predicted* state (0 = judge only).
-    goal_weight: float = 1.0
-    # When a search ends without reaching the goal (in its own predicted states), search again with
-    # other sampling seeds, this many times: sampled search from one fixed seed fails the same way
-    # on every episode that starts from the same state.
-    restarts: int = 2
-    # Proposals per beam in those later searches (0 = ``proposals``): a search that failed with 8 samples
-    # per state draws more, so that the easy problems keep the first search's speed (measured on 10 random
-    # problems of 10-20 steps: 16 after a failure solves 6 against 4; 16 from the start cost LoHo 1%).
-    restart_proposals: int = 16
-    # Keep searching with fresh seeds until this many searches have reached the goal (or restarts +
-    # best_of searches are spent) and return the shortest plan. Judged in the model's own predicted
-    # states: no symbolic check. After a plan of M steps, later searches stop at M - 1 steps.
-    best_of: int = 1
-    # "beam": keep the beam_width best children of the current beams at every depth (backtracking only when
-    # none is usable). "best-first": a tree search that keeps every unexpanded node in one frontier and
-    # expands the beam_width best of them, at any depth, each round; it returns to an earlier, better node
-    # as soon as a branch turns out worse, where beam search keeps going down the branch it holds.
-    strategy: str = "beam"
-    # best-first: rounds (each expands up to beam_width nodes) before the search gives up.
-    expansions: int = 60
-
-    def __post_init__(self) -> None:
-        if self.strategy not in ("beam", "best-first"):
-            raise HwmError(f"search strategy must be 'beam' or 'best-first', got {self.strategy!r}")
-
-    @classmethod
-    def greedy(cls) -> SearchConfig:
-        return cls(beam_width=1, proposals=1, temperature=0.0, use_judge=False, restarts=0)
+from hwm.models.lwm.search_config import SearchConfig  # defined without torch; importable from here too
 
 
 @dataclass
@@ -187,9 +118,7 @@ def _parse_fields(fields: dict[str, str], problem: Problem) -> tuple[GroundActio
 def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[Atom] | None = None,
                   cfg: SearchConfig | None = None) -> LwmPlan:
     """Search for a plan; on failure restart with fresh seeds (``cfg.restarts``). Time and counts add up."""
-    cfg = cfg or SearchConfig()
-    if cfg.best_of < 1:
-        raise HwmError(f"best_of must be at least 1, got {cfg.best_of}")
+    cfg = cfg or SearchConfig()  # its fields were checked when it was built (best_of >= 1, ...)
     t0 = time.perf_counter()
     props = rejected = failed = found = 0
     out = best = None
@@ -198,7 +127,7 @@ def plan_with_lwm(model: LogicalWorldModel, problem: Problem, init: frozenset[At
         if r and cfg.restart_proposals:
             changes["proposals"] = cfg.restart_proposals
         if best is not None:  # only a shorter plan can win now
-            changes["max_steps"] = len(best.actions) - 1
+            changes["max_steps"] = max(0, len(best.actions) - 1)  # 0: nothing shorter to search for
         run = SearchConfig(**{**cfg.__dict__, **changes}) if changes else cfg
         search = _best_first if run.strategy == "best-first" else _search
         out = search(model, problem, init, run) if run.max_steps > 0 else None

@@ -10,12 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
+from hwm.configs import Checked, fraction, positive, ranged, seed_field
 from hwm.errors import HwmError
 from hwm.models.common.presets import check_unique_fields, pick_parts, pick_preset
 
 
 @dataclass
-class StateConfig:
+class StateConfig(Checked):
     type: ClassVar[str] = "state_estimator"
 
     backbone: str = "tiny"
@@ -27,18 +28,19 @@ class StateConfig:
     cameras: list[str] = field(default_factory=lambda: ["observation.images.agentview",
                                                         "observation.images.wrist"])
     """Cameras whose φ tokens the classifier reads."""
-    state_dim: int = 5
+    state_dim: int = ranged(5, lo=1)
     """Size of the robot state q (observation.state)."""
-    hidden_size: int = 128
+    hidden_size: int = ranged(128, lo=1)
     """Width of the classifier's transformer."""
-    num_layers: int = 2
+    num_layers: int = ranged(2, lo=1)
     """Transformer layers over the image tokens and q."""
-    num_heads: int = 4
+    num_heads: int = ranged(4, lo=1)
     """Attention heads (also of the atom queries' cross-attention)."""
-    dropout: float = 0.1
+    dropout: float = fraction(0.1, hi_open=True)
     """Dropout in the transformer and the cross-attention."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.backbone not in ("tiny", "vlm"):
             raise HwmError(f"state estimator backbone must be 'tiny' or 'vlm', got {self.backbone!r}")
         if self.backbone == "vlm" and not self.pretrained_path:
@@ -46,18 +48,18 @@ class StateConfig:
 
 
 @dataclass
-class StateTrainingConfig:
-    steps: int = 3000
-    """Optimizer steps."""
-    batch_size: int = 64
+class StateTrainingConfig(Checked):
+    steps: int = ranged(3000, lo=0)
+    """Optimizer steps (0 for the vlm backbone, which is prompted, not trained)."""
+    batch_size: int = ranged(64, lo=1)
     """Frames per step."""
-    lr: float = 1e-3
+    lr: float = positive(1e-3)
     """Peak learning rate (AdamW, cosine decay)."""
-    warmup_steps: int = 100
+    warmup_steps: int = ranged(100, lo=0)
     """Linear warm-up steps of the learning rate."""
-    frame_stride: int = 2
+    frame_stride: int = ranged(2, lo=1)
     """Train on every n-th frame (plus every subtask-boundary frame)."""
-    seed: int = 0
+    seed: int = seed_field(0)
     """Seed of the batch order."""
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from hwm.configs import Checked, bounds, fraction, positive, ranged, seed_field
 from hwm.errors import HwmError
 from hwm.models.common.presets import check_unique_fields, pick_parts, pick_preset
 
@@ -36,7 +37,7 @@ DERIVED_FIELDS = ("vocab", "camera_geometry", "goal_dim", "goal_tokens", "encode
 
 
 @dataclass
-class VlaConfig:
+class VlaConfig(Checked):
     """The network: everything rebuilding it needs besides :class:`VlaDerived`."""
 
     variant: str = "hwm"
@@ -45,59 +46,60 @@ class VlaConfig:
     """tiny: random-init Gemma experts; paligemma: the understanding expert from a local PaliGemma."""
     pretrained_path: str | None = None
     """Local PaliGemma folder for backbone=paligemma (nothing is downloaded)."""
-    num_layers: int = 4
+    num_layers: int = ranged(4, lo=1)
     """Transformer layers of every expert (the experts share one attention per layer)."""
-    num_heads: int = 4
+    num_heads: int = ranged(4, lo=1)
     """Attention heads per layer, shared by the experts."""
-    num_kv_heads: int = 4
+    num_kv_heads: int = ranged(4, lo=1)
     """Key/value heads (grouped-query attention when fewer than num_heads)."""
-    head_dim: int = 32
+    head_dim: int = ranged(32, lo=1)
     """Width of one attention head."""
-    width_understanding: int = 128
+    width_understanding: int = ranged(128, lo=1)
     """Hidden width of the understanding expert (images, state, text, [CLS])."""
-    width_goal: int = 128
+    width_goal: int = ranged(128, lo=1)
     """Hidden width of the goal expert (the subgoal's phi tokens; hwm variant)."""
-    width_action: int = 128
+    width_action: int = ranged(128, lo=1)
     """Hidden width of the action expert (the noisy action chunk)."""
-    mlp_understanding: int = 256
+    mlp_understanding: int = ranged(256, lo=1)
     """MLP width of the understanding expert."""
-    mlp_goal: int = 256
+    mlp_goal: int = ranged(256, lo=1)
     """MLP width of the goal expert."""
-    mlp_action: int = 256
+    mlp_action: int = ranged(256, lo=1)
     """MLP width of the action expert."""
     image_tokenizer: str = "conv"
     """conv: a small trainable CNN on raw pixels; phi: the frozen encoder's patch tokens, projected."""
-    image_size: int = 64
+    image_size: int = ranged(64, lo=1)
     """Pixels per side the conv tokenizer sees (frames are resized to it)."""
-    conv_channels: list[int] = field(default_factory=lambda: [32, 64, 96])
+    conv_channels: list[int] = field(default_factory=lambda: [32, 64, 96], metadata=bounds(lo=1))
     """Channels of the conv tokenizer's blocks: three stride-2 blocks, then one more at the last width."""
-    image_grid: int = 4
+    image_grid: int = ranged(4, lo=1)
     """Conv tokens per camera = image_grid^2, plus one spatial-softmax keypoint token."""
-    keypoints: int = 16
+    keypoints: int = ranged(16, lo=1)
     """Spatial-softmax keypoints per camera; keypoint 0 is trained onto the named object."""
     film_text: bool = False
     """FiLM the conv features by the instruction (RT-1 style), so the keypoints find the named object."""
     cameras: list[str] = field(default_factory=lambda: ["observation.images.agentview",
                                                         "observation.images.wrist"])
     """Observation keys of the cameras the policy reads, in token order."""
-    state_dim: int = 5
+    state_dim: int = ranged(5, lo=1)
     """Width of observation.state (x, y, z, yaw, finger opening)."""
     command_input: bool = False
     """Also read the commanded pose's lead over the measured one (the command runs ahead while moving)."""
     triangulate_target: bool = False
     """Also read where keypoint 0 of both cameras puts the target, triangulated in metres (two conv cameras)."""
-    max_text_tokens: int = 24
+    max_text_tokens: int = ranged(24, lo=1)
     """Word tokens of the conditioning text (longer texts are cut)."""
-    goal_pool: int = 16
+    goal_pool: int = ranged(16, lo=1)
     """At most this many goal (and phi image) tokens: average pooling over phi's grid."""
-    action_dim: int = 5
+    action_dim: int = ranged(5, lo=1)
     """Width of one action (dx, dy, dz, dyaw, grip)."""
-    chunk_size: int = 10
+    chunk_size: int = ranged(10, lo=1)
     """Actions per flow-matching chunk (k)."""
-    grounding_scale: float = 0.1
+    grounding_scale: float = positive(0.1)
     """Metres per unit of the grounding head's output (the target's offset from the gripper)."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.variant not in VARIANTS:
             raise HwmError(f"vla variant must be one of {VARIANTS}, got {self.variant!r}")
         if self.backbone not in ("tiny", "paligemma"):
@@ -108,8 +110,6 @@ class VlaConfig:
             raise HwmError(f"image_tokenizer must be one of {IMAGE_TOKENIZERS}, got {self.image_tokenizer!r}")
         if self.num_heads % self.num_kv_heads:
             raise HwmError("num_heads must be a multiple of num_kv_heads")
-        if self.grounding_scale <= 0:
-            raise HwmError(f"grounding_scale must be > 0, got {self.grounding_scale}")
         if self.triangulate_target and (self.image_tokenizer != "conv" or len(self.cameras) != 2):
             raise HwmError("triangulate_target needs image_tokenizer='conv' and two cameras")
 
@@ -132,64 +132,55 @@ class VlaConfig:
 
 
 @dataclass
-class VlaTrainingConfig:
+class VlaTrainingConfig(Checked):
     """The schedule, the losses and how training samples its data."""
 
-    steps: int = 6000
+    steps: int = ranged(6000, lo=1)
     """Optimizer steps."""
-    batch_size: int = 64
+    batch_size: int = ranged(64, lo=1)
     """Samples per step."""
-    lr: float = 1e-3
+    lr: float = positive(1e-3)
     """Peak learning rate (AdamW, linear warm-up, cosine decay)."""
-    warmup_steps: int = 200
+    warmup_steps: int = ranged(200, lo=0)
     """Steps of linear warm-up."""
-    weight_decay: float = 0.01
+    weight_decay: float = ranged(0.01, lo=0)
     """AdamW weight decay."""
-    ema_decay: float = 0.999
+    ema_decay: float = fraction(0.999, hi_open=True)
     """Decay of the weights' moving average; the saved policy holds the average."""
-    completion_weight: float = 0.5
+    completion_weight: float = ranged(0.5, lo=0)
     """Weight of the completion head's BCE next to the flow loss."""
-    grounding_weight: float = 1.0
+    grounding_weight: float = ranged(1.0, lo=0)
     """Weight of the grounding losses (target offset from [CLS], keypoint 0 heatmaps); needs logic.target_position."""
-    shift_pixels: int | list[int] = 4
+    shift_pixels: int | list[int] = field(default=4, metadata=bounds(lo=0))
     """Random-shift augmentation in pixels: one value for every camera, or one per camera in `cameras` order."""
-    color_jitter: float = 0.15
+    color_jitter: float = fraction(0.15)
     """Brightness / contrast / saturation factors drawn in [1 - j, 1 + j]."""
     balance_primitives: bool = True
     """Sample each primitive type with mass ~ sqrt(its frames), so rare primitives are seen more."""
     primitive_weights: dict[str, float] | None = None
     """Extra sampling mass per primitive type, e.g. {"close-drawer drawer_1": 1.5}."""
-    max_segment_frames: int | None = 150
+    max_segment_frames: int | None = ranged(150, lo=1)
     """Never sample subtask segments longer than this (an expert flailing in a jammed state); None keeps all."""
     skip_injected: bool = False
     """Never sample frames where the expert acts out a deliberate mistake (logic.injected); its correction is kept."""
-    correction_weight: float = 1.0
+    correction_weight: float = positive(1.0)
     """Sampling factor of the first correction_frames frames after such a mistake."""
-    correction_frames: int = 20
+    correction_frames: int = ranged(20, lo=0)
     """How many frames after a deliberate mistake count as its correction."""
-    lead_in_frames: int = 0
+    lead_in_frames: int = ranged(0, lo=0)
     """Also start each segment from up to this many of the previous subtask's retreat frames (where the runtime
     hands over)."""
     init_from: str | list[dict[str, Any]] | None = None
     """Warm start: copy every tensor whose name and shape match from this policy folder ("A+B": B over A), or from
     a list of sources [{"path": folder, "only": [tensor-name prefixes]}, ...] (later ones override earlier ones;
     without "only" every tensor)."""
-    seed: int = 0
+    seed: int = seed_field(0)
     """Seed of the sampler, the noise and the initialisation."""
 
     def __post_init__(self) -> None:
-        if self.grounding_weight < 0:
-            raise HwmError(f"grounding_weight must be >= 0, got {self.grounding_weight}")
-        if self.max_segment_frames is not None and self.max_segment_frames < 1:
-            raise HwmError(f"max_segment_frames must be >= 1 or None, got {self.max_segment_frames}")
-        if self.correction_weight <= 0 or self.correction_frames < 0:
-            raise HwmError(f"correction_weight must be > 0 and correction_frames >= 0, got {self.correction_weight}, "
-                           f"{self.correction_frames}")
+        super().__post_init__()  # types, finite numbers, the ranges declared above
         if self.primitive_weights and any(not w > 0 for w in self.primitive_weights.values()):
             raise HwmError(f"primitive_weights must be positive, got {self.primitive_weights}")
-        shifts = self.shift_pixels if isinstance(self.shift_pixels, list) else [self.shift_pixels]
-        if any(not isinstance(v, int) or isinstance(v, bool) or v < 0 for v in shifts):
-            raise HwmError(f"shift_pixels must be non-negative integers, got {self.shift_pixels}")
 
     def camera_shifts(self, cameras: list[str]) -> list[int]:
         """The random-shift range in pixels of each camera, in ``cameras`` order."""
@@ -201,18 +192,13 @@ class VlaTrainingConfig:
 
 
 @dataclass
-class VlaInferenceConfig:
+class VlaInferenceConfig(Checked):
     """How a trained policy acts; changing these needs no retraining (``--set`` at evaluation)."""
 
-    n_action_steps: int = 5
+    n_action_steps: int = ranged(5, lo=1)
     """Actions executed from each sampled chunk before sampling the next."""
-    num_denoise_steps: int = 10
+    num_denoise_steps: int = ranged(10, lo=1)
     """Euler steps that integrate the flow from noise to a chunk."""
-
-    def __post_init__(self) -> None:
-        if self.n_action_steps < 1 or self.num_denoise_steps < 1:
-            raise HwmError(f"n_action_steps and num_denoise_steps must be >= 1, got {self.n_action_steps}, "
-                           f"{self.num_denoise_steps}")
 
 
 @dataclass

@@ -9,40 +9,41 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
+from hwm.configs import Checked, bounds, fraction, positive, ranged, seed_field
 from hwm.models.common.presets import check_unique_fields, pick_parts, pick_preset
 
 
 @dataclass
-class PixelConfig:
+class PixelConfig(Checked):
     type: ClassVar[str] = "vwm_pixel"
 
-    image_size: int = 128
+    image_size: int = ranged(128, lo=1)
     """Pixels per side of the goal camera's images it reads and generates."""
-    channels: list[int] = field(default_factory=lambda: [24, 48, 96])
+    channels: list[int] = field(default_factory=lambda: [24, 48, 96], metadata=bounds(lo=1))
     """Channels of the U-Net's levels (each further level halves the resolution)."""
-    cond_dim: int = 128
+    cond_dim: int = ranged(128, lo=1)
     """Width of the condition (text of a_{m+1} and X_{m+1}, and q) that FiLM-modulates every block."""
-    state_dim: int = 5
+    state_dim: int = ranged(5, lo=1)
     """Size of the robot state q (observation.state)."""
-    max_text_tokens: int = 96
+    max_text_tokens: int = ranged(96, lo=1)
     """Symbol tokens kept of the text of a_{m+1} and X_{m+1}."""
     goal_camera: str = "observation.images.agentview"
     """The camera whose subgoal image is generated (and whose φ is then f_pred)."""
 
 
 @dataclass
-class PixelTrainingConfig:
-    steps: int = 3000
+class PixelTrainingConfig(Checked):
+    steps: int = ranged(3000, lo=1)
     """Optimizer steps."""
-    batch_size: int = 32
+    batch_size: int = ranged(32, lo=1)
     """Subtask samples per step."""
-    lr: float = 2e-3
+    lr: float = positive(2e-3)
     """Peak learning rate (AdamW, cosine decay)."""
-    warmup_steps: int = 100
+    warmup_steps: int = ranged(100, lo=0)
     """Linear warm-up steps of the learning rate."""
-    first_frame_fraction: float = 0.5
+    first_frame_fraction: float = fraction(0.5)
     """Share of samples whose obs is the subtask's first frame (the query time); the rest any frame before the goal."""
-    seed: int = 0
+    seed: int = seed_field(0)
     """Seed of the batch sampling."""
 
 

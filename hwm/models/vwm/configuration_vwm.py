@@ -10,49 +10,51 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
+from hwm.configs import Checked, fraction, positive, ranged, seed_field
 from hwm.errors import HwmError
 from hwm.models.common.presets import check_unique_fields, pick_parts, pick_preset
 
 
 @dataclass
-class VwmConfig:
+class VwmConfig(Checked):
     type: ClassVar[str] = "vwm"
 
     backbone: str = "tiny"
     """"tiny": random-init Gemma experts; "pretrained": the understanding expert is a local PaliGemma's Gemma."""
     pretrained_path: str | None = None
     """Local PaliGemma folder of the pretrained backbone (the paper); nothing is downloaded."""
-    hidden_size: int = 128
+    hidden_size: int = ranged(128, lo=1)
     """Width of the understanding expert."""
-    pred_hidden_size: int = 128
+    pred_hidden_size: int = ranged(128, lo=1)
     """Width of the prediction expert."""
-    num_layers: int = 4
+    num_layers: int = ranged(4, lo=1)
     """Layers of each expert (shared attention needs the same depth)."""
-    num_heads: int = 4
+    num_heads: int = ranged(4, lo=1)
     """Attention heads of each expert."""
-    num_kv_heads: int = 1
+    num_kv_heads: int = ranged(1, lo=1)
     """Key/value heads of each expert (divides num_heads)."""
-    head_dim: int = 32
+    head_dim: int = ranged(32, lo=1)
     """Width of one attention head (the same in both experts)."""
-    intermediate_size: int = 256
+    intermediate_size: int = ranged(256, lo=1)
     """MLP width of the understanding expert."""
-    pred_intermediate_size: int = 256
+    pred_intermediate_size: int = ranged(256, lo=1)
     """MLP width of the prediction expert."""
     obs_cameras: list[str] = field(default_factory=lambda: ["observation.images.agentview",
                                                             "observation.images.wrist"])
     """Cameras whose φ tokens of obs_m the understanding expert reads."""
-    obs_pool: int = 2
+    obs_pool: int = ranged(2, lo=1)
     """Average-pool obs tokens over pool x pool patches for the understanding expert (fewer tokens, cheaper)."""
     goal_camera: str = "observation.images.agentview"
     """The camera whose keyframe's φ is f_goal; the flow predicts its change f_goal - f_obs."""
-    state_dim: int = 5
+    state_dim: int = ranged(5, lo=1)
     """Size of the robot state q (observation.state)."""
-    max_text_tokens: int = 96
+    max_text_tokens: int = ranged(96, lo=1)
     """Symbol tokens kept of the text of a_{m+1} and X_{m+1}."""
-    grounding_scale: float = 0.1
+    grounding_scale: float = positive(0.1)
     """Metres per unit of the grounding head's output (where a_{m+1}'s first argument is, from the gripper)."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.backbone not in ("tiny", "pretrained"):
             raise HwmError(f"vwm backbone must be 'tiny' or 'pretrained', got {self.backbone!r}")
         if self.backbone == "pretrained" and not self.pretrained_path:
@@ -64,35 +66,35 @@ class VwmConfig:
 
 
 @dataclass
-class VwmTrainingConfig:
-    swd_weight: float = 1.0
+class VwmTrainingConfig(Checked):
+    swd_weight: float = ranged(1.0, lo=0)
     """Weight of the sliced Wasserstein distance between the one-step estimate and f_goal."""
-    flow_weight: float = 1.0
+    flow_weight: float = ranged(1.0, lo=0)
     """Weight of the flow-matching MSE on the velocity."""
-    swd_projections: int = 64
+    swd_projections: int = ranged(64, lo=1)
     """Random 1-D projections of the sliced Wasserstein distance."""
-    change_weight: float = 2.0
+    change_weight: float = ranged(2.0, lo=0)
     """Flow MSE weight of a goal token: 1 + change_weight x its residual's norm / the mean (0: plain MSE); without
     it the model under-drew the change where the gripper goes (docs/vwm.md)."""
-    grounding_weight: float = 1.0
+    grounding_weight: float = ranged(1.0, lo=0)
     """Weight of the grounding and locate losses (where a_{m+1}'s object is, in metres and as a token cell)."""
-    steps: int = 4000
+    steps: int = ranged(4000, lo=1)
     """Optimizer steps."""
-    batch_size: int = 64
+    batch_size: int = ranged(64, lo=1)
     """Subtask samples per step."""
-    lr: float = 1e-3
+    lr: float = positive(1e-3)
     """Peak learning rate (AdamW, cosine decay)."""
-    warmup_steps: int = 100
+    warmup_steps: int = ranged(100, lo=0)
     """Linear warm-up steps of the learning rate."""
-    first_frame_fraction: float = 0.5
+    first_frame_fraction: float = fraction(0.5)
     """Share of samples whose obs is the subtask's first frame (the query time); the rest any frame before the goal."""
-    seed: int = 0
+    seed: int = seed_field(0)
     """Seed of the batch sampling."""
 
 
 @dataclass
-class VwmInferenceConfig:
-    flow_steps: int = 10
+class VwmInferenceConfig(Checked):
+    flow_steps: int = ranged(10, lo=1)
     """Euler steps from noise to f_pred per query."""
 
 
