@@ -462,37 +462,16 @@ class ConfigSetting:
         return item
 
 
-# Bounds of run-time settings that their dataclasses do not check themselves (hwm.runtime.controller.Method,
-# hwm.models.lwm.search_lwm.SearchConfig, VlaInferenceConfig): (lowest, highest, lowest excluded).
-SETTING_BOUNDS: dict[str, tuple[float | None, float | None, bool]] = {
-    "subtask_steps": (1, None, False), "completion_steps": (1, None, False), "completion_threshold": (0, 1, False),
-    "max_replans": (0, None, False), "retry_after": (0, None, False), "max_retries": (0, None, False),
-    "beam_width": (1, None, False), "proposals": (1, None, False), "temperature": (0, None, True),
-    "max_steps": (1, None, False), "restarts": (0, None, False), "best_of": (1, None, False),
-    "resample": (0, None, False), "seed": (0, SEED_MAX, False), "left_weight": (0, None, False),
-    "believe_weight": (0, None, False), "goal_weight": (0, None, False),
-    "n_action_steps": (1, None, False), "num_denoise_steps": (1, None, False),
-}
 STATE_SOURCES = ("estimated", "true")  # the benchmark's state= option
-
-
-def _bounded(key: str, value: Any) -> str | None:
-    lo, hi, lo_open = SETTING_BOUNDS.get(key, (None, None, False))
-    if not isinstance(value, int | float) or isinstance(value, bool):
-        return None
-    if lo is not None and (value <= lo if lo_open else value < lo):
-        return f"{key} must be {'>' if lo_open else '>='} {lo}"
-    if hi is not None and value > hi:
-        return f"{key} must be <= {hi}"
-    return None
 
 
 def typed_setting(item: str, classes: Sequence[type], extra: dict[str, Sequence[str]] | None = None) -> tuple[str, Any]:
     """One ``KEY=VALUE`` of run-time settings, typed by the dataclass among ``classes`` that has the field and
-    checked against :data:`SETTING_BOUNDS`; ``extra``: keys of no dataclass with their allowed values."""
+    checked against the range that field declares (``hwm.configs.value_problem``); ``extra``: keys of no
+    dataclass with their allowed values."""
     import dataclasses
 
-    from hwm.configs import coerce
+    from hwm.configs import coerce, value_problem
 
     key, value = split_setting(item)
     extra = extra or {}
@@ -511,7 +490,7 @@ def typed_setting(item: str, classes: Sequence[type], extra: dict[str, Sequence[
         typed = coerce(owner, key, value)
     except HwmError as err:
         raise BadValue(f"{_show(item)}: {err}") from None
-    problem = _bounded(key, typed)
+    problem = value_problem(owner, key, typed)
     if problem:
         raise BadValue(f"{_show(item)}: {problem}")
     return key, typed
@@ -531,7 +510,7 @@ def method_options(items: Iterable[str]) -> dict[str, Any]:
                 hint = f"did you mean {', '.join(close)}?" if close else f"known: {', '.join(OPTION_KEYS)}"
                 raise BadValue(f"{_show(item)}: unknown method option {key!r}; {hint}")
             if key in SEARCH_KEYS:
-                from hwm.models.lwm.search_lwm import SearchConfig  # imports torch: only for a search key
+                from hwm.models.lwm.search_config import SearchConfig
 
                 classes: list[type] = [SearchConfig]
             elif key in METHOD_KEYS:
@@ -584,7 +563,7 @@ def search_overrides(items: Iterable[str]) -> dict[str, Any]:
     items = list(items)
     if not items:
         return {}
-    from hwm.models.lwm.search_lwm import SearchConfig  # imports torch
+    from hwm.models.lwm.search_config import SearchConfig
 
     return _typed_items(items, [SearchConfig], "--search")
 

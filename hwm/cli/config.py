@@ -133,7 +133,8 @@ and, where it has run-time options, an **inference** config; values computed fro
 starts (vocabularies, feature sizes, camera geometry) are stored in the checkpoint's `derived` section, not
 here. The tables show each model's `tiny` preset (the CPU default); `hwm config show MODEL --preset paper`
 shows the paper-scale values. Override any field with `--set KEY=VALUE` on `hwm train MODEL` (any part) or
-`hwm eval MODEL` (inference fields); a value of the wrong type is refused with the field's type.
+`hwm eval MODEL` (inference fields); a value of the wrong type, a NaN or a value outside the field's range
+(given at the end of its description) is refused, naming the field.
 """
 
 
