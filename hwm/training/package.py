@@ -7,6 +7,7 @@ loading, so a truncated or edited file is a loud error).
 
     python -m hwm.training.package checkpoints/recipe.json --out checkpoints/tiny
     python -m hwm.training.package --refresh checkpoints/tiny   # after a config-format upgrade
+    python -m hwm.training.package --stamp checkpoints/tiny     # record tensor digests in older weight files
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from hwm.errors import HwmError
+from hwm.fileio import atomic_path, atomic_write_text
 from hwm.models.integrity import (
     DIGEST_KEY,
     MANIFEST,
@@ -210,6 +212,41 @@ def refresh(folder: str | Path) -> dict[str, Any]:
     return manifest
 
 
+def stamp(folder: str | Path) -> list[str]:
+    """Record the tensors' digest in every weight file of a packaged folder that lacks one (files packaged before
+    the digest existed), so that a corrupt copy is caught even without its manifest. The tensors are never
+    changed: each file is verified against the manifest first, rewritten with the same tensors and one more
+    metadata key, and re-read to prove its digest; then the manifest re-records the file. Returns what it
+    stamped."""
+    from safetensors.torch import save_file
+
+    from hwm.models.integrity import DIGEST_KEY, read_safetensors, tensors_digest
+
+    folder = Path(folder)
+    manifest, rows = _files(folder)
+    done = []
+    for name, fname, p, info in rows:
+        if not fname.endswith(".safetensors"):
+            continue
+        if not _matches(p, info):
+            raise HwmError(f"{folder}: {name}/{fname} does not match its manifest checksum; restore it first")
+        tensors, meta = read_safetensors(p, vouched=True)
+        if DIGEST_KEY in meta:
+            continue
+        digest = tensors_digest(tensors)
+        with atomic_path(p) as tmp:
+            save_file(tensors, str(tmp), metadata={**meta, DIGEST_KEY: digest})
+        again, meta2 = read_safetensors(p)
+        if meta2.get(DIGEST_KEY) != digest or tensors_digest(again) != digest:
+            raise HwmError(f"{p}: the stamped file does not read back the same tensors")
+        info.update(sha256=_sha256(p), bytes=p.stat().st_size)
+        done.append(f"{name}/{fname}")
+    if done:
+        manifest["total_mb"] = round(sum(info["bytes"] for *_, info in rows) / 2**20, 2)
+        atomic_write_text(folder / MANIFEST, json.dumps(manifest, indent=1))
+    return done
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("recipe", type=Path, nargs="?", help="JSON: component -> {source, command, data, seed}")
@@ -221,7 +258,14 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"store float32 tensors of >= {HALF_MIN_ELEMENTS} elements as float16 (half the size)")
     ap.add_argument("--only", nargs="+", default=None, metavar="NAME",
                     help="repackage these components; keep the others in --out byte for byte")
+    ap.add_argument("--stamp", type=Path, default=None, metavar="FOLDER",
+                    help="record the tensors' digest in the weight files of a packaged folder that lack one (the "
+                         "tensors stay as they are; the manifest re-records the files)")
     args = ap.parse_args(argv)
+    if args.stamp:
+        stamped = stamp(args.stamp)
+        print(f"stamped {len(stamped)} weight files in {args.stamp}" + (f": {', '.join(stamped)}" if stamped else ""))
+        return 0
     if args.refresh:
         m = refresh(args.refresh)
         print(f"re-recorded the configs of {len(m['components'])} components in {args.refresh}")

@@ -152,3 +152,31 @@ def test_packaging_refuses_weights_that_would_not_load(tmp_path, float16):
     with pytest.raises(HwmError, match="non-finite"):
         package({"a": {"source": str(tmp_path / "run" / "a"), "command": "x", "seed": 0}}, tmp_path / "ckpt",
                 float16=float16)
+
+
+def test_stamp_records_the_digest_in_older_weight_files_without_changing_a_tensor(tmp_path):
+    import hashlib
+    import json
+
+    from safetensors.torch import load_file, save_file
+
+    from hwm.models.integrity import DIGEST_KEY, read_header
+    from hwm.training.package import stamp
+
+    VisionEncoder(preset("micro")).save(tmp_path / "run" / "a")
+    package({"a": {"source": str(tmp_path / "run" / "a"), "command": "x", "seed": 0}}, tmp_path / "ckpt")
+    weights = tmp_path / "ckpt" / "a" / "model.safetensors"
+    before = load_file(str(weights))
+    meta = {k: v for k, v in read_header(weights).items() if k != DIGEST_KEY}
+    save_file(before, str(weights), metadata=meta)  # as packaged before the digest existed
+    with pytest.raises(HwmError, match="does not match its manifest"):
+        stamp(tmp_path / "ckpt")  # never stamps a file its manifest does not vouch for
+    manifest = tmp_path / "ckpt" / "manifest.json"
+    m = json.loads(manifest.read_text())
+    m["components"]["a"]["files"]["model.safetensors"].update(
+        sha256=hashlib.sha256(weights.read_bytes()).hexdigest(), bytes=weights.stat().st_size)
+    manifest.write_text(json.dumps(m))
+    assert stamp(tmp_path / "ckpt") == ["a/model.safetensors"] and stamp(tmp_path / "ckpt") == []
+    verify(tmp_path / "ckpt")
+    after = load_file(str(weights))
+    assert DIGEST_KEY in read_header(weights) and all((before[k] == after[k]).all() for k in before)
