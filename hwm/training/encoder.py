@@ -21,7 +21,7 @@ from hwm.data.lerobot_format import DatasetReader
 from hwm.errors import HwmError
 from hwm.models.encoder.configuration_encoder import EncoderConfig, EncoderTrainingConfig
 from hwm.models.encoder.modeling_encoder import MaskedPatchAutoencoder
-from hwm.training.loop import TrainConfig, Trainer
+from hwm.training.loop import PlannedBatches, TrainConfig, Trainer, seed_everything
 
 log = logging.getLogger(__name__)
 
@@ -41,12 +41,19 @@ def load_frames(datasets: Sequence[str | Path], frame_stride: int = 2, max_episo
     return torch.from_numpy(frames).permute(0, 3, 1, 2).contiguous()
 
 
-def _batches(frames: torch.Tensor, batch_size: int, seed: int) -> Iterator[torch.Tensor]:
-    g = torch.Generator().manual_seed(seed)
-    while True:
-        for idx in torch.randperm(len(frames), generator=g).split(batch_size):
-            if len(idx) == batch_size:
-                yield frames[idx]
+def _batches(frames: torch.Tensor, batch_size: int, seed: int) -> PlannedBatches:
+    """Endless epochs of full batches in a seeded random order; resumed by drawing the orders again."""
+    if len(frames) < batch_size:
+        raise HwmError(f"{len(frames)} frames do not fill one batch of {batch_size}")
+
+    def plans() -> Iterator[torch.Tensor]:
+        g = torch.Generator().manual_seed(seed)
+        while True:
+            for idx in torch.randperm(len(frames), generator=g).split(batch_size):
+                if len(idx) == batch_size:
+                    yield idx
+
+    return PlannedBatches(plans(), lambda idx: frames[idx])
 
 
 def train_encoder(cfg: EncoderConfig, train: EncoderTrainingConfig, datasets: Sequence[str | Path], out: str | Path,
@@ -57,6 +64,7 @@ def train_encoder(cfg: EncoderConfig, train: EncoderTrainingConfig, datasets: Se
                        "(save its config with `hwm train encoder --preset paper --steps 0`)")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    seed_everything(train.seed)  # the initial weights, whatever ran before in this process
     model = MaskedPatchAutoencoder(cfg, train)
     if train.steps <= 0:
         return model.encoder.save(out / "model")

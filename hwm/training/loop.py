@@ -8,25 +8,39 @@ Ctrl-C (SIGINT) ends the step in progress, saves a checkpoint at that step and r
 :class:`hwm.parallel.Interrupted` after one line saying how to resume (``hwm`` exits with status 130); the
 same command then continues from that step and ends with the weights of an uninterrupted run. A second
 Ctrl-C stops at once, without that checkpoint.
+
+A resumed run is bit-identical to an uninterrupted one because a checkpoint also holds every random state
+training reads: the global torch (CPU and CUDA), numpy and python generators (dropout, masks, flow-matching
+noise and times) and the batch stream's position. A stream with ``state_dict``/``load_state_dict``
+(:class:`RandomBatches`) is put back where it was; one with ``skip(n)`` (:class:`PlannedBatches`) passes
+over the batches already trained on without building them; any other iterator is replayed. The callback run
+at checkpoints (validation) sees the random states but leaves them as they were, so validating, or a
+checkpoint taken early (``max_minutes``, Ctrl-C), changes nothing in the training itself.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import math
+import random
 import shutil
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
+import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
 from hwm.fileio import atomic_path
 from hwm.parallel import RESUME, StopRequest, interrupted
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -68,6 +82,139 @@ def _unflatten_optimizer(tensors: dict[str, torch.Tensor], meta: dict) -> dict:
     return {"state": state, "param_groups": meta["param_groups"]}
 
 
+# ---------------------------------------------------------------------------------------------- random states
+RandomGenerator = np.random.Generator | torch.Generator | random.Random
+
+
+def _to_json(value: Any) -> Any:
+    """Random states as JSON: numpy arrays (an MT19937 key) tagged so they come back as arrays."""
+    if isinstance(value, np.ndarray):
+        return {"ndarray": value.tolist(), "dtype": str(value.dtype)}
+    if isinstance(value, dict):
+        return {k: _to_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_to_json(v) for v in value]
+    return value
+
+
+def _from_json(value: Any) -> Any:
+    if isinstance(value, dict):
+        if set(value) == {"ndarray", "dtype"}:
+            return np.asarray(value["ndarray"], dtype=value["dtype"])
+        return {k: _from_json(v) for k, v in value.items()}
+    return value
+
+
+def rng_state(gen: RandomGenerator) -> Any:
+    """The state of one generator, as JSON-ready values."""
+    if isinstance(gen, torch.Generator):
+        return gen.get_state().tolist()
+    if isinstance(gen, random.Random):
+        version, internal, gauss = gen.getstate()
+        return [version, list(internal), gauss]
+    return _to_json(gen.bit_generator.state)
+
+
+def set_rng_state(gen: RandomGenerator, state: Any) -> None:
+    if isinstance(gen, torch.Generator):
+        gen.set_state(torch.tensor(state, dtype=torch.uint8))
+    elif isinstance(gen, random.Random):
+        gen.setstate((state[0], tuple(state[1]), state[2]))
+    else:
+        gen.bit_generator.state = _from_json(state)
+
+
+def global_rng_state() -> dict[str, Any]:
+    """The process-wide generators: torch (CPU and every CUDA device), numpy's legacy one, python's."""
+    name, key, pos, has_gauss, gauss = np.random.get_state()
+    version, internal, py_gauss = random.getstate()
+    return {"torch": torch.get_rng_state().tolist(),
+            "cuda": [s.tolist() for s in torch.cuda.get_rng_state_all()] if torch.cuda.is_available() else [],
+            "numpy": [name, key.tolist(), pos, has_gauss, gauss], "python": [version, list(internal), py_gauss]}
+
+
+def set_global_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(torch.tensor(state["torch"], dtype=torch.uint8))
+    cuda = state.get("cuda") or []
+    if cuda and torch.cuda.is_available() and len(cuda) == torch.cuda.device_count():
+        torch.cuda.set_rng_state_all([torch.tensor(s, dtype=torch.uint8) for s in cuda])
+    name, key, pos, has_gauss, gauss = state["numpy"]
+    np.random.set_state((name, np.asarray(key, dtype=np.uint32), pos, has_gauss, gauss))
+    version, internal, py_gauss = state["python"]
+    random.setstate((version, tuple(internal), py_gauss))
+
+
+@contextlib.contextmanager
+def rng_kept() -> Iterator[None]:
+    """Run a block (validation) without it moving the global random states training reads."""
+    state = global_rng_state()
+    try:
+        yield
+    finally:
+        set_global_rng_state(state)
+
+
+def seed_everything(seed: int) -> None:
+    """Seed every global generator (python, numpy, torch, CUDA). A trainer calls it before it builds its model
+    or reads its data, so a run's initial weights do not depend on what ran before it in the process (the
+    stages of a recipe skipped on a rerun, say)."""
+    from accelerate.utils import set_seed
+
+    set_seed(seed)
+
+
+# ---------------------------------------------------------------------------------------------- batch streams
+@runtime_checkable
+class StatefulStream(Protocol):
+    """A batch stream whose position a checkpoint records and a resumed run puts back."""
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+class RandomBatches:
+    """Endless batches ``draw()`` whose randomness all comes from the generators ``rngs`` (each batch drawn
+    afresh, nothing else carried from one to the next): the stream's state is theirs."""
+
+    def __init__(self, draw: Callable[[], Any], **rngs: RandomGenerator):
+        self.draw, self.rngs = draw, rngs
+
+    def __iter__(self) -> RandomBatches:
+        return self
+
+    def __next__(self) -> Any:
+        return self.draw()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {name: rng_state(g) for name, g in self.rngs.items()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if set(state) != set(self.rngs):
+            raise ValueError(f"batch stream state of generators {sorted(state)}, expected {sorted(self.rngs)}")
+        for name, g in self.rngs.items():
+            set_rng_state(g, state[name])
+
+
+class PlannedBatches:
+    """Endless batches ``build(plan)`` of an endless, cheap iterator of plans (the indices of each batch, epoch
+    after epoch). ``skip(n)`` passes over n batches drawing only their plans: how a resumed run gets to the
+    batches it had not trained on."""
+
+    def __init__(self, plans: Iterable[Any], build: Callable[[Any], Any]):
+        self.plans, self.build = iter(plans), build
+
+    def __iter__(self) -> PlannedBatches:
+        return self
+
+    def __next__(self) -> Any:
+        return self.build(next(self.plans))
+
+    def skip(self, n: int) -> None:
+        for _ in range(n):
+            next(self.plans)
+
+
 class Trainer:
     """Runs ``loss_fn(model, batch) -> (loss, metrics)`` over an endless batch iterator."""
 
@@ -92,6 +239,10 @@ class Trainer:
                         if v.dtype.is_floating_point}
         self.step = 0
         self.history: list[dict] = []
+        self._stream: Iterator | None = None  # the batch stream of fit(), whose position checkpoints record
+        # What resume() read, put back when fit() starts: the random states are those of the step after the
+        # checkpoint, so nothing between resume() and fit() may draw from them.
+        self._pending: dict[str, Any] | None = None
 
     def _raw(self) -> torch.nn.Module:
         return self.accelerator.unwrap_model(self.model)
@@ -121,8 +272,10 @@ class Trainer:
         save_file(opt_t, str(tmp / "optimizer.safetensors"))
         if self.ema is not None:
             save_file({k: v.contiguous() for k, v in self.ema.items()}, str(tmp / "ema.safetensors"))
+        stream = self._stream.state_dict() if isinstance(self._stream, StatefulStream) else None
+        # "rng" (the torch CPU state) stays where older versions read it; "rngs" holds every generator.
         state = {"step": self.step, "optimizer": opt_meta, "history": self.history,
-                 "rng": torch.get_rng_state().tolist()}
+                 "rng": torch.get_rng_state().tolist(), "rngs": global_rng_state(), "batches": stream}
         (tmp / "trainer_state.json").write_text(json.dumps(state))
         shutil.rmtree(folder, ignore_errors=True)
         tmp.rename(folder)  # a checkpoint exists only once it is complete
@@ -142,10 +295,36 @@ class Trainer:
         self.optimizer.load_state_dict(
             _unflatten_optimizer(load_file(str(folder / "optimizer.safetensors")), state["optimizer"]))
         if self.ema is not None and (folder / "ema.safetensors").is_file():
-            self.ema = load_file(str(folder / "ema.safetensors"))
-        torch.set_rng_state(torch.tensor(state["rng"], dtype=torch.uint8))
+            device = next(iter(self.ema.values())).device
+            self.ema = {k: v.to(device) for k, v in load_file(str(folder / "ema.safetensors")).items()}
         self.step, self.history = state["step"], state["history"]
+        if "rngs" not in state:
+            log.warning("%s was saved by an older version without the numpy and python random states or the batch "
+                        "stream's position: the batches are replayed from the start and the torch random state is "
+                        "restored, but the run may not end exactly as an uninterrupted one", folder)
+        self._pending = {"rngs": state.get("rngs"), "torch": state["rng"], "batches": state.get("batches"),
+                         "folder": folder}
         return True
+
+    def _restore_position(self, batches: Iterator) -> None:
+        """Put the batch stream and the random states where the checkpoint left them."""
+        pending, self._pending = self._pending, None
+        if pending is None or self.step == 0:
+            return
+        if pending["batches"] is not None and isinstance(batches, StatefulStream):
+            batches.load_state_dict(pending["batches"])
+        elif callable(getattr(batches, "skip", None)):
+            batches.skip(self.step)
+        else:
+            # A stream that cannot say where it was: draw the batches already trained on again (exact for a
+            # seeded stream; any global random number they draw is overwritten just below).
+            log.info("replaying %d batches to resume the batch stream of %s", self.step, pending["folder"])
+            for _ in range(self.step):
+                next(batches)
+        if pending["rngs"] is not None:
+            set_global_rng_state(pending["rngs"])
+        else:
+            torch.set_rng_state(torch.tensor(pending["torch"], dtype=torch.uint8))
 
     def ema_state(self) -> dict[str, torch.Tensor]:
         """The weights to export: EMA if enabled, else the live weights."""
@@ -161,20 +340,25 @@ class Trainer:
         bar = tqdm(total=cfg.steps, initial=self.step, desc="train", dynamic_ncols=True,
                    disable=not self.accelerator.is_main_process)
         self.model.train()
+        self._stream = batches
+        self._restore_position(batches)
         log_f = (self.run_dir / "metrics.jsonl").open("a")
         try:
             with StopRequest() as stop:
                 while self.step < cfg.steps:
-                    self._train_step(next(batches), loss_fn, log_f, bar, t0)
+                    loss, metrics = self._train_step(next(batches), loss_fn)
                     out_of_time = cfg.max_minutes is not None and (time.time() - t0) / 60 > cfg.max_minutes
-                    if self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps or out_of_time:
+                    scheduled = self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps or out_of_time
+                    # A checkpoint's callback records its metrics in the last row: make sure it is this step's.
+                    self._log(loss, metrics, log_f, bar, t0, force=scheduled and on_checkpoint is not None)
+                    if scheduled:
                         if on_checkpoint:
-                            on_checkpoint(self)  # e.g. validation metrics, recorded in this checkpoint
+                            with rng_kept():  # validation must not move the random states training reads
+                                on_checkpoint(self)  # e.g. validation metrics, recorded in this checkpoint
                         folder = self.save_checkpoint()
                         self.plot_curve()
                     elif stop.requested:
-                        # No on_checkpoint here: validation may draw random numbers, and the resumed run must
-                        # go on exactly as an uninterrupted one would from this step.
+                        # No on_checkpoint here: Ctrl-C asks for a quick stop, not a validation.
                         folder = self.save_checkpoint()
                         self.plot_curve()
                     if stop.requested:
@@ -188,7 +372,7 @@ class Trainer:
             log_f.close()
         return self.history
 
-    def _train_step(self, batch: Any, loss_fn: Callable, log_f: Any, bar: tqdm, t0: float) -> None:
+    def _train_step(self, batch: Any, loss_fn: Callable) -> tuple[torch.Tensor, dict]:
         cfg = self.cfg
         for g in self.optimizer.param_groups:
             g["lr"] = lr_at(self.step, cfg)
@@ -204,7 +388,11 @@ class Trainer:
                 for k, v in self._raw().state_dict().items():
                     if k in self.ema:
                         self.ema[k].mul_(cfg.ema_decay).add_(v.detach(), alpha=1 - cfg.ema_decay)
-        if self.step % cfg.log_every == 0 or self.step == cfg.steps:
+        return loss, metrics
+
+    def _log(self, loss: torch.Tensor, metrics: dict, log_f: Any, bar: tqdm, t0: float, force: bool = False) -> None:
+        cfg = self.cfg
+        if force or self.step % cfg.log_every == 0 or self.step == cfg.steps:
             row = {"step": self.step, "loss": float(loss.detach()), "lr": lr_at(self.step - 1, cfg),
                    "minutes": (time.time() - t0) / 60,
                    **{k: float(v) for k, v in metrics.items()}}

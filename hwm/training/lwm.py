@@ -15,7 +15,7 @@ from hwm.data.traces import TraceRecord, read_jsonl, with_missing
 from hwm.errors import HwmError
 from hwm.models.lwm.configuration_lwm import LwmConfig, LwmInferenceConfig, LwmTrainingConfig
 from hwm.models.lwm.modeling_lwm import LogicalWorldModel
-from hwm.training.loop import TrainConfig, Trainer
+from hwm.training.loop import PlannedBatches, TrainConfig, Trainer, seed_everything
 
 log = logging.getLogger(__name__)
 
@@ -31,19 +31,22 @@ def load_records(folder: str | Path, style: str) -> list[TraceRecord]:
     return [r for r in records if r.kind == "plan" and r.meta.get("style") == "language"]
 
 
-def _batches(examples: list, batch_size: int, seed: int, collate, skip: int = 0) -> Iterator[dict]:
-    """Endless batches of similar length (less padding), in a seeded random order. ``skip`` passes over
-    the first batches without building them: a resumed run goes on with the batches it had not seen."""
-    rng = random.Random(seed)
+def _batches(examples: list, batch_size: int, seed: int, collate, skip: int = 0) -> PlannedBatches:
+    """Endless batches of similar length (less padding), in a seeded random order. ``skip`` (or the stream's
+    ``skip(n)``, which the trainer calls on resume) passes over the first batches without building them: a
+    resumed run goes on with the batches it had not seen."""
     order = sorted(range(len(examples)), key=lambda i: len(examples[i][0]))
     buckets = [order[i:i + batch_size] for i in range(0, len(order), batch_size)]
-    while True:
-        rng.shuffle(buckets)
-        for b in buckets:
-            if skip:
-                skip -= 1
-                continue
-            yield collate([examples[i] for i in b])
+
+    def plans() -> Iterator[list[int]]:
+        rng = random.Random(seed)
+        while True:
+            rng.shuffle(buckets)
+            yield from buckets
+
+    stream = PlannedBatches(plans(), lambda b: collate([examples[i] for i in b]))
+    stream.skip(skip)
+    return stream
 
 
 def train_lwm(cfg: LwmConfig, train: LwmTrainingConfig, traces: str | Path, out: str | Path,
@@ -52,6 +55,7 @@ def train_lwm(cfg: LwmConfig, train: LwmTrainingConfig, traces: str | Path, out:
     from hwm.models.lwm.tokenizer_lwm import load_tokenizer, object_vocabulary, train_tokenizer
 
     out = Path(out)
+    seed_everything(train.seed)  # a pretrained backbone's LoRA weights start from the global generator
     records = load_records(traces, cfg.style)
     if not records:
         raise HwmError(f"no {cfg.style} records in {traces}")
@@ -107,7 +111,6 @@ def train_lwm(cfg: LwmConfig, train: LwmTrainingConfig, traces: str | Path, out:
             log.info("step %d: val loss %.4f", tr.step, tr.history[-1]["val_loss"])
         raw.save(out / "model")  # the latest usable model, also mid-training
 
-    trainer.fit(_batches(examples, train.batch_size, train.seed, model.collate, skip=trainer.step), loss_fn,
-                on_checkpoint)
+    trainer.fit(_batches(examples, train.batch_size, train.seed, model.collate), loss_fn, on_checkpoint)
     trainer.plot_curve()
     return out / "model"

@@ -19,7 +19,7 @@ from hwm.models.encoder.features import FeatureCache, default_cache_dir
 from hwm.models.state.atoms import candidate_atoms
 from hwm.models.state.configuration_state import StateConfig, StateTrainingConfig
 from hwm.models.state.modeling_state import StateClassifier
-from hwm.training.loop import TrainConfig, Trainer
+from hwm.training.loop import RandomBatches, TrainConfig, Trainer, seed_everything
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +71,7 @@ def train_state(cfg: StateConfig, train: StateTrainingConfig, datasets: Sequence
                 val_dataset: str | Path | None = None) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    seed_everything(train.seed)  # the initial weights and the statistics' sample, whatever ran before
     sizes = {(FeatureCache(default_cache_dir(d)).num_tokens, FeatureCache(default_cache_dir(d)).dim) for d in datasets}
     if len(sizes) != 1:
         raise HwmError(f"the feature caches of {list(map(str, datasets))} hold φ tokens of different sizes {sizes}")
@@ -94,11 +95,11 @@ def train_state(cfg: StateConfig, train: StateTrainingConfig, datasets: Sequence
     if resume and trainer.resume():
         log.info("resumed from step %d", trainer.step)
 
-    def batches():
-        g = torch.Generator().manual_seed(train.seed)
-        while True:
-            idx = torch.randint(n, (train.batch_size,), generator=g)
-            yield {k: data[k][idx] for k in ("obs", "q", "y", "mask")}
+    g = torch.Generator().manual_seed(train.seed)  # all the stream's randomness: a checkpoint records its state
+
+    def batch() -> dict:
+        idx = torch.randint(n, (train.batch_size,), generator=g)
+        return {k: data[k][idx] for k in ("obs", "q", "y", "mask")}
 
     def loss_fn(m, b):
         logits = m(b["obs"].float(), b["q"])
@@ -115,7 +116,7 @@ def train_state(cfg: StateConfig, train: StateTrainingConfig, datasets: Sequence
                      r["exact_structured"], r["exact_threshold"], r["macro_f1"])
         raw.save(out / "model")
 
-    trainer.fit(batches(), loss_fn, on_checkpoint)
+    trainer.fit(RandomBatches(batch, g=g), loss_fn, on_checkpoint)
     trainer.plot_curve()
     return out / "model"
 

@@ -30,7 +30,7 @@ from hwm.models.vla.data_vla import BatchSampler, VlaData, build_data, build_dat
 from hwm.models.vla.modeling_vla import GuidedVLA
 from hwm.models.vla.policy_vla import save_policy
 from hwm.models.vla.text_vla import build_vocab, parse_action_text, suite_texts
-from hwm.training.loop import TrainConfig, Trainer
+from hwm.training.loop import RandomBatches, TrainConfig, Trainer, seed_everything
 
 log = logging.getLogger(__name__)
 
@@ -293,6 +293,7 @@ def train_vla(cfg: VlaConfig, training: VlaTrainingConfig, dataset: str | Path |
     out = Path(out)
     inference = inference or VlaInferenceConfig()
     check_fits(cfg, inference)
+    seed_everything(training.seed)  # the initial weights, whatever ran before in this process
     datasets = [dataset] if isinstance(dataset, str | Path) else list(dataset)
     if cfg.triangulate_target and training.grounding_weight <= 0:
         raise HwmError("triangulate_target needs grounding_weight > 0 (the grounding loss puts keypoint 0 on the "
@@ -330,7 +331,10 @@ def train_vla(cfg: VlaConfig, training: VlaTrainingConfig, dataset: str | Path |
     trainer = Trainer(model, tc, out)
     if resume and trainer.resume():
         log.info("resumed from step %d", trainer.step)
-    sampler = BatchSampler(data, cfg, training, derived.vocab, goals, seed=t.seed + trainer.step, features=features)
+    sampler = BatchSampler(data, cfg, training, derived.vocab, goals, seed=t.seed, features=features)
+    # The frames drawn (sampler.rng) and their image shifts and colour jitter (sampler.gen): a checkpoint records
+    # both generators, so a resumed run draws what an uninterrupted one would.
+    batches = RandomBatches(sampler.__next__, rng=sampler.rng, gen=sampler.gen)
     log.info("vla %s: %.2fM parameters, %d frames (%d episodes), val %d frames", cfg.variant,
              model.num_parameters / 1e6, len(data), len(set(data.episode.tolist())), len(val) if val else 0)
 
@@ -352,5 +356,5 @@ def train_vla(cfg: VlaConfig, training: VlaTrainingConfig, dataset: str | Path |
             log.info("step %d: %s", tr.step, ", ".join(f"{k} {v:.4f}" for k, v in metrics.items()))
         save_policy(out / "model", raw, data.normalizer, training, inference, state, enc_fp)
 
-    trainer.fit(sampler, loss_fn, on_checkpoint)
+    trainer.fit(batches, loss_fn, on_checkpoint)
     return out / "model"

@@ -16,7 +16,7 @@ from hwm.models.vwm.configuration_vwm import VwmConfig, VwmInferenceConfig, VwmT
 from hwm.models.vwm.data_vwm import SubtaskData, SubtaskMix
 from hwm.models.vwm.metrics_vwm import retrieval_hits
 from hwm.models.vwm.modeling_vwm import VisualWorldModel
-from hwm.training.loop import TrainConfig, Trainer
+from hwm.training.loop import RandomBatches, TrainConfig, Trainer, seed_everything
 
 log = logging.getLogger(__name__)
 
@@ -28,6 +28,7 @@ def train_vwm(cfg: VwmConfig, train: VwmTrainingConfig, dataset: str | Path | Se
     """Train on the φ features of ``dataset`` (their token size becomes the model's, under ``derived``)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    seed_everything(train.seed)  # the initial weights, whatever ran before in this process
     datasets = [dataset] if isinstance(dataset, (str, Path)) else list(dataset)
     if cache is not None and len(datasets) > 1:
         raise HwmError("--cache names one feature cache; with several datasets each uses its own DATA/features/phi")
@@ -75,7 +76,10 @@ def train_vwm(cfg: VwmConfig, train: VwmTrainingConfig, dataset: str | Path | Se
                      float(m["flow"]), float(m["swd"]), float(cos), 100 * top1, ground)
         raw.save(out / "model")
 
-    trainer.fit(data.sample_batches(train.batch_size, train.first_frame_fraction, model, train.seed),
-                lambda m, b: m.loss(b), on_checkpoint)
+    # The sampler draws each batch afresh from this generator (numpy's default_rng passes a Generator through):
+    # its state is the stream's position, recorded in every checkpoint.
+    rng = np.random.default_rng(train.seed)
+    stream = data.sample_batches(train.batch_size, train.first_frame_fraction, model, rng)
+    trainer.fit(RandomBatches(lambda: next(stream), rng=rng), lambda m, b: m.loss(b), on_checkpoint)
     trainer.plot_curve()
     return out / "model"
