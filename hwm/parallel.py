@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from hwm.errors import HwmError
 
-GRACE_SECONDS = 3.0  # how long items in flight may finish after a Ctrl-C before their workers are terminated
+GRACE_SECONDS = 2.0  # how long items in flight may finish after a Ctrl-C before their workers are terminated
 RESUME = "run the same command again to resume"
 
 
@@ -107,14 +107,15 @@ def _init_worker(parent: int, initializer: Callable[[], None] | None) -> None:
 
 
 def _terminate(processes: Iterable[Any]) -> None:
+    # SIGKILL, not SIGTERM: a worker inside native code (MuJoCo, EGL, torch) may take seconds to act on a SIGTERM,
+    # and what it was doing is abandoned anyway (results are written atomically, so nothing partial is left).
     procs = [p for p in processes if p.is_alive()]
     for p in procs:
-        p.terminate()
+        p.kill()
+    # A killed process's memory can take a second or two to be freed on a busy machine; it is reaped later.
+    deadline = time.monotonic() + 0.5
     for p in procs:
-        p.join(1.0)
-        if p.is_alive():
-            p.kill()
-            p.join(1.0)
+        p.join(max(0.0, deadline - time.monotonic()))
 
 
 def _finished(futures: list[Future]) -> int:
@@ -159,7 +160,11 @@ def _serial(fn: Callable[[Any], Any], items: list[Any], initializer: Callable[[]
 
 
 def _stop(pool: ProcessPoolExecutor, futures: list[Future], processes: list[Any], grace: float) -> None:
-    """Cancel what is queued, give the items in flight ``grace`` seconds, terminate the workers still running."""
+    """Cancel what is queued, give the items in flight ``grace`` seconds, terminate the workers still running.
+    Once done, a later call returns at once (a call during the grace period, from a second Ctrl-C, still goes
+    ahead and terminates the workers)."""
+    if getattr(pool, "_hwm_stopped", False):
+        return
     # The pool's own manager cancels the queued items: a future cancelled behind its back makes the manager
     # fail (InvalidStateError) once the workers are terminated.
     pool.shutdown(wait=False, cancel_futures=True)
@@ -169,6 +174,7 @@ def _stop(pool: ProcessPoolExecutor, futures: list[Future], processes: list[Any]
     if grace > 0:
         wait([f for f in futures if not f.done()], timeout=grace)
     _terminate(processes)
+    pool._hwm_stopped = True  # type: ignore[attr-defined]
 
 
 def _pooled(fn: Callable[[Any], Any], items: list[Any], workers: int, desc: str,

@@ -134,5 +134,16 @@ def _undecodable_input(args: argparse.Namespace) -> str | None:
     return None
 
 
+def console() -> None:
+    """The ``hwm`` executable: :func:`main`, then exit. After a Ctrl-C it exits at once: the workers it killed
+    can take seconds to be reaped on a busy machine, and every result is already written (atomically)."""
+    rc = main()
+    if rc == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    sys.exit(rc)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    console()
