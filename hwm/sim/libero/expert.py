@@ -192,31 +192,38 @@ class LiberoExpert:
                   opening: float = MAX_OPENING) -> int:
         """A scenery geom the hand would meet coming straight down to the grip site at ``site_pos``/``yaw`` (from
         ``rise`` above it) with the fingers ``opening`` apart, or -1. ``ignore``: objects whose geoms do not
-        count (the one grasped or held)."""
-        for dz in np.arange(0.0, rise + 1e-9, 0.02):
-            hit = self._hand_overlaps(site_pos + np.array([0.0, 0.0, dz]), yaw, ignore, opening)
-            if hit >= 0:
-                return hit
+        count (the one grasped or held). The boxes pointing down have a vertical axis, so the swept volume of
+        each is the box stretched upwards by ``rise``."""
+        r = down_orientation(yaw)
+        shift = (opening - self._box_opening) / 2  # each finger moves this far out along the closing axis
+        centres, rots, halves = self._scenery_boxes(ignore)
+        if not len(centres):
+            return -1
+        for i, (rot, pos, half) in enumerate(self._boxes):
+            offset = pos + (np.array([np.sign(pos[0]) * shift, 0.0, 0.0]) if i else 0.0)
+            c, rw, h = site_pos + r @ offset, r @ rot, half.copy()
+            up = int(np.argmax(np.abs(rw[2])))
+            h[up] += rise / 2
+            c = c + np.array([0.0, 0.0, rise / 2])
+            near = np.linalg.norm(centres - c, axis=1) <= np.linalg.norm(h) + np.linalg.norm(halves, axis=1)
+            for j in np.flatnonzero(near):
+                if _boxes_overlap(c, rw, h, centres[j], rots[j], halves[j]):
+                    return int(self._scenery_ids[j])
         return -1
+
+    def _scenery_boxes(self, ignore: set[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World boxes (centres, rotations, half sizes) of the scenery geoms, less those of ``ignore``'s bodies."""
+        skip = {self.domain.obj_body_id[n] for n in ignore}
+        ids = np.array([g for g in self._scenery if int(self.model.geom_bodyid[g]) not in skip
+                        and int(self.model.body_parentid[self.model.geom_bodyid[g]]) not in skip], dtype=int)
+        self._scenery_ids = ids
+        rots = self.data.geom_xmat[ids].reshape(-1, 3, 3)
+        centres = self.data.geom_xpos[ids] + np.einsum("nij,nj->ni", rots, self.model.geom_aabb[ids, :3])
+        return centres, rots, self.model.geom_aabb[ids, 3:]
 
     def _hand_overlaps(self, site_pos: np.ndarray, yaw: float, ignore: set[str],
                        opening: float = MAX_OPENING) -> int:
-        r = down_orientation(yaw)
-        shift = (opening - self._box_opening) / 2  # each finger moves this far out along the closing axis
-        boxes = []
-        for i, (rot, pos, half) in enumerate(self._boxes):
-            offset = pos + (np.array([np.sign(pos[0]) * shift, 0.0, 0.0]) if i else 0.0)
-            boxes.append((site_pos + r @ offset, r @ rot, half))
-        skip = {self.domain.obj_body_id[n] for n in ignore}
-        for g in self._scenery:
-            body = int(self.model.geom_bodyid[g])
-            if body in skip or int(self.model.body_parentid[body]) in skip:
-                continue
-            rg = self.data.geom_xmat[g].reshape(3, 3)
-            cg = self.data.geom_xpos[g] + rg @ self.model.geom_aabb[g, :3]
-            if any(_boxes_overlap(c, rot, half, cg, rg, self.model.geom_aabb[g, 3:]) for c, rot, half in boxes):
-                return g
-        return -1
+        return self.hand_hits(site_pos, yaw, ignore, rise=0.0, opening=opening)
 
     # ------------------------------------------------------------------ low-level motion
     def _action(self, move: np.ndarray) -> Action:
@@ -284,12 +291,15 @@ class LiberoExpert:
         return top + max(hang, TIP_BELOW_SITE) + CLEAR_MARGIN
 
     def _transfer(self, xy: np.ndarray, held: str | None) -> Generator[Action]:
-        """Rise to a clear height, turn to ``self.yaw``, move above ``xy`` at that height."""
+        """Rise to a clear height, then turn to ``self.yaw`` while moving above ``xy`` at that height (turning
+        low, the 21 cm hand would sweep what stands beside it)."""
         here = self.pos()
         hang = here[2] - self.shape(held).bottom if held else 0.0
         exclude = {held} if held else set()
         z = max(self._clear_height(here[:2], np.asarray(xy, dtype=float), exclude, hang), here[2])
+        goal_yaw, self.yaw = self.yaw, wrap_half_turn(self._measured_yaw(), self.yaw)
         yield from self._move((here[0], here[1], z), tol=0.02)
+        self.yaw = goal_yaw
         yield from self._move((xy[0], xy[1], z), tol=0.008)
 
     def _descend(self, z: float) -> Generator[Action]:
@@ -312,9 +322,15 @@ class LiberoExpert:
         fits = [y for y in yaws if shp.width(y)[0] + GRASP_MARGIN <= MAX_OPENING]
         cands = []
         for yaw in fits:
-            across, _, mid = shp.width(yaw)
-            site = np.array([mid[0], mid[1], max(shp.bottom + TIP_BELOW_SITE + 0.003, shp.top - 0.03)])
-            cands.append((across + 0.004 * abs(wrap_half_turn(yaw - self.yaw, 0.0)), site, wrap_half_turn(yaw)))
+            across, along, mid = shp.width(yaw)
+            z = max(shp.bottom + TIP_BELOW_SITE + 0.003, shp.top - 0.03)
+            # A long object may also be taken off its middle, where the hand clears its neighbours.
+            length_dir = np.array([-math.sin(yaw), math.cos(yaw)])
+            reach = max(0.0, min(0.025, along / 2 - 0.025))
+            for off in sorted(np.arange(-reach, reach + 1e-9, 0.0125), key=abs):
+                xy = mid + length_dir * off
+                score = across + 0.004 * abs(wrap_half_turn(yaw - self.yaw, 0.0)) + 0.3 * abs(off)
+                cands.append((score, np.array([xy[0], xy[1], z]), wrap_half_turn(yaw)))
         if not fits:  # too wide for the fingers (a bowl): by the rim, the fingers along the radius
             base = self.domain.robots[0].base_pos[:2]
             for yaw in yaws:
@@ -477,11 +493,13 @@ class LiberoExpert:
             site = np.array([spot[0], spot[1], floor + RELEASE_GAP + self.pos()[2] - self.shape(name).bottom])
         else:
             try:
-                site, yaw, _ = self.plan_place(name, region)
+                site, self.yaw, _ = self.plan_place(name, region)
+                yield from self._transfer(site[:2], name)
+                site, self.yaw, _ = self.plan_place(name, region)  # from above: the scene may have moved
             except SimError as err:
                 return str(err)
-            self.yaw = yaw
-        yield from self._transfer(site[:2], name)
+        if region == "table":
+            yield from self._transfer(site[:2], name)
         yield from self._move((site[0], site[1], self.pos()[2]), tol=0.005)
         yield from self._descend(site[2])
         # Open only a little: wide open, the fingers would sweep what stands beside the object.
