@@ -7,8 +7,10 @@ domain needs; anything else is rejected with the file and the construct named.
 from __future__ import annotations
 
 import functools
+import sys
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import pddl
 from lark.exceptions import LarkError
@@ -32,6 +34,23 @@ def _domain_parser() -> DomainParser:
 @functools.cache
 def _problem_parser() -> ProblemParser:
     return ProblemParser()
+
+
+def _parse(parser: DomainParser | ProblemParser, text: str) -> Any:
+    # The pddl library sets sys.tracebacklimit = 0 while it parses and, when parsing fails, leaves it at 0: every
+    # later traceback in the process would print no frames. Put it back whatever happens.
+    old = getattr(sys, "tracebacklimit", _UNSET)
+    try:
+        return parser(text)
+    finally:
+        if old is _UNSET:
+            if hasattr(sys, "tracebacklimit"):
+                del sys.tracebacklimit
+        else:
+            sys.tracebacklimit = old
+
+
+_UNSET = object()
 
 
 def _term_names(pred: PddlPredicate) -> tuple[str, ...]:
@@ -107,7 +126,7 @@ def load_domain(path: str | Path) -> Domain:
     if not Path(path).is_file():
         raise DomainError(f"PDDL domain file not found: {path}")
     try:
-        parsed = _domain_parser()(_read(path))
+        parsed = _parse(_domain_parser(), _read(path))
     except (LarkError, ValueError, AssertionError) as err:
         raise _parse_error(path, err) from None
     return _convert_domain(parsed, path)
@@ -132,7 +151,7 @@ def load_problem(path: str | Path, domain: Domain) -> Problem:
     if not Path(path).is_file():
         raise DomainError(f"PDDL problem file not found: {path}")
     try:
-        parsed = _problem_parser()(_read(path))
+        parsed = _parse(_problem_parser(), _read(path))
     except (LarkError, ValueError, AssertionError) as err:
         raise _parse_error(path, err) from None
     objects = {o.name: _one_type(o.type_tags, f"{path}: object {o.name}") for o in parsed.objects}

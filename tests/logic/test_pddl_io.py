@@ -27,6 +27,10 @@ def test_malformed_domain_names_file_and_line(tmp_path):
                    " (:action a :parameters (?x) :precondition (p ?x) :effect (not (p ?x))))\n")
     with pytest.raises(DomainError, match=r"bad.pddl: malformed PDDL.*line 4"):
         load_domain(bad)
+    # The pddl library leaves sys.tracebacklimit at 0 after a failed parse; later tracebacks must keep their frames.
+    import sys
+
+    assert getattr(sys, "tracebacklimit", None) is None
 
 
 def test_unsupported_construct_is_named(tmp_path):
