@@ -22,7 +22,8 @@ whenever no object is held.
 ``reset(seed=s)`` samples a layout with LIBERO's placement samplers (from a seed drawn from ``s``; LIBERO seeds
 numpy's global generator, which is put back afterwards); ``options={"init_state": x}`` starts from a flattened
 MuJoCo state instead (e.g. one of LIBERO's init-state files). Either way it steps ``settle_steps`` no-ops (as
-LIBERO's evaluations do) and checks that the state reads as the task's initial state.
+LIBERO's evaluations do), more (up to 60 in all) while objects that LIBERO dropped into the table are still
+bouncing off it, and checks that the state reads as the task's initial state.
 
 ``rendering="faithful"`` renders as LIBERO does; ``"fast"`` turns multisampling and reflections off (about 2.5x
 faster per frame in software rendering, nearly the same image). ``cameras=()`` renders nothing: the fast path
@@ -49,6 +50,7 @@ CAMERAS = {"agentview": "agentview", "wrist": "robot0_eye_in_hand"}  # ours -> L
 STATE_KEY = "observation.state"
 ACTION_DIM = 7
 SETTLE_STEPS = 10
+MAX_SETTLE_STEPS = 60
 RESET_TRIES = 5
 STEPS_PER_PLAN_STEP = 300  # default episode limit = this x reference plan length
 RENDERINGS = ("faithful", "fast")
@@ -150,6 +152,12 @@ class LiberoEnv(gym.Env):
             for _ in range(self.settle_steps):
                 self._raw, *_ = self.libero.step(NOOP)
             self._state = self.state_reader()
+            # LIBERO drops some objects into the table and they bounce off it: wait for them to land.
+            for _ in range(MAX_SETTLE_STEPS - self.settle_steps):
+                if self._state == self.task.init:
+                    break
+                self._raw, *_ = self.libero.step(NOOP)
+                self._state = self.state_reader()
             if self._state == self.task.init:
                 break
         else:

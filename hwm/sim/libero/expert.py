@@ -48,7 +48,7 @@ MAX_OPENING = 0.078  # m between the Panda's fingers, fully open
 TIP_BELOW_SITE = 0.013  # m from the grip site down to the fingertips
 CLEAR_MARGIN = 0.05  # m above the highest obstacle on the way (for the fingertips / held object)
 CORRIDOR = 0.06  # m either side of the path within which obstacles count for the height
-GRASP_MARGIN = 0.02  # m wider than the object when descending around it
+GRASP_MARGIN = 0.01  # m of open fingers left around an object to come down over it (a 6.3 cm can fits)
 RELEASE_GAP = 0.01  # m between the held object's bottom and the floor when releasing
 WALL = 0.012  # m from a bowl's outer edge inwards to its rim, where the fingers close
 RETRYABLE = GRASP_ACTIONS | DRAWER_ACTIONS
@@ -131,6 +131,7 @@ class LiberoExpert:
             pos = rs.T @ (self.data.geom_xpos[g] - self.data.site_xpos[self.site]) + rot @ self.model.geom_aabb[g, :3]
             self._boxes.append((rot, pos, self.model.geom_aabb[g, 3:] + 0.002))
         self._box_opening = self._opening()  # the fingers' boxes above are at this opening
+        self._object_roots = set(self.domain.obj_body_id.values())
         table = set(table_geoms(self.domain))
         self._scenery = [g for g in range(self.model.ngeom)
                          if (self.model.geom_contype[g] or self.model.geom_conaffinity[g]) and g not in table
@@ -425,12 +426,13 @@ class LiberoExpert:
         Over a grid of the region and four turns of the held object: its body origin inside LIBERO's box (what
         ``In`` tests), every corner of it open to the sky (a drawer is reachable only where it sticks out of its
         cabinet), the hand and fingers clear of the scenery on the way down; then the spot farthest from the
-        objects already there, then the one nearest the middle."""
+        objects already there, then towards the edges."""
         lib = self._region(region)
         centre, half = self._region_box(lib)
         held = self.shape(name)
         here = self.pos()
         drop = here[2] - held.bottom
+        body_up = float(self.data.xpos[self.domain.obj_body_id[name], 2]) - held.bottom  # LIBERO tests this point
         release = min(MAX_OPENING, self._opening() + 0.02)
         rel_pts = held.points[:, :2] - here[:2]
         rel_body = self._body_xy(name) - here[:2]
@@ -443,8 +445,19 @@ class LiberoExpert:
         ys = np.linspace(centre[1] - half[1], centre[1] + half[1], 9)[1:-1]
         sky = centre[2] + half[2] + 0.3
 
-        def on_floor(q: np.ndarray) -> bool:  # straight below the sky there is the region's floor, nothing else
-            return floor0 - 0.012 <= self._floor_below(q, sky, name) <= floor0 + 0.03
+        stack = {self.domain.obj_body_id[o] for o in self.env.task.movables if o != name}
+
+        def ground(q: np.ndarray) -> float | None:
+            """What the object would rest on at q: the region's floor or an object in it (LIBERO's In takes a
+            pile), None over anything else (a wall, a rim, the cabinet above a drawer)."""
+            height, body = self._ground(q, sky, name)
+            if floor0 - 0.012 <= height <= floor0 + 0.03:
+                return height
+            return height if body in stack else None
+
+        def on_floor(q: np.ndarray) -> bool:
+            g = ground(q)
+            return g is not None and g <= floor0 + 0.03
 
         shut = [np.array([x, y]) for x in xs for y in ys if not on_floor(np.array([x, y]))]
         best: tuple[float, np.ndarray, float] | None = None
@@ -459,10 +472,11 @@ class LiberoExpert:
                     body = np.array([x, y])
                     site_xy = body - body_off
                     corners = [site_xy + q for q in pts_off[:: max(1, len(pts_off) // 16)]]
-                    if not all(on_floor(q) for q in [body, *corners]):
+                    rests = [ground(q) for q in [body, *corners]]
+                    if any(r is None for r in rests) or max(rests) + body_up > centre[2] + half[2]:
                         covered += 1
                         continue
-                    floor = self._floor_below(body, sky, name)
+                    floor = max(rests)
                     # As low as the hand and fingers allow: a drawer's walls may hold the hand a little higher.
                     for lift in np.arange(0.0, 0.041, 0.005):
                         site = np.array([site_xy[0], site_xy[1], floor + RELEASE_GAP + drop + lift])
@@ -476,8 +490,11 @@ class LiberoExpert:
                     mine_fp = _footprint_of(site_xy + pts_off, held_yaw + turn)
                     clear = min([_separation(mine_fp, o) for o in others], default=0.2)
                     open_margin = min([float(np.linalg.norm(body - q)) for q in shut], default=0.1)
-                    score = (min(clear, 0.03) + 0.5 * min(open_margin, 0.06) - 0.02 * float(np.linalg.norm(
-                        body - centre[:2])) - 0.01 * abs(turn) - 0.5 * lift)
+                    # Towards the edges, so that the objects still to come find room (as the built-in expert packs).
+                    if floor > floor0 + 0.03:
+                        clear = 0.0  # on a pile: it touches what it lies on
+                    score = (min(clear, 0.03) + 0.5 * min(open_margin, 0.06) + 0.05 * float(np.linalg.norm(
+                        body - centre[:2])) - 0.01 * abs(turn) - 0.5 * lift - 1.0 * (floor - floor0))
                     if best is None or score > best[0]:
                         best = (score, site, yaw)
         if best is None:
@@ -510,16 +527,22 @@ class LiberoExpert:
 
     def _floor_below(self, xy: np.ndarray, z_top: float, held: str) -> float:
         """Height of the first surface below (xy, z_top) other than the robot and the held object."""
+        return self._ground(xy, z_top, held)[0]
+
+    def _ground(self, xy: np.ndarray, z_top: float, held: str) -> tuple[float, int]:
+        """(height, root body) of the first surface below (xy, z_top) other than the robot and the held object."""
         geom = np.array([-1], dtype=np.int32)
         skip = self._robot_bodies | {self.domain.obj_body_id[held]}
         pnt = np.array([xy[0], xy[1], z_top])
         while True:
             dist = mujoco.mj_ray(self.model, self.data, pnt, np.array([0.0, 0.0, -1.0]), None, 1, -1, geom)
             if geom[0] < 0 or dist < 0:
-                return float(self.domain.workspace_offset[2])
+                return float(self.domain.workspace_offset[2]), 0
             hit = pnt[2] - dist
-            if int(self.model.geom_bodyid[geom[0]]) not in skip:
-                return float(hit)
+            body = int(self.model.geom_bodyid[geom[0]])
+            root = body if body in self._object_roots else int(self.model.body_parentid[body])
+            if body not in skip and root not in skip:
+                return float(hit), root
             pnt = np.array([xy[0], xy[1], hit - 1e-4])
 
     def _table_spot(self, name: str) -> np.ndarray:
