@@ -408,9 +408,13 @@ class LiberoExpert:
         return _footprint_of(points[:, :2], self._body_yaw(name))
 
     def _region(self, region: str) -> str:
-        for ours, _, lib in self.env.libero_task.regions:
+        return self._region_binding(region)[1]
+
+    def _region_binding(self, region: str) -> tuple[str, str]:
+        """(LIBERO predicate, LIBERO region) behind our ``region``."""
+        for ours, predicate, lib in self.env.libero_task.regions:
             if ours == region:
-                return lib
+                return predicate, lib
         raise SimError(f"{region!r} is not a region of {self.env.task.name}; it has "
                        f"{[r for r, _, _ in self.env.libero_task.regions] + ['table']}")
 
@@ -423,11 +427,11 @@ class LiberoExpert:
     def plan_place(self, name: str, region: str) -> tuple[np.ndarray, float, float]:
         """(grip-site xyz, yaw, clearance) to release the held ``name`` in our ``region``.
 
-        Over a grid of the region and four turns of the held object: its body origin inside LIBERO's box (what
-        ``In`` tests), every corner of it open to the sky (a drawer is reachable only where it sticks out of its
-        cabinet), the hand and fingers clear of the scenery on the way down; then the spot farthest from the
-        objects already there, then towards the edges."""
-        lib = self._region(region)
+        Over a grid of the region and four turns of the held object: its body origin where LIBERO's ``In``/``On``
+        will hold, every corner of it over the region's floor or a pile on it (a drawer is reachable only where
+        it sticks out of its cabinet, and not over its walls), the hand and fingers clear of the scenery on the
+        way down; then the spot farthest from the objects already there, then towards the edges."""
+        predicate, lib = self._region_binding(region)
         centre, half = self._region_box(lib)
         held = self.shape(name)
         here = self.pos()
@@ -455,6 +459,12 @@ class LiberoExpert:
                 return height
             return height if body in stack else None
 
+        def fits_height(z: float) -> bool:
+            """Whether LIBERO's test holds at that height of the body: ``In`` wants it inside the box, ``On`` a
+            site's ``under`` wants it a little above the surface."""
+            top = centre[2] + half[2]
+            return top - 0.005 < z < top + 0.10 if predicate == "on" else centre[2] - half[2] - 0.01 < z < top
+
         def on_floor(q: np.ndarray) -> bool:
             g = ground(q)
             return g is not None and g <= floor0 + 0.03
@@ -473,7 +483,7 @@ class LiberoExpert:
                     site_xy = body - body_off
                     corners = [site_xy + q for q in pts_off[:: max(1, len(pts_off) // 16)]]
                     rests = [ground(q) for q in [body, *corners]]
-                    if any(r is None for r in rests) or max(rests) + body_up > centre[2] + half[2]:
+                    if any(r is None for r in rests) or not fits_height(max(rests) + body_up):
                         covered += 1
                         continue
                     floor = max(rests)
