@@ -51,6 +51,7 @@ CORRIDOR = 0.06  # m either side of the path within which obstacles count for th
 GRASP_MARGIN = 0.01  # m of open fingers left around an object to come down over it (a 6.3 cm can fits)
 RELEASE_GAP = 0.01  # m between the held object's bottom and the floor when releasing
 WALL = 0.012  # m from a bowl's outer edge inwards to its rim, where the fingers close
+LOW_REACH = 0.76  # m from the Panda's base (horizontally) beyond which it cannot bring the fingers to the table
 RETRYABLE = GRASP_ACTIONS | DRAWER_ACTIONS
 HOME_YAW = math.pi / 2  # the yaw LIBERO's Panda starts with; grasp yaws stay within +-pi/2 of it
 
@@ -119,6 +120,7 @@ class LiberoExpert:
         self.grip = 1.0 if held else -1.0
         self.yaw = wrap_half_turn(self._measured_yaw())
         self.held_offset = np.zeros(2)  # held object's centre minus the grip site, in xy
+        self.blocked: tuple[np.ndarray, float, int] | None = None  # the last grasp plan that nothing reaches
         self._robot_bodies = {b for b in range(self.model.nbody)
                               if self.model.body(b).name.startswith(("robot0_", "gripper0_", "mount0_"))}
         # The hand (about 21 cm along the closing axis) is what hits a drawer's front or a basket's rim first: its
@@ -345,34 +347,71 @@ class LiberoExpert:
         if not cands:
             raise SimError(f"no top-down grasp of {name} fits the fingers")
         cands.sort(key=lambda c: c[0])
-        first = None
+        self.blocked = None
         for _, site, yaw in cands:
-            if self.hand_hits(site, yaw, {name}) < 0:
+            hit = self.hand_hits(site, yaw, {name})
+            if hit < 0:
                 return site, yaw, None
             approach = self._slide_in(site, yaw, {name})
             if approach is not None:
                 return site, yaw, approach
-            first = first or (site, yaw, None)
-        assert first is not None
-        return first
+            self.blocked = self.blocked or (site, yaw, hit)
+        assert self.blocked is not None
+        return self.blocked[0], self.blocked[1], None
 
     def _slide_in(self, site: np.ndarray, yaw: float, ignore: set[str]) -> np.ndarray | None:
         """Where to come down beside a grasp that the hand cannot reach from above (under a drawer's front), to
         slide in at the grasp's height with the object between the open fingers; None if nowhere."""
         across = np.array([-math.sin(yaw), math.cos(yaw), 0.0])  # the fingers pass either side of the object
+        base = self.domain.robots[0].base_pos[:2]
         for dist in np.arange(0.05, 0.151, 0.025):
             for side in (across, -across):
                 start = site + side * dist
-                if self.hand_hits(start, yaw, ignore) >= 0:
+                if np.linalg.norm(start[:2] - base) > LOW_REACH or self.hand_hits(start, yaw, ignore) >= 0:
                     continue
                 path = [site + side * t for t in np.arange(0.0, dist, 0.01)]
                 if all(self._hand_overlaps(p, yaw, ignore) < 0 for p in path):
                     return start
         return None
 
+    def _nudge(self, name: str) -> Prim:
+        """Push ``name`` along the closing axis of its blocked grasp, away from the scenery geom the hand would
+        meet (a drawer's front beside it, with a bowl on the other side), until the grasp is clear from above:
+        the closed fingers behind it, the hand turned edge-on to the push."""
+        assert self.blocked is not None
+        site, yaw, hit = self.blocked
+        axis = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        if (site - self.data.geom_xpos[hit]) @ axis < 0:
+            axis = -axis
+        for shift in np.arange(0.01, 0.081, 0.01):
+            if self.hand_hits(site + axis * shift, yaw, {name}) < 0:
+                break
+        else:
+            return f"the hand cannot reach {name} past {self.model.geom(hit).name}"
+        shp = self.shape(name)
+        back = float(np.min((shp.points[:, :2] - site[:2]) @ axis[:2]))
+        push_yaw = wrap_half_turn(yaw + math.pi / 2)
+        start = site + axis * (back - 0.019)  # the closed fingers' face 5 mm behind the object
+        start[2] = shp.bottom + TIP_BELOW_SITE + 0.006
+        if self.hand_hits(start, push_yaw, {name}, opening=0.0) >= 0:
+            return f"the hand cannot get behind {name} to push it clear of {self.model.geom(hit).name}"
+        self.yaw = push_yaw
+        yield from self._set_grip(1.0, min_steps=2, max_steps=10)
+        yield from self._transfer(start[:2], None)
+        yield from self._descend(start[2])
+        yield from self._move(self.pos() + axis * (shift + 0.01), speed=0.3, tol=0.004, max_steps=60)
+        yield from self._retreat(0.08)
+        return ""
+
     def _pick(self, name: str) -> Prim:
         self.grip = -1.0
         target, self.yaw, approach = self.plan_grasp(name)
+        if approach is None and self.blocked is not None:
+            why = yield from self._nudge(name)
+            if why:
+                return why
+            self.grip = -1.0
+            target, self.yaw, approach = self.plan_grasp(name)
         yield from self._set_grip(-1.0, min_steps=1, max_steps=8)
         if approach is None:
             yield from self._transfer(target[:2], None)
