@@ -437,3 +437,10 @@ def test_every_option_refuses_hostile_values_in_one_line(stubbed, tmp_path, caps
                     assert calls, argv  # exit 0 means the command ran
                 calls.clear()
     assert checked > 3000 and refused > checked // 2, (checked, refused)
+
+
+def test_the_default_checkpoints_are_found_from_any_folder_of_a_clone(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert Path(types.default_checkpoints()) == ROOT / "checkpoints" / "tiny"
+    (tmp_path / "checkpoints" / "tiny").mkdir(parents=True)  # the working directory's own folder comes first
+    assert types.default_checkpoints() == "checkpoints/tiny"

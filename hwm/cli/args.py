@@ -583,6 +583,16 @@ inference_setting = Setting(inference_overrides)
 # ------------------------------------------------------------------------------------------------ shared options
 
 
+def default_checkpoints() -> str:
+    """``checkpoints/tiny`` of the working directory, else the one of the clone the package runs from (so that
+    ``hwm demo`` works from any folder of an editable install), else the relative path (an error names it)."""
+    here = Path("checkpoints/tiny")
+    if here.is_dir():
+        return str(here)
+    clone = Path(__file__).resolve().parents[2] / "checkpoints" / "tiny"
+    return str(clone) if (clone / "manifest.json").is_file() else str(here)
+
+
 def default_threads() -> int:
     """The cores this process may run on (its CPU affinity), else the machine's core count."""
     try:

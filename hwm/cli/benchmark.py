@@ -33,7 +33,8 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=types.positive_int, default=default_threads(), help=workers_help())
     p.add_argument("--videos", type=types.non_negative_int, default=1,
                    help="episodes per method and task with a video (default 1)")
-    p.add_argument("--checkpoints", default="checkpoints/tiny", help="folder of trained components")
+    p.add_argument("--checkpoints", default=types.default_checkpoints(),
+                   help="folder of trained components (default: checkpoints/tiny, shipped in the repository)")
     p.add_argument("--out", type=types.output_dir, default=Path("runs/eval/benchmark"),
                    help="output folder (resumable)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", type=types.method_option,

@@ -31,9 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--method", default="hwm",
                    help="method to run (default: hwm; expert: the planner and scripted expert, no checkpoints; see "
                    "`hwm benchmark --list`)")
-    p.add_argument("--checkpoints", default="checkpoints/tiny",
+    p.add_argument("--checkpoints", default=types.default_checkpoints(),
                    help="folder of trained components with its manifest.json (default: checkpoints/tiny, shipped "
-                   "in the repository)")
+                   "in the repository; found from any folder of a clone's install)")
     p.add_argument("--out", type=types.output_dir, default=Path("runs/demo"),
                    help="output folder (default: runs/demo)")
     p.add_check(check_checkpoints, startup=True)
