@@ -38,4 +38,11 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   rm -f "$constraints"
   touch "$stamp"
 fi
+# robosuite warns on every import until its private macro file exists (what its scripts/setup_macros.py makes).
+"$VENV/bin/python" - <<'EOF' 2>/dev/null
+import importlib.util, pathlib, shutil
+root = pathlib.Path(importlib.util.find_spec("robosuite").origin).parent
+if not (root / "macros_private.py").exists():
+    shutil.copyfile(root / "macros.py", root / "macros_private.py")
+EOF
 echo "[setup-libero] ready: $("$VENV/bin/python" -c 'import hwm, mujoco, robosuite, libero; print("hwm", hwm.__version__, "mujoco", mujoco.__version__, "robosuite", robosuite.__version__)' 2>&1 | tail -1)"

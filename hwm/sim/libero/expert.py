@@ -392,8 +392,11 @@ class LiberoExpert:
         back = float(np.min((shp.points[:, :2] - site[:2]) @ axis[:2]))
         push_yaw = wrap_half_turn(yaw + math.pi / 2)
         start = site + axis * (back - 0.019)  # the closed fingers' face 5 mm behind the object
-        start[2] = shp.bottom + TIP_BELOW_SITE + 0.006
-        if self.hand_hits(start, push_yaw, {name}, opening=0.0) >= 0:
+        for tip in np.arange(0.006, min(0.02, shp.top - shp.bottom - 0.006) + 1e-9, 0.002):  # as low as clear
+            start[2] = shp.bottom + TIP_BELOW_SITE + tip
+            if self.hand_hits(start, push_yaw, {name}, opening=0.0) < 0:
+                break
+        else:
             return f"the hand cannot get behind {name} to push it clear of {self.model.geom(hit).name}"
         self.yaw = push_yaw
         yield from self._set_grip(1.0, min_steps=2, max_steps=10)
