@@ -337,13 +337,11 @@ class LiberoExpert:
         if not fits:  # too wide for the fingers (a bowl): by the rim, the fingers along the radius
             base = self.domain.robots[0].base_pos[:2]
             for yaw in yaws:
-                out = np.array([math.cos(yaw), math.sin(yaw)])
-                if out @ (base - shp.centre) < 0:
-                    out = -out
-                rim = shp.centre + out * (shp.width(yaw)[0] / 2 - WALL)
-                site = np.array([rim[0], rim[1], max(shp.bottom + TIP_BELOW_SITE + 0.006, shp.top - 0.012)])
-                # the rim nearest the robot first
-                cands.append((float(np.linalg.norm(rim - base)), site, wrap_half_turn(yaw)))
+                for out in (np.array([math.cos(yaw), math.sin(yaw)]), -np.array([math.cos(yaw), math.sin(yaw)])):
+                    rim = shp.centre + out * (shp.width(yaw)[0] / 2 - WALL)
+                    site = np.array([rim[0], rim[1], max(shp.bottom + TIP_BELOW_SITE + 0.006, shp.top - 0.012)])
+                    # the rim nearest the robot first
+                    cands.append((float(np.linalg.norm(rim - base)), site, wrap_half_turn(yaw)))
         if not cands:
             raise SimError(f"no top-down grasp of {name} fits the fingers")
         cands.sort(key=lambda c: c[0])
@@ -356,6 +354,13 @@ class LiberoExpert:
             if approach is not None:
                 return site, yaw, approach
             self.blocked = self.blocked or (site, yaw, hit)
+        # Last, let the hand brush a tray's or basket's rim (a LIBERO object that is a region of ours: it may
+        # shift a little, and what is in it moves with it) rather than push the object first.
+        holders = set(self.domain.objects_dict) - set(self.env.task.movables)
+        for _, site, yaw in cands:
+            if holders and self.hand_hits(site, yaw, {name, *holders}) < 0:
+                self.blocked = None
+                return site, yaw, None
         assert self.blocked is not None
         return self.blocked[0], self.blocked[1], None
 

@@ -66,6 +66,9 @@ def test_the_state_follows_libero_predicates_and_its_success(env):
     env.sim.data.set_joint_qpos("wooden_cabinet_1_top_level", 0.005)  # LIBERO's Close: above 0
     env.refresh()
     assert Atom("closed", ("drawer_1",)) in env.logical_state
+    drawer = env.entity_position("drawer_1")  # the objects stayed where they were: put them in again
+    _put(env, "butter_1", (drawer[0] - 0.04, drawer[1], drawer[2] - 0.01))
+    _put(env, "chocolate_pudding_1", (drawer[0] + 0.04, drawer[1], drawer[2] - 0.01))
     assert env.info()["success"] and env.libero_success
 
 
