@@ -193,13 +193,32 @@ def without_libero(monkeypatch):
     ["sim", "--backend", "libero", "--task", "libero-loho/t1", "--expert"],
     ["sim", "--backend", "libero", "--steps", "3"],
     ["data", "generate", "--backend", "libero", "--tasks", "libero-loho/t1", "--episodes", "2", "--workers", "1"],
+    ["benchmark", "--backend", "libero", "--methods", "expert", "--episodes", "1", "--workers", "1"],
 ])
 def test_the_libero_backend_without_its_extra_is_one_line(argv, without_libero, tmp_path, capsys):
-    out = ["--out", str(tmp_path / "ds")] if argv[0] == "data" else []
+    out = ["--out", str(tmp_path / "ds")] if argv[0] in ("data", "benchmark") else []
     assert main([*argv, *out]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "make setup-libero" in err and "Traceback" not in err
     assert not (tmp_path / "ds").exists()
+
+
+@pytest.mark.parametrize("method", ["oracle-plan-goal", "hwm-retry"])
+def test_the_benchmark_refuses_rows_that_need_the_builtin_simulator_in_libero(method, tmp_path, capsys):
+    rc = main(["benchmark", "--backend", "libero", "--methods", f"expert,{method}", "--episodes", "1",
+               "--out", str(tmp_path / "b")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and method in err and "built-in simulator" in err
+    assert not (tmp_path / "b").exists()
+
+
+def test_the_benchmark_takes_the_backends_own_suite_names(tmp_path, capsys):
+    # A LIBERO task given to the built-in backend says where it belongs; a built-in suite given to LIBERO is unknown.
+    assert main(["benchmark", "--methods", "expert", "--suite", "libero-loho/t1", "--out", str(tmp_path / "b")]) == 2
+    assert "add `--backend libero`" in capsys.readouterr().err
+    assert main(["benchmark", "--backend", "libero", "--methods", "expert", "--suite", "loho",
+                 "--out", str(tmp_path / "b")]) == 2
+    assert "loho" in capsys.readouterr().err
 
 
 def test_hwm_tasks_lists_the_libero_tasks_or_says_how_to_get_them(monkeypatch, capsys):

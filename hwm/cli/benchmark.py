@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 
 from hwm.cli import args as types
-from hwm.cli.args import default_threads, workers_help
+from hwm.cli.args import add_backend_argument, default_threads, workers_help
 from hwm.errors import HwmError
 
 EXAMPLE = """examples:
@@ -16,14 +16,16 @@ EXAMPLE = """examples:
   hwm benchmark --methods hwm --suite loho --set state=true      # plan from the true state
   hwm benchmark --list                                            # the methods and what they run
   hwm benchmark --methods hwm,logic-guided --out runs/eval/x --report-only   # the table so far
+  hwm benchmark --backend libero --methods expert --suite libero-loho --episodes 20 --out runs/eval/libero
 """
 
 
 def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--methods", default="hwm,logic-guided,llm-guided,vla",
                    help="comma-separated methods (see --list); default: the paper's four rows")
-    p.add_argument("--suite", default="loho",
-                   help="task suite (loho, loho-long, short) or comma-separated suites and task names")
+    p.add_argument("--suite", default=None,
+                   help="task suite (loho, loho-long, short; libero-loho with --backend libero) or comma-separated "
+                   "suites and task names (default: loho, or libero-loho with --backend libero)")
     p.add_argument("--episodes", type=types.positive_int, default=20,
                    help="held-out episodes per method and task (default 20)")
     p.add_argument("--split", choices=("eval", "valid"), default="eval",
@@ -44,6 +46,7 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
                         "max_retries=2), planner search (beam_width=2, "
                         "best_of=1) or policy inference (n_action_steps=2, num_denoise_steps=5); an unknown key is "
                         "an error")
+    add_backend_argument(p, "to evaluate in")
     p.add_argument("--list", action="store_true", help="list the methods and exit")
     p.add_argument("--report-only", action="store_true",
                    help="run nothing: write the table, chart and results.json from the episodes already in --out "
@@ -94,6 +97,20 @@ def check_checkpoints(args: argparse.Namespace) -> str | None:
 
 
 
+# Rows that need the built-in simulator itself, and why.
+BUILTIN_ONLY_METHODS = {
+    "oracle-plan-goal": "its true subgoal is rendered by the expert in a twin of the built-in scene",
+    "hwm-retry": "its retries move the gripper back with the built-in expert",
+}
+
+
+def check_libero_methods(methods: list[str]) -> None:
+    """Refuse, before any worker starts, the rows that cannot run in LIBERO's scenes."""
+    for m in methods:
+        if m in BUILTIN_ONLY_METHODS:
+            raise HwmError(f"--backend libero: {m} needs the built-in simulator ({BUILTIN_ONLY_METHODS[m]})")
+
+
 def run_benchmark_cli(args: argparse.Namespace) -> int:
     from hwm.evaluation.harness import BenchmarkConfig, run_benchmark
     from hwm.runtime.methods import METHODS
@@ -107,9 +124,11 @@ def run_benchmark_cli(args: argparse.Namespace) -> int:
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise HwmError(f"unknown method(s) {unknown}; choose from {sorted(METHODS)}")
-    from hwm.tasks import expand_tasks
+    from hwm.sim.backends import LIBERO, get_backend
 
-    tasks = expand_tasks(args.suite)  # a clear error for an unknown task before any worker starts
+    backend = get_backend(args.backend)
+    suite = args.suite or ("libero-loho" if backend.name == LIBERO else "loho")
+    tasks = backend.task_names(suite)  # a clear error for an unknown task before any worker starts
     first_seed = args.first_seed or RANGES[args.split].start
     if args.report_only:
         from hwm.evaluation.harness import aggregate
@@ -119,13 +138,17 @@ def run_benchmark_cli(args: argparse.Namespace) -> int:
         aggregate(args.out, methods, tasks, args.episodes, first_seed, args.split)
         print((args.out / "table.md").read_text())
         return 0
+    if backend.name == LIBERO:
+        check_libero_methods(methods)
+    backend.require()  # one line with the install command when the LIBERO extra is missing
     options = types.method_options(args.set)  # typed and range-checked (Method, SearchConfig, VlaInferenceConfig)
     from hwm.runtime.methods import build_method
 
     for m in methods:  # fail fast (a missing component, a bad option) before any worker starts
         build_method(m, args.checkpoints, **options)
     cfg = BenchmarkConfig(methods, tasks, args.episodes, first_seed,
-                          args.workers, args.videos, args.checkpoints, options, split=args.split)
+                          args.workers, args.videos, args.checkpoints, options, split=args.split,
+                          backend=backend.name)
     results = run_benchmark(cfg, args.out, force_new=args.force_new)
     print((args.out / "table.md").read_text())
     print(f"results: {args.out / 'results.json'}, chart: {args.out / 'chart.png'}")

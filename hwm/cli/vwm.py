@@ -79,6 +79,10 @@ def register_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--state", type=types.input_dir, default=None, help="state estimator model folder")
     p.add_argument("--encoder", type=types.input_dir, default=None,
                    help="φ for the pixel variant (default: the cache's)")
+    p.add_argument("--spread-samples", type=types.non_negative_int, default=0, metavar="K",
+                   help="also draw K flow samples per subtask and report their spread (1 - mean pairwise cosine) "
+                   "as a subgoal confidence: how well it separates retrieval misses from hits (AUROC), and the "
+                   "metrics split by whether the subtask's symbolic state occurs in --train-data (default 0: off)")
     p.add_argument("--out", type=types.output_dir, default=Path("runs/vwm/eval"))
     add_threads_argument(p)
     p.set_defaults(func=cmd_eval)
@@ -89,7 +93,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from hwm.evaluation.vwm import evaluate_vwm, format_report
 
     r = evaluate_vwm(args.model, args.data, args.train_data, args.out, pixel_model=args.pixel,
-                     encoder_path=args.encoder, state_model=args.state)
+                     encoder_path=args.encoder, state_model=args.state, spread_samples=args.spread_samples)
     print(format_report(r))
     print(f"\nfull results: {args.out}/vwm_eval.json, figure: {r['png']}")
     return 0

@@ -36,6 +36,7 @@ class EpisodeJob:
     video: bool = False
     trace: bool = True
     options: tuple[tuple[str, Any], ...] = ()
+    backend: str = "builtin"  # hwm.sim.backends: builtin or libero
 
     @property
     def path(self) -> Path:
@@ -80,6 +81,7 @@ class BenchmarkConfig:
     options: dict[str, Any] = field(default_factory=dict)
     # "eval" for reported figures; "valid" to choose runtime options without looking at EVAL layouts
     split: str = "eval"
+    backend: str = "builtin"  # the simulator (hwm.sim.backends): builtin or libero
 
     def jobs(self, out: Path) -> list[EpisodeJob]:
         if self.split not in ("eval", "valid"):
@@ -89,7 +91,7 @@ class BenchmarkConfig:
             raise HwmError(f"{self.split} seeds must lie in [{r.start}, {r.stop}), got {self.first_seed}..."
                            f"{self.first_seed + self.episodes - 1}")
         return [EpisodeJob(m, t, self.first_seed + i, str(out), self.checkpoints, video=i < self.videos,
-                           options=tuple(sorted(self.options.items())))
+                           options=tuple(sorted(self.options.items())), backend=self.backend)
                 for m in self.methods for t in self.tasks for i in range(self.episodes)]
 
 
@@ -106,19 +108,20 @@ def _worker_init() -> None:
 
 def run_job(job: EpisodeJob) -> dict[str, Any]:
     """Run one episode (in a worker process) and write its JSON; returns the result dict."""
-    import gymnasium as gym
-
-    import hwm.sim  # noqa: F401  (registers the env)
-    from hwm.runtime.controller import run_episode
+    from hwm.runtime.controller import reads_images, run_episode
     from hwm.runtime.methods import build_method
+    from hwm.sim.backends import CAMERAS, get_backend
 
     key = (job.method, job.checkpoints, job.options)
     if key not in _CACHE:
         _CACHE[key] = build_method(job.method, job.checkpoints, **dict(job.options))
     method = _CACHE[key]
-    env_key = ("env", job.task)
+    # At the backend's image size (128 px built-in, 256 px in LIBERO, as its datasets); no camera at all for a
+    # method that reads none (the expert row) unless the episode records a video: rendering is most of its time.
+    cameras = CAMERAS if job.video or reads_images(method) else ()
+    env_key = ("env", job.backend, job.task, cameras)
     if env_key not in _CACHE:
-        _CACHE[env_key] = gym.make("hwm/Tabletop-v0", task=job.task, image_size=128)
+        _CACHE[env_key] = get_backend(job.backend).make_env(job.task, cameras=cameras)
     env = _CACHE[env_key]
     base = job.path.with_suffix("")
     writer = None
@@ -158,7 +161,7 @@ def start_benchmark_run(cfg: BenchmarkConfig, out: Path, force_new: bool = False
     options = {f"--set {k}": v for k, v in sorted(cfg.options.items())}
     recorded = {"--methods": cfg.methods, "--tasks": cfg.tasks, "--episodes": cfg.episodes,
                 "--first-seed": cfg.first_seed, "--split": cfg.split, "--workers": cfg.workers,
-                "--videos": cfg.videos, "--checkpoints": str(cfg.checkpoints)}
+                "--videos": cfg.videos, "--checkpoints": str(cfg.checkpoints), "--backend": cfg.backend}
     return start_run(out, "hwm benchmark", options, {"--checkpoints": checkpoint_hashes(cfg.checkpoints)},
                      recorded, RESULT_FILES, force_new=force_new)
 

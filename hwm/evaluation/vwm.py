@@ -49,7 +49,7 @@ def _metrics(model: VisualWorldModel, data: SubtaskData, preds: torch.Tensor, go
 def evaluate_vwm(model_path: str | Path, dataset: str | Path, train_dataset: str | Path, out: str | Path,
                  cache: str | Path | None = None, train_cache: str | Path | None = None,
                  pixel_model: str | Path | None = None, encoder_path: str | Path | None = None,
-                 state_model: str | Path | None = None, png_rows: int = 6) -> dict:
+                 state_model: str | Path | None = None, png_rows: int = 6, spread_samples: int = 0) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_grad_enabled(False)
@@ -84,6 +84,9 @@ def evaluate_vwm(model_path: str | Path, dataset: str | Path, train_dataset: str
     results["rows"]["vwm (latent)"] = _metrics(model, data, f_pred, goals)
     results["rows"]["baseline: goal = current features"] = _metrics(model, data, current, goals)
     results["rows"]["baseline: mean goal of the action type"] = _metrics(model, data, mean_goal, goals)
+    if spread_samples:
+        seen = {s.state for s in train.items}
+        results["confidence"] = _confidence(model, data, obs, q, text, f_pred, goals, spread_samples, seen)
     pix_imgs = None
     if pixel_model is not None:
         from hwm.models.encoder import load_frozen_encoder
@@ -122,6 +125,52 @@ def evaluate_vwm(model_path: str | Path, dataset: str | Path, train_dataset: str
     atomic_write_json(out / "vwm_eval.json", results)
     atomic_write_text(out / "vwm_eval.md", format_report(results) + "\n")
     return results
+
+
+def auroc(scores: np.ndarray, positive: np.ndarray) -> float | None:
+    """P(score of a random positive > score of a random negative), ties counting half; None without both."""
+    pos, neg = scores[positive], scores[~positive]
+    if not len(pos) or not len(neg):
+        return None
+    greater = (pos[:, None] > neg[None, :]).mean()
+    ties = (pos[:, None] == neg[None, :]).mean()
+    return float(greater + 0.5 * ties)
+
+
+def _confidence(model: VisualWorldModel, data: SubtaskData, obs: torch.Tensor, q: torch.Tensor,
+                text: list[tuple[str, str]], f_pred: torch.Tensor, goals: torch.Tensor, k: int,
+                seen: set[str]) -> dict:
+    """Candidate subgoal confidences, judged by whether they flag the subtasks whose subgoal retrieval misses.
+
+    Spread: k more flow samples per subtask (other noise), 1 - their mean pairwise cosine in standardized φ space;
+    a runtime could compute it for k extra queries. Novelty: the subtask's X_{m+1} never occurs in the training
+    data (a lookup a runtime could do too). A useful confidence flags the misses (AUROC well above 0.5)."""
+    samples = []
+    for j in range(k):
+        chunk = []
+        for i in range(0, len(text), 64):
+            ids = model.encode_text([a for a, _ in text[i:i + 64]], [x for _, x in text[i:i + 64]])
+            g = torch.Generator().manual_seed(10_000 * (j + 1) + i)
+            chunk.append(model.predict(obs[i:i + 64], q[i:i + 64], ids, generator=g))
+        samples.append(model.standardize(torch.cat(chunk)).flatten(1))
+    pairs = [F.cosine_similarity(samples[a], samples[b]) for a in range(k) for b in range(a + 1, k)]
+    spread = (1 - torch.stack(pairs).mean(0)).numpy() if pairs else np.zeros(len(text))
+    zp, zg = model.standardize(f_pred), model.standardize(goals)
+    cos = F.cosine_similarity(zp.flatten(1), zg.flatten(1)).numpy()
+    hits = np.array(retrieval_hits(zp, zg, [s.episode for s in data.items]))
+    novel = np.array([s.state not in seen for s in data.items])
+    split = {}
+    for name, mask in (("state in the training data", ~novel), ("state not in the training data", novel)):
+        if mask.any():
+            split[name] = {"subtasks": int(mask.sum()), "retrieval_top1": float(hits[mask].mean()),
+                           "cos": float(cos[mask].mean()), "spread": float(spread[mask].mean())}
+    return {"samples": k, "spread_mean": float(spread.mean()),
+            "spread_hits": float(spread[hits].mean()) if hits.any() else None,
+            "spread_misses": float(spread[~hits].mean()) if (~hits).any() else None,
+            "auroc_spread_for_misses": auroc(spread, ~hits),
+            "auroc_novelty_for_misses": auroc(novel.astype(float), ~hits),
+            "corr_spread_cos": float(np.corrcoef(spread, cos)[0, 1]) if len(cos) > 1 and spread.std() > 0 else None,
+            "by_state": split}
 
 
 def _frame(data: SubtaskData, ep: int, t: int, camera: str) -> torch.Tensor:
@@ -188,6 +237,20 @@ def format_report(r: dict) -> str:
     lat = r["rows"]["vwm (latent)"]["retrieval_per_task"]
     lines += ["", "Latent retrieval per task: " + ", ".join(f"{k} {v:.0%}" for k, v in lat.items()),
               f"One VWM query: {r['query_latency_ms']:.1f} ms ({r['torch_threads']} threads)"]
+    if "confidence" in r:
+        c = r["confidence"]
+
+        def num(x: float | None, fmt: str = ".3f") -> str:
+            return "n/a" if x is None else format(x, fmt)
+
+        lines += ["", f"Subgoal confidence ({c['samples']} flow samples per subtask): spread "
+                  f"{num(c['spread_hits'], '.4f')} on retrieval hits, {num(c['spread_misses'], '.4f')} on misses; "
+                  f"AUROC for the misses: spread {num(c['auroc_spread_for_misses'])}, novel symbolic state "
+                  f"{num(c['auroc_novelty_for_misses'])} (0.5 = no better than chance); corr(spread, cos) "
+                  f"{num(c['corr_spread_cos'], '.2f')}", "",
+                  "| subtasks | n | retrieval top-1 | cos(f, f_goal) | spread |", "|---|---|---|---|---|"]
+        lines += [f"| {name} | {m['subtasks']} | {m['retrieval_top1']:.1%} | {m['cos']:.3f} | {m['spread']:.4f} |"
+                  for name, m in c["by_state"].items()]
     if "state_estimator" in r:
         s = r["state_estimator"]
         lines += ["", f"State estimator on {s['frames']} frames at subtask boundaries: exact-state accuracy "

@@ -75,6 +75,8 @@ class SubtaskPolicy(Protocol):
 class GroundTruthState:
     """Reads the simulator's predicate classifiers (the 'ground-truth state' row)."""
 
+    reads_images = False  # hwm.runtime.controller.reads_images
+
     def estimate(self, obs: dict[str, np.ndarray], problem: Problem, env: Any) -> frozenset[Atom]:
         return env.unwrapped.logical_state
 
@@ -105,6 +107,8 @@ class ExpertPolicy:
     effect holding in the true state.
     """
 
+    reads_images = False
+
     def __init__(self, max_attempts: int = 3) -> None:
         self.max_attempts = max_attempts
         self._gen: Generator[np.ndarray, None, Any] | None = None
@@ -117,10 +121,10 @@ class ExpertPolicy:
         """Deterministic: nothing to reseed."""
 
     def start(self, env: Any, text: str, action: GroundAction | None, goal: Any) -> None:
-        from hwm.sim.expert import Expert
+        from hwm.sim.backends import backend_of
 
-        if self._expert is None or self._env is not env:
-            self._env, self._expert = env, Expert(env.unwrapped)
+        if self._expert is None or self._env is not env:  # the built-in expert or LIBERO's, as the env is
+            self._env, self._expert = env, backend_of(env).expert(env)
         self._action, self._attempt = action, 0
         self._gen = self._expert.execute(action) if action is not None else None
 

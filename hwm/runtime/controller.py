@@ -151,14 +151,24 @@ def _jsonable(x: Any) -> Any:
     return str(x)
 
 
+def reads_images(method: Method) -> bool:
+    """Whether any part of the method looks at a camera (the oracle parts declare ``reads_images = False``):
+    an env for a method that does not, and records no video, need render nothing."""
+    return any(getattr(part, "reads_images", True) for part in (method.estimator, method.subgoal, method.policy)
+               if part is not None)
+
+
 def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = None,
                 on_frame: Any = None, report: Any = None) -> EpisodeResult:
-    """Run one episode of ``method`` in ``env`` (an hwm/Tabletop-v0 env) from layout ``seed``.
+    """Run one episode of ``method`` in ``env`` (an hwm/Tabletop-v0 or hwm/Libero-v0 env) from layout ``seed``.
 
     ``on_frame(obs, text)`` is called after every control step (e.g. a video writer), ``report(msg)``
     with one line per subtask (live progress).
     """
     u = env.unwrapped
+    if method.retry_after > 0 and not hasattr(u, "target"):
+        raise HwmError(f"{method.name}: retry_after needs the built-in simulator (its retries move the gripper "
+                       f"back with the built-in expert); {type(u).__name__} has no commanded pose to return to")
     log = TraceLog(trace)
     t_start = time.perf_counter()
     timing = {"estimate": 0.0, "plan": 0.0, "subgoal": 0.0, "policy": 0.0, "sim": 0.0}
@@ -200,7 +210,8 @@ def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = 
             on_frame(obs, f"subtask {m + 1}/{len(plan.texts)}: {text}\n{info['logic.state_text']}")
         return obs, bool(terminated or truncated)
 
-    home = u.target[:4].copy()  # the episode's first commanded pose (retry_from="home")
+    # The episode's first commanded pose (retry_from="home"); only the built-in env has one.
+    home = u.target[:4].copy() if method.retry_after > 0 else None
     plan = plan_from(estimate, "plan", "no plan")
     fired = replans = steps = 0
     ended = False

@@ -41,9 +41,13 @@ class TrueSubgoal:
         self._twins: dict[str, Any] = {}
 
     def _twin(self, env: Any) -> Any:
+        from hwm.errors import HwmError
         from hwm.sim.env import TabletopEnv
 
         u = env.unwrapped
+        if not isinstance(u, TabletopEnv):
+            raise HwmError(f"the true subgoal (oracle-plan-goal) runs the expert in a twin of the built-in simulator; "
+                           f"{type(u).__name__} has none")
         if u.task.name not in self._twins:
             self._twins[u.task.name] = TabletopEnv(u.task, image_size=u.image_size, cameras=(self.camera,),
                                                    max_steps=10**6, terminate_on_success=False)

@@ -88,6 +88,10 @@ class Backend:
         """Run the backend's scripted expert (a :class:`hwm.sim.expert.RolloutResult`)."""
         raise NotImplementedError
 
+    def expert(self, env: gym.Env) -> Any:
+        """The backend's scripted expert on ``env`` (``execute(action, attempt)`` yields actions; ``_hold()``)."""
+        raise NotImplementedError
+
     def episode_meta(self, result: Any) -> dict[str, Any]:
         """What a dataset episode records about the backend besides the built-in fields (seed, plan, outcome)."""
         return {}
@@ -130,6 +134,11 @@ class BuiltinBackend(Backend):
 
         return run_expert(env, plan, seed=seed, on_step=on_step, on_subtask=on_subtask,
                           imperfections=imperfections, max_attempts=max_attempts)
+
+    def expert(self, env: gym.Env) -> Any:
+        from hwm.sim.expert import Expert
+
+        return Expert(env.unwrapped)
 
 
 class LiberoBackend(Backend):
@@ -179,6 +188,11 @@ class LiberoBackend(Backend):
         return run_libero_expert(env, plan, seed=seed, on_step=on_step, on_subtask=on_subtask,
                                  max_attempts=max_attempts)
 
+    def expert(self, env: gym.Env) -> Any:
+        from hwm.sim.libero.expert import LiberoExpert
+
+        return LiberoExpert(env.unwrapped)
+
     def episode_meta(self, result: Any) -> dict[str, Any]:
         # The seed alone replays the episode: LIBERO's samplers draw the layout from it (hwm/Libero-v0's reset).
         return {"backend": self.name, "libero_success": bool(result.libero_success)}
@@ -203,6 +217,11 @@ _BACKENDS: dict[str, Backend] = {
 }
 
 
+def backend_of(env: gym.Env) -> Backend:
+    """The backend an env belongs to (each env class names its own: ``backend = "libero"``)."""
+    return get_backend(getattr(env.unwrapped, "backend", BUILTIN))
+
+
 def get_backend(name: str) -> Backend:
     """The backend called ``name`` (``builtin`` or ``libero``)."""
     if name not in _BACKENDS:
@@ -210,4 +229,4 @@ def get_backend(name: str) -> Backend:
     return _BACKENDS[name]
 
 
-__all__ = ["BACKENDS", "BUILTIN", "LIBERO", "Backend", "get_backend"]
+__all__ = ["BACKENDS", "BUILTIN", "LIBERO", "Backend", "backend_of", "get_backend"]

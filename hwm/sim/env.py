@@ -93,6 +93,7 @@ class TabletopEnv(gym.Env):
     """A LoHo/short task in the built-in MuJoCo scene (see the module docstring for spaces)."""
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+    backend: ClassVar[str] = "builtin"  # hwm.sim.backends.backend_of
 
     def __init__(
         self,

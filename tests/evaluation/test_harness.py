@@ -48,6 +48,30 @@ def test_an_interrupted_benchmark_resumes_and_writes_table_chart_and_results(tmp
     assert again["control_steps"] == first["control_steps"] and again["success"] == first["success"]
 
 
+def test_a_method_that_reads_no_camera_runs_without_rendering_and_the_same(tmp_path, monkeypatch):
+    import hwm.sim.backends as backends
+    from hwm.runtime.controller import reads_images
+    from hwm.runtime.methods import build_method
+
+    assert not reads_images(build_method("expert"))
+    made = []
+    real_make = backends.BuiltinBackend.make_env
+
+    def make_env(self, task, **kw):
+        made.append(kw.get("cameras"))
+        return real_make(self, task, **kw)
+
+    monkeypatch.setattr(backends.BuiltinBackend, "make_env", make_env)
+    monkeypatch.setattr(harness, "_CACHE", {})  # envs made by earlier tests would hide the calls
+    plain = harness.run_job(harness.EpisodeJob("expert", TASK, 2000000, str(tmp_path / "a"), "checkpoints/tiny",
+                                               trace=False))
+    filmed = harness.run_job(harness.EpisodeJob("expert", TASK, 2000000, str(tmp_path / "b"), "checkpoints/tiny",
+                                                trace=False, video=True))
+    assert made == [(), ("agentview", "wrist")]  # a camera only for the episode with a video
+    assert plain["control_steps"] == filmed["control_steps"] and plain["success"] and filmed["success"]
+    assert episode_path(tmp_path / "b", "expert", TASK, 2000000).with_suffix(".mp4").stat().st_size > 1000
+
+
 def test_report_only_tabulates_the_episodes_so_far_without_running(tmp_path, monkeypatch, capsys):
     import argparse
 

@@ -173,7 +173,12 @@ def test_train_eval_pipeline_and_checkpoint_errors(micro_data, tmp_path, caplog)
     pix = train_pixel(*pixel_parts("micro", steps=2).values(), ds, tmp_path / "pix", checkpoint_every=2)
     st = train_state(*state_parts("micro", steps=4).values(), [ds], tmp_path / "state", checkpoint_every=4)
     r = evaluate_vwm(path, ds, ds, tmp_path / "eval", pixel_model=pix, encoder_path=micro_data / "enc",
-                     state_model=st, png_rows=2)
+                     state_model=st, png_rows=2, spread_samples=3)
+    conf = r["confidence"]  # the train data is the eval data here: every state is "seen"
+    assert conf["samples"] == 3 and conf["spread_mean"] > 0
+    assert list(conf["by_state"]) == ["state in the training data"] and conf["by_state"]["state in the training data"][
+        "subtasks"] == 6
+    assert "Subgoal confidence (3 flow samples" in (tmp_path / "eval/vwm_eval.md").read_text()
     assert set(r["rows"]) == {"vwm (latent)", "baseline: goal = current features",
                               "baseline: mean goal of the action type", "pixel-level variant"}
     assert r["held_out_eval_seeds"] is True and r["query_latency_ms"] > 0
@@ -188,6 +193,16 @@ def test_train_eval_pipeline_and_checkpoint_errors(micro_data, tmp_path, caplog)
     (path / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(CheckpointError, match="shape mismatch"):
         VisualWorldModel.load(path)
+
+
+def test_auroc_ranks_the_positives_above_the_negatives():
+    from hwm.evaluation.vwm import auroc
+
+    scores = np.array([0.1, 0.4, 0.35, 0.8])
+    assert auroc(scores, np.array([False, False, True, True])) == 0.75
+    assert auroc(scores, np.array([False, False, False, True])) == 1.0
+    assert auroc(np.ones(4), np.array([True, False, True, False])) == 0.5  # ties: no information
+    assert auroc(scores, np.zeros(4, dtype=bool)) is None
 
 
 def test_two_datasets_train_as_one_mix(micro_data, tmp_path):

@@ -65,6 +65,7 @@ class LiberoEnv(gym.Env):
     """A LIBERO task (``libero-loho/t1`` ...) in LIBERO's scene (see the module docstring for spaces)."""
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+    backend: ClassVar[str] = "libero"  # hwm.sim.backends.backend_of
 
     def __init__(
         self,

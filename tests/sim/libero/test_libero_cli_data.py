@@ -100,3 +100,14 @@ def test_annotate_replays_in_libero_at_full_agreement_and_inspect_reads_it(datas
     text = capsys.readouterr().out
     assert "libero-loho/t1 ×2" in text and "label agreement after replay: 100.00%" in text
     assert png.stat().st_size > 1000
+
+
+def test_the_benchmark_runs_the_expert_row_in_libero(tmp_path, capsys):
+    out = tmp_path / "bench"
+    rc = main(["benchmark", "--backend", "libero", "--methods", "expert", "--suite", "libero-loho/t1",
+               "--episodes", "1", "--workers", "1", "--videos", "0", "--out", str(out)])
+    assert rc == 0
+    assert "| expert | **100.0** / **100.0** |" in capsys.readouterr().out
+    results = json.loads((out / "results.json").read_text())
+    assert results["methods"]["expert"]["tasks"]["libero-loho/t1"]["success"] == 1.0
+    assert json.loads((out / "run.json").read_text())["recorded"]["--backend"] == "libero"
