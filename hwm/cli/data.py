@@ -73,10 +73,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--seed-offset", type=types.non_negative_int, default=0,
                    help="first layout seed = the split's first seed + this (more data without repeating a "
                    "dataset's layouts: e.g. 200 after a 200-episode set)")
-    g.add_argument("--plan-order", choices=("reference", "random"), default="reference",
+    g.add_argument("--plan-order", choices=("reference", "random", "random-goal"), default="reference",
                    help="reference: the expert follows each task's reference plan; random: a shortest plan "
                    "drawn per episode (every order a planner may choose, e.g. the bowl on the cabinet "
-                   "first or last)")
+                   "first or last); random-goal: a random goal in the task's scene per episode (2-10 steps; never "
+                   "a goal the benchmark scores, never through the end state of a loho-long plan) and a random "
+                   "shortest plan to it")
     g.add_argument("--place-spot", choices=("best", "random", "random-surface"), default="best",
                    help="where a place / put-in off the table puts its object: best (the expert's rule: the "
                    "clearest spot farthest from the region's centre, so the first object on a tray always "

@@ -39,7 +39,10 @@ from hwm.fileio import atomic_path, atomic_write_json
 from hwm.parallel import interrupted, parallel_map
 
 FPS = 20
-PLAN_ORDERS = ("reference", "random")
+# reference: the task's plan; random: a random shortest plan per episode; random-goal: a random goal in the task's
+# scene per episode (hwm.tasks.scene_goals: never a benchmark goal, never through a held-out plan's end state) and a
+# random shortest plan to it.
+PLAN_ORDERS = ("reference", "random", "random-goal")
 
 
 @dataclass
@@ -54,7 +57,7 @@ class GenerateJob:
     aim_error: float = 0.0  # per pick/take-out: probability of coming down beside the object, then correcting
     aim_offset: tuple[float, float] = (0.015, 0.045)  # how far beside it (m, min/max)
     aim_height: tuple[float, float] = (0.0, 0.0)  # where that descent stops (0 = low, 1 = transfer height)
-    plan_order: str = "reference"  # "reference": the task's plan; "random": a random shortest plan per episode
+    plan_order: str = "reference"  # one of PLAN_ORDERS
     place_spot: str = "best"  # off the table: "best" (the packing rule), "random" (any clear spot), "random-surface"
     backend: str = "builtin"  # the simulator (hwm.sim.backends): "builtin" or "libero"
     max_steps: int | None = None  # control steps per episode (None: the env's default limit)
@@ -68,6 +71,9 @@ class GenerateJob:
         if self.place_spot not in PLACE_SPOTS:
             raise HwmError(f"place_spot must be one of {PLACE_SPOTS}, not {self.place_spot!r}")
         get_backend(self.backend).check_expert_options(self.imperfect, self.aim_error, self.place_spot)
+        if self.plan_order == "random-goal" and self.backend != "builtin":
+            raise HwmError("plan_order random-goal needs the built-in simulator (a LIBERO scene is built from its "
+                           "task's BDDL file, goal included)")
 
     def task_and_seed(self, i: int) -> tuple[str, int]:
         return self.tasks[i % len(self.tasks)], self.seed_start + i
@@ -132,7 +138,16 @@ def record_episode(job: GenerateJob, index: int) -> Episode:
                         aim_offset=tuple(job.aim_offset), aim_height=tuple(job.aim_height),
                         place_spot=job.place_spot, seed=seed)
     plan = list(env.reference_plan)
-    if job.plan_order == "random":
+    if job.plan_order == "random-goal":
+        from hwm.tasks.scene_goals import random_scene_goal
+
+        # The same scene, objects and layout (the episode keeps the task's name, so it replays as the task); its own
+        # goal, instruction and plan, from a stream of its own.
+        spec = random_scene_goal(env.task, random.Random(f"goal {seed}"))
+        env = sim.make_env(spec, image_size=job.image_size, cameras=job.cameras, terminate_on_success=False,
+                           max_steps=job.max_steps)
+        plan = spec.reference_actions(spec.problem())
+    elif job.plan_order == "random":
         from hwm.logic.planner import random_optimal_plan
 
         # Its own stream, so that the layout and the imperfections of a seed do not change with the order.
@@ -144,6 +159,10 @@ def record_episode(job: GenerateJob, index: int) -> Episode:
                "imperfect": imperfect, "plan": format_plan(plan),
                "failed_step": result.failed_step, "reason": result.reason,
                "attempts": [s.attempts for s in result.steps], **sim.episode_meta(result)}
+    if job.plan_order == "random-goal":
+        from hwm.logic.codec import format_state
+
+        ep.meta["goal"] = format_state(env.task.goal)
     return ep
 
 

@@ -77,6 +77,27 @@ def test_random_plan_order_records_the_drawn_plan(tmp_path):
     assert steps == [str(a) for a in drawn]
 
 
+def test_random_goal_episodes_demonstrate_another_goal_in_the_same_scene(tmp_path):
+    import random
+
+    from hwm.data.generate import record_episode
+    from hwm.logic.codec import format_plan, format_state
+    from hwm.tasks import load_task
+    from hwm.tasks.scene_goals import random_scene_goal
+
+    job = GenerateJob(out=str(tmp_path / "ds"), tasks=["loho/t3"], episodes=1, seed_start=9_000_200,
+                      image_size=16, cameras=["agentview"], imperfect=0.0, plan_order="random-goal")
+    episode = record_episode(job, 0)
+    spec = random_scene_goal(load_task("loho/t3"), random.Random("goal 9000200"))
+    assert episode.meta["task"] == "loho/t3" and episode.meta["goal"] == format_state(spec.goal)
+    assert episode.meta["plan"] == format_plan(spec.reference_actions(spec.problem()))
+    assert episode.meta["success"] and episode.instruction == spec.instruction
+    assert spec.goal != load_task("loho/t3").goal
+    with pytest.raises(HwmError, match="random-goal needs the built-in simulator"):
+        GenerateJob(out=str(tmp_path / "x"), tasks=["libero-loho/t1"], episodes=1, seed_start=0,
+                    plan_order="random-goal", backend="libero", imperfect=0.0)
+
+
 def test_replay_annotation_reproduces_labels_and_fills_missing_ones(dataset, tmp_path):
     root, _ = dataset
     report = annotate(root)
