@@ -17,7 +17,7 @@ from hwm.errors import HwmError
 from hwm.fileio import atomic_write_json
 from hwm.parallel import parallel_map
 from hwm.provenance import code_version, differences
-from hwm.tasks import list_tasks, load_task, random_problem
+from hwm.tasks import benchmark_goals, list_tasks, load_task, random_problem
 
 
 @dataclass(frozen=True)
@@ -37,14 +37,6 @@ class TraceJob:
 def held_out_short_tasks() -> list[str]:
     """Every fourth short task is kept out of the traces, to test planning on unseen short tasks."""
     return list_tasks("short")[::4]
-
-
-BENCHMARK_SUITES = ("loho", "loho-long")
-"""Suites whose goals training never sees: the LoHo benchmark and its longer held-out goals."""
-
-
-def benchmark_goals() -> set[frozenset]:
-    return {load_task(n).goal for suite in BENCHMARK_SUITES for n in list_tasks(suite)}
 
 
 def _shard(args: tuple[TraceJob, int]) -> tuple[int, int]:

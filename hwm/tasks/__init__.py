@@ -2,9 +2,19 @@
 generator."""
 
 from hwm.tasks.generator import GeneratedProblem, random_problem
-from hwm.tasks.spec import TaskSpec, expand_tasks, list_suites, list_tasks, load_task, load_task_file, parse_task
+from hwm.tasks.spec import (
+    BENCHMARK_SUITES,
+    TaskSpec,
+    benchmark_goals,
+    expand_tasks,
+    list_suites,
+    list_tasks,
+    load_task,
+    load_task_file,
+    parse_task,
+)
 
 __all__ = [
-    "GeneratedProblem", "TaskSpec", "expand_tasks", "list_suites", "list_tasks", "load_task", "load_task_file",
-    "parse_task", "random_problem",
+    "BENCHMARK_SUITES", "GeneratedProblem", "TaskSpec", "benchmark_goals", "expand_tasks", "list_suites",
+    "list_tasks", "load_task", "load_task_file", "parse_task", "random_problem",
 ]

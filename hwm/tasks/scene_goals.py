@@ -4,7 +4,7 @@ A LoHo task shows one goal and its plans; a model trained on those sees only the
 in the same scene (the ``loho-long`` suite) leads through states it never saw. :func:`random_scene_goal` draws
 another goal from the same objects, start state and layout: some of the objects, each to another region of the
 scene, and the drawers' final state, with a random shortest plan to it. Goals the benchmark scores
-(``hwm.data.trace_gen.benchmark_goals``) are never drawn, and neither is a plan that passes through the end state
+(``hwm.tasks.benchmark_goals``) are never drawn, and neither is a plan that passes through the end state
 of a held-out suite's plan (``loho-long``), so that suite stays new.
 """
 
@@ -32,9 +32,8 @@ TRIES = 200
 @cache
 def held_out() -> tuple[frozenset[frozenset[Atom]], frozenset[frozenset[Atom]]]:
     """(the benchmark's goals, the end states of the held-out suites' reference plans)."""
-    from hwm.data.trace_gen import benchmark_goals
     from hwm.logic.core import apply
-    from hwm.tasks import list_tasks, load_task
+    from hwm.tasks import benchmark_goals, list_tasks, load_task
 
     ends = set()
     for suite in HELD_OUT_SUITES:

@@ -340,6 +340,16 @@ def list_suites() -> list[str]:
     return sorted(p.name for p in _suite_root().iterdir() if p.is_dir())
 
 
+BENCHMARK_SUITES = ("loho", "loho-long")
+"""Suites whose goals training never sees: the LoHo benchmark and its longer held-out goals."""
+
+
+def benchmark_goals() -> set[frozenset[Atom]]:
+    """The goals of the benchmark suites (:data:`BENCHMARK_SUITES`): the trace generator and the random scene goals
+    leave them out."""
+    return {load_task(n).goal for suite in BENCHMARK_SUITES for n in list_tasks(suite)}
+
+
 def expand_tasks(text: str) -> list[str]:
     """Task names from comma-separated suite names, task names or task files (``loho``, ``loho/t1,short``),
     in order (a task named twice counts twice), each loaded so that a typo fails here, before any work starts."""

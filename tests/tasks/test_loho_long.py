@@ -4,12 +4,11 @@ from pathlib import Path
 
 import yaml
 
-from hwm.data.trace_gen import benchmark_goals
 from hwm.logic import plan
 from hwm.logic.codec import format_atom
 from hwm.logic.core import apply
 from hwm.logic.validate import check_plan
-from hwm.tasks import expand_tasks, list_suites, list_tasks, load_task
+from hwm.tasks import benchmark_goals, expand_tasks, list_suites, list_tasks, load_task
 from hwm.training.recipe import load_recipe
 
 RECIPES = Path(__file__).resolve().parents[2] / "recipes"
