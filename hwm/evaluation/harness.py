@@ -185,6 +185,20 @@ def run_benchmark(cfg: BenchmarkConfig, out: str | Path, force_new: bool = False
     return aggregate(out, cfg.methods, cfg.tasks, cfg.episodes, cfg.first_seed, cfg.split)
 
 
+def average_se(per_task: list[list[float]]) -> float:
+    """Standard error of the average over tasks of per-task means: sqrt(sum_t s_t^2 / n_t) / T, with s_t the
+    sample standard deviation of task t's episodes (a task with one episode adds nothing)."""
+    import math
+
+    def var(xs: list[float]) -> float:
+        if len(xs) < 2:
+            return 0.0
+        mean = sum(xs) / len(xs)
+        return sum((x - mean) ** 2 for x in xs) / (len(xs) - 1)
+
+    return math.sqrt(sum(var(xs) / len(xs) for xs in per_task)) / len(per_task)
+
+
 def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, first_seed: int,
               split: str = "eval") -> dict[str, Any]:
     from hwm.evaluation.report import (
@@ -211,6 +225,7 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
     retries: dict[str, dict[str, int]] = {}
     for m in methods:
         per_task = {}
+        values: dict[str, dict[str, list[float]]] = {}  # per task, each episode's success and Q-Score
         traces = []
         for t in tasks:
             eps = []
@@ -223,6 +238,7 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
                         traces.append(p.with_suffix(".jsonl"))
             if not eps:
                 continue
+            values[t] = {"success": [float(e["success"]) for e in eps], "q_score": [e["q_score"] for e in eps]}
             per_task[t] = {
                 "episodes": len(eps),
                 "success": sum(e["success"] for e in eps) / len(eps),
@@ -236,7 +252,9 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
             n = len(per_task)
             rows[m] = {"tasks": per_task,
                        "success": sum(v["success"] for v in per_task.values()) / n,
-                       "q_score": sum(v["q_score"] for v in per_task.values()) / n}
+                       "q_score": sum(v["q_score"] for v in per_task.values()) / n,
+                       "success_se": average_se([values[t]["success"] for t in per_task]),
+                       "q_score_se": average_se([values[t]["q_score"] for t in per_task])}
             subtasks[m] = subtask_outcomes(traces)
             failures[m] = first_failures(traces)
             grasps[m] = grasp_endings(traces)

@@ -48,6 +48,10 @@ def write_table(results: dict[str, Any]) -> str:
     lines.append("")
     lines.append(f"Q-Score / Success rate (%), {', '.join(map(str, sorted(n)))} episodes per cell "
                  f"({results.get('split', 'eval').upper()} seeds from {results['first_seed']}).")
+    ses = [f"{name} ±{100 * r['q_score_se']:.1f} / ±{100 * r['success_se']:.1f}" for name, r in rows.items()
+           if "q_score_se" in r]
+    if ses:
+        lines.append(f"Standard error of the averages: {'; '.join(ses)}.")
     return "\n".join(lines) + "\n"
 
 

@@ -109,6 +109,19 @@ def test_table_marks_the_best_cell_in_bold():
     }}
     table = write_table(res)
     assert "| a | 50.0 / **25.0** |" in table and "| b | **75.0** / 0.0 |" in table
+    assert "Standard error" not in table  # results from before the errors were recorded
+    res["methods"]["a"] |= {"q_score_se": 0.05, "success_se": 0.125}
+    assert "Standard error of the averages: a ±5.0 / ±12.5." in write_table(res)
+
+
+def test_the_standard_error_of_an_average_over_tasks():
+    from hwm.evaluation.harness import average_se
+
+    # One task of 4 episodes, 1 success: s^2 = 0.25, SE = sqrt(0.25 / 4) = 0.25.
+    assert average_se([[1, 0, 0, 0]]) == 0.25
+    # Two such tasks: the average's SE is sqrt(2 * 0.0625) / 2.
+    assert abs(average_se([[1, 0, 0, 0], [0, 1, 0, 0]]) - (2 * 0.0625) ** 0.5 / 2) < 1e-12
+    assert average_se([[1.0], [0.0]]) == 0.0  # one episode per task: no spread to measure
 
 
 def test_subtask_outcomes_split_by_the_step_before(tmp_path):
