@@ -97,20 +97,6 @@ def check_checkpoints(args: argparse.Namespace) -> str | None:
 
 
 
-# Rows that need the built-in simulator itself, and why.
-BUILTIN_ONLY_METHODS = {
-    "oracle-plan-goal": "its true subgoal is rendered by the expert in a twin of the built-in scene",
-    "hwm-retry": "its retries move the gripper back with the built-in expert",
-}
-
-
-def check_libero_methods(methods: list[str]) -> None:
-    """Refuse, before any worker starts, the rows that cannot run in LIBERO's scenes."""
-    for m in methods:
-        if m in BUILTIN_ONLY_METHODS:
-            raise HwmError(f"--backend libero: {m} needs the built-in simulator ({BUILTIN_ONLY_METHODS[m]})")
-
-
 def run_benchmark_cli(args: argparse.Namespace) -> int:
     from hwm.evaluation.harness import BenchmarkConfig, run_benchmark
     from hwm.runtime.methods import METHODS
@@ -124,7 +110,7 @@ def run_benchmark_cli(args: argparse.Namespace) -> int:
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise HwmError(f"unknown method(s) {unknown}; choose from {sorted(METHODS)}")
-    from hwm.sim.backends import LIBERO, get_backend
+    from hwm.sim.backends import BUILTIN, LIBERO, get_backend
 
     backend = get_backend(args.backend)
     suite = args.suite or ("libero-loho" if backend.name == LIBERO else "loho")
@@ -138,14 +124,15 @@ def run_benchmark_cli(args: argparse.Namespace) -> int:
         aggregate(args.out, methods, tasks, args.episodes, first_seed, args.split)
         print((args.out / "table.md").read_text())
         return 0
-    if backend.name == LIBERO:
-        check_libero_methods(methods)
-    backend.require()  # one line with the install command when the LIBERO extra is missing
     options = types.method_options(args.set)  # typed and range-checked (Method, SearchConfig, VlaInferenceConfig)
+    from hwm.runtime.controller import builtin_only
     from hwm.runtime.methods import build_method
 
     for m in methods:  # fail fast (a missing component, a bad option) before any worker starts
-        build_method(m, args.checkpoints, **options)
+        reason = builtin_only(build_method(m, args.checkpoints, **options))
+        if backend.name != BUILTIN and reason:  # e.g. oracle-plan-goal, or any row with --set retry_after=N
+            raise HwmError(f"--backend {backend.name}: {m} needs the built-in simulator ({reason})")
+    backend.require()  # one line with the install command when the LIBERO extra is missing
     cfg = BenchmarkConfig(methods, tasks, args.episodes, first_seed,
                           args.workers, args.videos, args.checkpoints, options, split=args.split,
                           backend=backend.name)

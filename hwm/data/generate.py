@@ -138,14 +138,15 @@ def record_episode(job: GenerateJob, index: int) -> Episode:
                         aim_offset=tuple(job.aim_offset), aim_height=tuple(job.aim_height),
                         place_spot=job.place_spot, seed=seed)
     plan = list(env.reference_plan)
+    own_env = None
     if job.plan_order == "random-goal":
         from hwm.tasks.scene_goals import random_scene_goal
 
         # The same scene, objects and layout (the episode keeps the task's name, so it replays as the task); its own
-        # goal, instruction and plan, from a stream of its own.
+        # goal, instruction and plan, from a stream of its own, in an env of its own (closed below).
         spec = random_scene_goal(env.task, random.Random(f"goal {seed}"))
-        env = sim.make_env(spec, image_size=job.image_size, cameras=job.cameras, terminate_on_success=False,
-                           max_steps=job.max_steps)
+        env = own_env = sim.make_env(spec, image_size=job.image_size, cameras=job.cameras,
+                                     terminate_on_success=False, max_steps=job.max_steps)
         plan = spec.reference_actions(spec.problem())
     elif job.plan_order == "random":
         from hwm.logic.planner import random_optimal_plan
@@ -153,8 +154,12 @@ def record_episode(job: GenerateJob, index: int) -> Episode:
         # Its own stream, so that the layout and the imperfections of a seed do not change with the order.
         plan = list(random_optimal_plan(env.task.problem(), random.Random(f"plan-order {seed}")))
     ep = Episode(task, env.task.instruction)
-    result = sim.run_expert(env, plan, seed=seed, imperfections=imp,
-                            on_step=frame_recorder(ep, job.cameras, env.task.problem(), job.backend))
+    try:
+        result = sim.run_expert(env, plan, seed=seed, imperfections=imp,
+                                on_step=frame_recorder(ep, job.cameras, env.task.problem(), job.backend))
+    finally:
+        if own_env is not None:
+            own_env.close()
     ep.meta = {"seed": seed, "task": task, "success": bool(result.success), "q_score": float(result.q_score),
                "imperfect": imperfect, "plan": format_plan(plan),
                "failed_step": result.failed_step, "reason": result.reason,

@@ -86,7 +86,8 @@ def evaluate_vwm(model_path: str | Path, dataset: str | Path, train_dataset: str
     results["rows"]["baseline: mean goal of the action type"] = _metrics(model, data, mean_goal, goals)
     if spread_samples:
         seen = {s.state for s in train.items}
-        results["confidence"] = _confidence(model, data, obs, q, text, f_pred, goals, spread_samples, seen)
+        hits = np.array(results["rows"]["vwm (latent)"]["hits"])
+        results["confidence"] = _confidence(model, data, obs, q, text, f_pred, goals, hits, spread_samples, seen)
     pix_imgs = None
     if pixel_model is not None:
         from hwm.models.encoder import load_frozen_encoder
@@ -138,26 +139,24 @@ def auroc(scores: np.ndarray, positive: np.ndarray) -> float | None:
 
 
 def _confidence(model: VisualWorldModel, data: SubtaskData, obs: torch.Tensor, q: torch.Tensor,
-                text: list[tuple[str, str]], f_pred: torch.Tensor, goals: torch.Tensor, k: int,
+                text: list[tuple[str, str]], f_pred: torch.Tensor, goals: torch.Tensor, hits: np.ndarray, k: int,
                 seen: set[str]) -> dict:
     """Candidate subgoal confidences, judged by whether they flag the subtasks whose subgoal retrieval misses.
 
     Spread: k more flow samples per subtask (other noise), 1 - their mean pairwise cosine in standardized φ space;
     a runtime could compute it for k extra queries. Novelty: the subtask's X_{m+1} never occurs in the training
     data (a lookup a runtime could do too). A useful confidence flags the misses (AUROC well above 0.5)."""
+    batches = [(i, model.encode_text([a for a, _ in text[i:i + 64]], [x for _, x in text[i:i + 64]]))
+               for i in range(0, len(text), 64)]
     samples = []
     for j in range(k):
-        chunk = []
-        for i in range(0, len(text), 64):
-            ids = model.encode_text([a for a, _ in text[i:i + 64]], [x for _, x in text[i:i + 64]])
-            g = torch.Generator().manual_seed(10_000 * (j + 1) + i)
-            chunk.append(model.predict(obs[i:i + 64], q[i:i + 64], ids, generator=g))
+        chunk = [model.predict(obs[i:i + 64], q[i:i + 64], ids,
+                               generator=torch.Generator().manual_seed(10_000 * (j + 1) + i)) for i, ids in batches]
         samples.append(model.standardize(torch.cat(chunk)).flatten(1))
     pairs = [F.cosine_similarity(samples[a], samples[b]) for a in range(k) for b in range(a + 1, k)]
     spread = (1 - torch.stack(pairs).mean(0)).numpy() if pairs else np.zeros(len(text))
     zp, zg = model.standardize(f_pred), model.standardize(goals)
     cos = F.cosine_similarity(zp.flatten(1), zg.flatten(1)).numpy()
-    hits = np.array(retrieval_hits(zp, zg, [s.episode for s in data.items]))
     novel = np.array([s.state not in seen for s in data.items])
     split = {}
     for name, mask in (("state in the training data", ~novel), ("state not in the training data", novel)):

@@ -158,6 +158,15 @@ def reads_images(method: Method) -> bool:
                if part is not None)
 
 
+def builtin_only(method: Method) -> str | None:
+    """Why the method needs the built-in simulator itself (None if it runs in any backend): a part that says so
+    (``builtin_only = "reason"``), or retries, which move the gripper back with the built-in expert."""
+    if method.retry_after > 0:
+        return "its retries move the gripper back with the built-in expert"
+    parts = (method.estimator, method.planner, method.subgoal, method.policy)
+    return next((r for part in parts if part is not None and (r := getattr(part, "builtin_only", None))), None)
+
+
 def run_episode(env: Any, method: Method, seed: int, trace: str | Path | None = None,
                 on_frame: Any = None, report: Any = None) -> EpisodeResult:
     """Run one episode of ``method`` in ``env`` (an hwm/Tabletop-v0 or hwm/Libero-v0 env) from layout ``seed``.

@@ -33,6 +33,9 @@ class TrueSubgoal:
     untouched; this separates the visual world model's errors from the policy's (the oracle rows).
     """
 
+    # hwm.runtime.controller.builtin_only: why the part cannot run in another simulator
+    builtin_only = "its true subgoal is rendered by the expert in a twin of the built-in scene"
+
     def __init__(self, encoder: str | Path, camera: str = "agentview", max_steps: int = 600):
         from hwm.models.encoder import load_frozen_encoder
 

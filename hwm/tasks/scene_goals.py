@@ -52,8 +52,7 @@ def _sample_goal(problem: Problem, rng: random.Random) -> frozenset[Atom]:
     regions hold, as far as the scripted expert manages), and each drawer's final state."""
     movables = problem.objects_of("movable")
     start = {a.args[0]: a.args[1] for a in problem.init if a.predicate in PLACEMENTS}
-    regions = [r for r in problem.objects_of("surface") + problem.objects_of("container")
-               + problem.objects_of("drawer")]
+    regions = problem.objects_of("surface") + problem.objects_of("container") + problem.objects_of("drawer")
     load = {r: sum(1 for o in movables if start.get(o) == r) for r in regions}
     goal: set[Atom] = set()
     for obj in rng.sample(movables, rng.randint(1, len(movables))):
@@ -97,7 +96,7 @@ def random_scene_goal(spec: TaskSpec, rng: random.Random, steps: tuple[int, int]
     base = spec.problem()
     for _ in range(TRIES):
         goal = _sample_goal(base, rng)
-        if not goal or goal in goals or goal <= base.init:
+        if not goal or goal in goals:  # (every goal moves an object: never true at the start)
             continue
         problem = Problem(base.domain, dict(base.objects), base.init, goal, name=spec.name)
         try:
