@@ -8,6 +8,9 @@ over the episode's steps: amortized, as in the runtime). ``rest`` is what no wra
 controller's own bookkeeping, the policy's action queue, the predicate classifiers).
 
     python benchmarks/run.py profile              # 1 and 2 threads, with a chart in runs/bench/profile.png
+
+A third profile runs the ``hwm-fast`` settings (compiled policy, 5 Euler steps, one plan search) with 1 thread,
+after one unprofiled episode that compiles the policy (left out of the quick mode).
 """
 
 from __future__ import annotations
@@ -74,8 +77,10 @@ def _timers(totals: dict[str, float]) -> Iterator[None]:
             setattr(owner, name, original)
 
 
-def profile(threads: int, task: str = "loho/t1", seed: int = 2_000_000) -> tuple[dict[str, float], int, float]:
-    """({part: seconds}, control steps, wall seconds) of one H-WM episode with ``threads`` torch threads."""
+def profile(threads: int, task: str = "loho/t1", seed: int = 2_000_000, method_name: str = "hwm"
+            ) -> tuple[dict[str, float], int, float]:
+    """({part: seconds}, control steps, wall seconds) of one episode of ``method_name`` (hwm, hwm-fast) with
+    ``threads`` torch threads."""
     import gymnasium as gym
     import torch
 
@@ -84,8 +89,10 @@ def profile(threads: int, task: str = "loho/t1", seed: int = 2_000_000) -> tuple
     from hwm.runtime.methods import build_method
 
     torch.set_num_threads(threads)
-    method = build_method("hwm", CHECKPOINTS)
+    method = build_method(method_name, CHECKPOINTS)
     env = gym.make("hwm/Tabletop-v0", task=task, image_size=128)
+    if method_name == "hwm-fast":
+        run_episode(env, method, seed + 1)  # compiles the policy's passes: once per process, not profiled
     totals: dict[str, float] = defaultdict(float)
     with _timers(totals):
         t0 = time.perf_counter()
@@ -101,8 +108,8 @@ def _order(label: str) -> tuple[int, str]:
     return next((i for i, k in enumerate(keys) if label.startswith(k)), len(keys)), label
 
 
-def chart(profiles: dict[int, tuple[dict[str, float], int, float]], path: Path = CHART) -> Path:
-    """A stacked horizontal bar per thread count: ms per control step by part (a flame-style breakdown)."""
+def chart(profiles: dict[str, tuple[dict[str, float], int, float]], path: Path = CHART) -> Path:
+    """A stacked horizontal bar per profile: ms per control step by part (a flame-style breakdown)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -111,7 +118,7 @@ def chart(profiles: dict[int, tuple[dict[str, float], int, float]], path: Path =
     labels = [*sorted({k for totals, *_ in profiles.values() for k in totals}, key=_order), "rest"]
     fig, ax = plt.subplots(figsize=(9, 1.4 + 0.5 * len(profiles)))
     colors = plt.get_cmap("tab20").colors
-    for row, (_, (totals, steps, wall)) in enumerate(sorted(profiles.items())):
+    for row, (totals, steps, wall) in enumerate(profiles.values()):
         parts = {**totals, "rest": max(0.0, wall - sum(totals.values()))}
         left = 0.0
         for i, label in enumerate(labels):
@@ -120,7 +127,8 @@ def chart(profiles: dict[int, tuple[dict[str, float], int, float]], path: Path =
             if ms > 1.2:
                 ax.text(left + ms / 2, row, f"{ms:.1f}", ha="center", va="center", fontsize=7)
             left += ms
-    ax.set_yticks(range(len(profiles)), [f"{t} thread{'s' * (t > 1)}" for t in sorted(profiles)])
+    ax.set_yticks(range(len(profiles)), list(profiles))
+    ax.invert_yaxis()  # the first profile on top
     ax.set_xlabel("ms per control step (world models amortized over the episode)")
     ax.legend(ncol=2, fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
     fig.tight_layout()
@@ -134,17 +142,20 @@ def rows(quick: bool = False) -> list[dict]:
     os.environ.setdefault("MUJOCO_GL", "egl")
     if not (CHECKPOINTS / "manifest.json").is_file():
         return [{"name": "profile", "value": "n/a", "unit": "", "note": f"no trained components in {CHECKPOINTS}"}]
-    profiles = {t: profile(t) for t in ((1,) if quick else (1, 2))}
+    runs = {"1 thread": (1, "hwm")} if quick else {"1 thread": (1, "hwm"), "2 threads": (2, "hwm"),
+                                                   "1 thread, hwm-fast": (1, "hwm-fast")}
+    profiles = {label: profile(threads, method_name=name) for label, (threads, name) in runs.items()}
     out = []
-    for threads, (totals, steps, wall) in sorted(profiles.items()):
-        note = f"loho/t1, {steps} steps, {threads} thread(s)"
+    for key, (totals, steps, wall) in profiles.items():
+        tag = key.replace(" thread", "t").replace("ts", "t").replace(", ", " ")  # "1t", "2t", "1t hwm-fast"
+        note = f"loho/t1, {steps} steps, {key}"
         for label in sorted(totals, key=_order):
-            out.append({"name": f"profile {threads}t: {label}", "value": 1000 * totals[label] / steps,
+            out.append({"name": f"profile {tag}: {label}", "value": 1000 * totals[label] / steps,
                         "unit": "ms/step", "note": note})
         rest = max(0.0, wall - sum(totals.values()))
-        out.append({"name": f"profile {threads}t: rest", "value": 1000 * rest / steps, "unit": "ms/step",
+        out.append({"name": f"profile {tag}: rest", "value": 1000 * rest / steps, "unit": "ms/step",
                     "note": "controller bookkeeping, predicates, queues"})
-        out.append({"name": f"profile {threads}t: whole step", "value": 1000 * wall / steps, "unit": "ms/step",
+        out.append({"name": f"profile {tag}: whole step", "value": 1000 * wall / steps, "unit": "ms/step",
                     "note": f"{steps / wall:.1f} steps/s"})
     out.append({"name": "profile chart", "value": str(chart(profiles)), "unit": "", "note": "stacked ms per step"})
     return out

@@ -1,5 +1,8 @@
 """Guided VLA: latency of one action chunk (k actions, 10 Euler steps), with and without the prefix
-KV cache, and of one completion-head query. Uses a trained policy when one exists (HWM_VLA_MODEL, else
+KV cache, and of one completion-head query; then the faster inference settings (5 Euler steps, the compiled
+passes of ``--set compile=true``) and the policy's cost per control step with each (a chunk every
+``n_action_steps`` steps, a completion-head query on the steps between). The compiled rows are left out of
+the quick mode (compiling takes a minute on a cold cache). Uses a trained policy when one exists (HWM_VLA_MODEL, else
 the shipped checkpoints/tiny/vla-hwm, else runs/vla/hwm/model), otherwise a random-init tiny H-WM
 policy (same shapes)."""
 
@@ -69,6 +72,8 @@ def rows(quick: bool = False) -> list[dict]:
                 pairs.append(time.perf_counter() - t0)
         model._fused = fused
         speedup = statistics.median(b / a for a, b in zip(pairs[::2], pairs[1::2], strict=True))
+        five = _median_ms(lambda: model.sample_actions(batch, noise=noise, steps=5), reps)
+        compiled = None if quick else _compiled_rows(model, batch, noise, reps)
     note = f"{where} ({cfg.variant}, {model.num_parameters / 1e6:.2f}M params), batch 1, 1 thread, median of {reps}"
     return [
         {"name": f"vla chunk of {cfg.chunk_size}, 10 Euler steps, cached prefix", "value": cached, "unit": "ms",
@@ -78,4 +83,54 @@ def rows(quick: bool = False) -> list[dict]:
         {"name": "vla completion head query (understanding expert only)", "value": head, "unit": "ms", "note": note},
         {"name": "vla chunk: fused inference weights speed-up", "value": speedup, "unit": "x",
          "note": f"module-by-module / fused, median of {reps} interleaved pairs"},
+        {"name": f"vla chunk of {cfg.chunk_size}, 5 Euler steps, cached prefix", "value": five, "unit": "ms",
+         "note": note},
+        *_per_step_rows("shipped settings (10 Euler steps)", cached, head),
+        *_per_step_rows("5 Euler steps", five, head),
+        *(compiled or []),
+    ]
+
+
+def _per_step_rows(label: str, chunk_ms: float, head_ms: float, n_action_steps: int = 2) -> list[dict]:
+    """The policy's network time per control step: one chunk and n_action_steps - 1 head queries per chunk."""
+    value = (chunk_ms + (n_action_steps - 1) * head_ms) / n_action_steps
+    return [{"name": f"vla per control step, {label}", "value": value, "unit": "ms",
+             "note": f"(chunk + {n_action_steps - 1} head query) / {n_action_steps}: n_action_steps={n_action_steps}"}]
+
+
+def _compiled_rows(model, batch: dict, noise, reps: int) -> list[dict]:
+    """compile=true against the eager passes, interleaved call by call (paired ratios), 10 and 5 Euler steps."""
+    import shutil
+
+    if not shutil.which("g++"):
+        return []
+    eager = {"chunk": lambda: model.sample_actions(batch, noise=noise, steps=10),
+             "chunk5": lambda: model.sample_actions(batch, noise=noise, steps=5),
+             "head": lambda: model.completion_logit(batch)}
+    model.compile_inference()
+    compiled = model._compiled
+    for fn in eager.values():
+        fn()  # compiles each pass once (the first call of a process)
+    times: dict[str, list[tuple[float, float]]] = {k: [] for k in eager}
+    for _ in range(reps):
+        for key, fn in eager.items():
+            pair = []
+            for use in (None, compiled):
+                model._compiled = use
+                t0 = time.perf_counter()
+                fn()
+                pair.append(time.perf_counter() - t0)
+            times[key].append((pair[0], pair[1]))
+    model._compiled = None
+    ms = {k: 1000 * statistics.median(c for _, c in v) for k, v in times.items()}
+    ratio = {k: statistics.median(e / c for e, c in v) for k, v in times.items()}
+    note = f"compile=true (torch.compile, inductor), median of {reps} interleaved pairs with the eager pass"
+    return [
+        {"name": "vla chunk, 10 Euler steps, compiled", "value": ms["chunk"], "unit": "ms",
+         "note": f"{ratio['chunk']:.2f}x faster than eager; {note}"},
+        {"name": "vla chunk, 5 Euler steps, compiled", "value": ms["chunk5"], "unit": "ms",
+         "note": f"{ratio['chunk5']:.2f}x faster than eager"},
+        {"name": "vla completion head query, compiled", "value": ms["head"], "unit": "ms",
+         "note": f"{ratio['head']:.2f}x faster than eager"},
+        *_per_step_rows("5 Euler steps, compiled (the fast settings)", ms["chunk5"], ms["head"]),
     ]

@@ -17,4 +17,4 @@ tests/test_import_graph.py keeps it so):
 ``hwm.provenance`` (what made an output folder) are shared by every layer.
 """
 
-__version__ = "0.2.0"
+__version__ = "0.3.0.dev0"

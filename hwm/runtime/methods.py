@@ -154,6 +154,21 @@ def _hwm_retry(root: str | Path, **opts: Any) -> Method:
     return method
 
 
+# hwm-fast: the same H-WM with the settings of a real-time loop (docs/runtime.md#speed): the policy's passes
+# compiled (compile), 5 Euler steps per chunk instead of 10, and one plan search instead of the best of three.
+# On the shipped checkpoints the best of three never chose a later search's plan in 50 VALID LoHo episodes (3 of
+# 79 loho-long ones), while its later searches, which may only return a shorter plan, took 7/8 of the planning.
+RUNTIME_FAST = {"compile": True, "num_denoise_steps": 5, "best_of": 1}
+
+
+@register("hwm-fast", "H-WM with the real-time settings: compiled policy, 5 Euler steps per chunk, one plan search "
+          "(= hwm with compile=true, num_denoise_steps=5, best_of=1; needs a C++ compiler)")
+def _hwm_fast(root: str | Path, **opts: Any) -> Method:
+    method = _hwm(root, **{**RUNTIME_FAST, **opts})
+    method.name = "hwm-fast"
+    return method
+
+
 @register("hwm-pixel", "H-WM with pixel-level subgoals (the paper's Stable-Diffusion ablation)")
 def _hwm_pixel(root: str | Path, **opts: Any) -> Method:
     from hwm.runtime.learned import PixelSubgoal

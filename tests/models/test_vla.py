@@ -620,6 +620,36 @@ def test_a_format_1_policy_folder_still_loads_and_one_with_a_removed_option_is_r
         load_policy_parts(folder)
 
 
+def test_the_compiled_inference_path_gives_the_same_actions_up_to_rounding():
+    """Traced by dynamo as in the runtime; "aot_eager" instead of inductor keeps the test to seconds (inductor's
+    kernels: `python benchmarks/run.py vla`)."""
+    torch.manual_seed(0)
+    model = _net("hwm").prepare_inference()
+    b, noise = _batch(model.cfg), torch.randn(3, model.cfg.chunk_size, 5)
+    eager, head = model.sample_actions(b, noise=noise, steps=3), model.completion_logit(b)
+    model.compile_inference(backend="aot_eager")
+    compiled = model.sample_actions(b, noise=noise, steps=3)
+    assert model._compiled is not None
+    assert torch.allclose(eager[0], compiled[0], atol=1e-4) and torch.allclose(eager[1], compiled[1], atol=1e-4)
+    assert torch.allclose(head, model.completion_logit(b), atol=1e-4)
+    model.train()
+    assert model._compiled is None and model._fused is None
+
+
+def test_compile_without_a_cpp_compiler_is_one_clear_error(monkeypatch):
+    import shutil
+
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    with pytest.raises(HwmError, match="compile=true needs a C\\+\\+ compiler"):
+        _net("logic").compile_inference()
+
+
+def test_a_compiling_policy_pads_its_text_to_one_length():
+    ids, mask = WordTokenizer(VOCAB, 12)([ACTIONS[0]], multiple_of=8)
+    assert ids.shape == mask.shape == (1, 8) and 0 < int(mask.sum()) < 8
+    assert WordTokenizer(VOCAB, 6)([ACTIONS[0]], multiple_of=8)[0].shape == (1, 6)  # never past max_tokens
+
+
 def _two_datasets(tmp_path) -> None:
     from hwm.data.lerobot_format import finalize, stage_episode
 

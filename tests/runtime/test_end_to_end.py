@@ -133,3 +133,16 @@ def test_hwm_retry_is_hwm_with_retries_from_the_first_pose(micro_checkpoints):
     assert plain.retry_after == 0 and retry.name == "hwm-retry"
     assert (retry.retry_after, retry.retry_from) == (RUNTIME_RETRY["retry_after"], RUNTIME_RETRY["retry_from"])
     assert build_method("hwm-retry", str(micro_checkpoints), retry_after=50).retry_after == 50  # --set overrides
+
+
+def test_hwm_fast_is_hwm_with_a_compiled_policy_fewer_euler_steps_and_one_search(micro_checkpoints):
+    from hwm.runtime.methods import RUNTIME_FAST, build_method
+
+    plain, fast = build_method("hwm", str(micro_checkpoints)), build_method("hwm-fast", str(micro_checkpoints))
+    assert fast.name == "hwm-fast" and not plain.policy.policy.inference.compile
+    policy = fast.policy.policy
+    assert policy.inference.compile and policy.model._compiled is not None  # compiled lazily, at the first chunk
+    assert policy.inference.num_denoise_steps == RUNTIME_FAST["num_denoise_steps"]
+    assert (fast.planner.base.best_of, plain.planner.base.best_of) == (1, 3)
+    slow = build_method("hwm-fast", str(micro_checkpoints), compile=False)  # --set overrides
+    assert slow.policy.policy.model._compiled is None

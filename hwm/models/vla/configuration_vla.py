@@ -199,6 +199,9 @@ class VlaInferenceConfig(Checked):
     """Actions executed from each sampled chunk before sampling the next."""
     num_denoise_steps: int = ranged(10, lo=1)
     """Euler steps that integrate the flow from noise to a chunk."""
+    compile: bool = False
+    """``torch.compile`` the prefix, Euler-step and completion-head passes (needs a C++ compiler; the first chunk
+    of each process compiles them, seconds): about 1.5x faster on a CPU, the same actions up to the last bits."""
 
 
 @dataclass

@@ -22,7 +22,9 @@ forces the understanding expert to find the named object in the image.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -245,6 +247,7 @@ class GuidedVLA(nn.Module):
         self.completion_head = nn.Sequential(nn.Linear(wu, wu), nn.SiLU(), nn.Linear(wu, 1))
         self.grounding_head = nn.Sequential(nn.Linear(wu, wu), nn.SiLU(), nn.Linear(wu, 3))
         self._fused: list[list[FusedLayer] | None] | None = None  # prepare_inference()
+        self._compiled: dict[str, Any] | None = None  # compile_inference()
 
     def prepare_inference(self) -> GuidedVLA:
         """Eval mode, no gradients, and fused per-layer weights that the forward passes use from now on (same
@@ -254,13 +257,31 @@ class GuidedVLA(nn.Module):
                        for e in (self.understanding, self.goal, self.action)]
         return self
 
+    def compile_inference(self, backend: str = "inductor") -> GuidedVLA:
+        """``torch.compile`` the three inference passes (prefix, one Euler step, completion head) over the fused
+        weights: at batch 1 on a CPU the cost is the number of kernel calls, and inductor fuses the elementwise
+        ones (measured 1.5x per pass, `python benchmarks/run.py vla`). Each new input shape compiles once per
+        process (seconds; inductor keeps its cache on disk for the next process). The outputs differ from the
+        eager passes in the last bits (another summation order), as with another thread count. ``backend``: a
+        ``torch.compile`` backend (tests use "aot_eager", which traces the same graphs and generates no C++)."""
+        import shutil
+
+        if backend == "inductor" and not shutil.which(os.environ.get("CXX", "g++")):
+            raise HwmError("compile=true needs a C++ compiler for torch's CPU kernels (g++: `apt install g++`, or "
+                           "set CXX); leave compile=false to run the policy eagerly")
+        if self._fused is None:
+            self.prepare_inference()
+        self._compiled = {name: torch.compile(getattr(self, "_" + name), dynamic=False, backend=backend)
+                          for name in ("encode_prefix", "velocity_cached", "completion_logit")}
+        return self
+
     def train(self, mode: bool = True) -> GuidedVLA:
         if mode:
-            self._fused = None
+            self._fused = self._compiled = None
         return super().train(mode)
 
     def load_state_dict(self, *args, **kwargs):
-        self._fused = None  # they would hold the old weights
+        self._fused = self._compiled = None  # they would hold the old weights
         return super().load_state_dict(*args, **kwargs)
 
     def _load_paligemma(self, path: str | None) -> None:
@@ -505,6 +526,12 @@ class GuidedVLA(nn.Module):
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
     def encode_prefix(self, batch: dict) -> PrefixCache:
+        """The prefix's per-layer K/V, its layout and the completion logit, for the Euler steps of one chunk."""
+        if self._compiled is not None:
+            return self._compiled["encode_prefix"](batch)
+        return self._encode_prefix(batch)
+
+    def _encode_prefix(self, batch: dict) -> PrefixCache:
         hiddens, pad, ar = self.prefix(batch)
         outs, kvs = self.run(hiddens, pad, ar)
         return PrefixCache(kvs, pad, ar, self.completion_head(outs[0][:, 0]).squeeze(-1))
@@ -514,6 +541,12 @@ class GuidedVLA(nn.Module):
                         inputs: tuple[torch.Tensor, ...] | None = None) -> torch.Tensor:
         """The flow's velocity at (x_t, t) for the cached prefix; ``inputs``: the action block's
         :meth:`attention_inputs`, the same for every Euler step of a chunk."""
+        if self._compiled is not None:
+            return self._compiled["velocity_cached"](cache, x_t, t, inputs)
+        return self._velocity_cached(cache, x_t, t, inputs)
+
+    def _velocity_cached(self, cache: PrefixCache, x_t: torch.Tensor, t: torch.Tensor,
+                         inputs: tuple[torch.Tensor, ...] | None = None) -> torch.Tensor:
         a = self.embed_action(x_t, t)
         b, k = a.shape[:2]
         pad = torch.ones(b, k, dtype=torch.bool, device=a.device)
@@ -559,6 +592,11 @@ class GuidedVLA(nn.Module):
     @torch.no_grad()
     def completion_logit(self, batch: dict) -> torch.Tensor:
         """Only the understanding expert runs: [CLS] never attends to goal or action tokens."""
+        if self._compiled is not None:
+            return self._compiled["completion_logit"](batch)
+        return self._completion_logit(batch)
+
+    def _completion_logit(self, batch: dict) -> torch.Tensor:
         u, pu = self.embed_understanding(batch)
         ar = torch.zeros_like(pu)
         outs, _ = self.run([u, None, None], pu, ar)

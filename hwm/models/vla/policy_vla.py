@@ -165,6 +165,8 @@ class VlaPolicy:
         self.model, self.normalizer, self.cfg = model, normalizer, model.cfg
         self.inference = inference or getattr(model, "inference", None) or VlaInferenceConfig()
         check_fits(self.cfg, self.inference)
+        if self.inference.compile and model._compiled is None:
+            model.compile_inference()
         self.tokenizer = WordTokenizer(model.derived.vocab, self.cfg.max_text_tokens)
         self.generator = torch.Generator().manual_seed(seed)
         self.encoder = None
@@ -247,7 +249,8 @@ class VlaPolicy:
                 raise CheckpointError("image_tokenizer='phi' needs the frozen encoder: call attach_encoder first")
             with torch.no_grad():
                 batch["image_tokens"] = self.encoder.encode(imgs).tokens.float()[None]
-        ids, mask = self.tokenizer([text])
+        # A compiled model compiles once per input shape: one text length (8 words holds every logic action).
+        ids, mask = self.tokenizer([text], multiple_of=8 if self.inference.compile else 1)
         batch["text_ids"], batch["text_mask"] = ids, mask
         if cfg.uses_goal:
             if goal_tokens is None:

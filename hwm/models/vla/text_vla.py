@@ -79,9 +79,10 @@ class WordTokenizer:
         self.vocab, self.max_tokens = vocab, max_tokens
         self.index = {w: i for i, w in enumerate(vocab)}
 
-    def __call__(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
+    def __call__(self, texts: list[str], multiple_of: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
         """(ids [B, L] long, mask [B, L] bool): truncated to ``max_tokens`` and padded to the longest text
-        of the batch (padding costs compute and, with the mask, changes nothing)."""
+        of the batch (padding costs compute and, with the mask, changes nothing), rounded up to a multiple of
+        ``multiple_of`` (fewer distinct shapes for a compiled model)."""
         ids = torch.zeros(len(texts), self.max_tokens, dtype=torch.long)
         mask = torch.zeros(len(texts), self.max_tokens, dtype=torch.bool)
         for i, t in enumerate(texts):
@@ -89,4 +90,5 @@ class WordTokenizer:
             ids[i, : len(w)] = torch.tensor(w, dtype=torch.long)
             mask[i, : len(w)] = True
         keep = max(1, int(mask.sum(1).max()) if len(texts) else 1)
+        keep = min(self.max_tokens, -(-keep // multiple_of) * multiple_of)
         return ids[:, :keep], mask[:, :keep]
