@@ -322,8 +322,12 @@ def _check_stage(path: Path, st: Stage, stages: dict[str, Stage]) -> None:
                 raise _err(path, st.name, "encoder", "the hwm variant needs an encoder stage (its goal tokens)")
         else:
             for f in ("variant", "init_from", "encoder"):
-                if getattr(s, f) is not None:
-                    raise _err(path, st.name, f, f"only vla stages take {f!r}")
+                if getattr(s, f) is not None and not (f == "init_from" and s.component == "vwm"):
+                    raise _err(path, st.name, f, f"only vla stages take {f!r}" if f != "init_from" else
+                               "only vla and vwm stages take 'init_from'")
+            if s.component == "vwm" and s.init_from and (len(s.init_from) != 1 or s.init_from[0].get("only")):
+                raise _err(path, st.name, "init_from", "a vwm stage starts from one earlier vwm stage, whole "
+                           "(one rule, no 'only')")
         if s.encoder:
             ref("encoder", s.encoder, ("train",), ("encoder",))
         for i, rule in enumerate(s.init_from or []):
@@ -335,7 +339,7 @@ def _check_stage(path: Path, st: Stage, stages: dict[str, Stage]) -> None:
             if only is not None and (not isinstance(only, list) or not only
                                      or not all(isinstance(x, str) and x for x in only)):
                 raise _err(path, st.name, f"{where}.only", f"a non-empty list of tensor-name prefixes, got {only!r}")
-            ref(where, rule["stage"], ("train",), ("vla",))
+            ref(where, rule["stage"], ("train",), (s.component,) if s.component == "vwm" else ("vla",))
         if s.init_from is not None and not s.init_from:
             raise _err(path, st.name, "init_from", "an empty list (leave it out to start from scratch)")
     elif st.kind == "recovery":
@@ -440,7 +444,7 @@ def resolve(recipe: Recipe, st: Stage) -> dict[str, Any]:
             except HwmError as e:
                 raise _err(path, st.name, "set", str(e)) from None
             cfg = {part: dataclasses.asdict(c) for part, c in parts.items()}
-            if st.spec.component == "vla":
+            if st.spec.component in ("vla", "vwm"):
                 cfg["training"]["init_from"] = None  # the stage's init_from rules (paths are known at run time)
             return {"component": s.component, "preset": s.preset, "variant": s.variant, "data": list(s.data),
                     "val_data": s.val_data, "encoder": s.encoder, "init_from": s.init_from,
@@ -766,7 +770,10 @@ def _run_train(recipe: Recipe, p: Planned, plans: dict[str, Planned], opts: RunO
     elif s.component == "vwm":
         from hwm.training.vwm import train_vwm
 
-        train_vwm(parts["model"], parts["training"], data, run, val_dataset=val, checkpoint_every=every,
+        training = parts["training"]
+        if s.init_from:
+            training = dataclasses.replace(training, init_from=str(plans[s.init_from[0]["stage"]].product))
+        train_vwm(parts["model"], training, data, run, val_dataset=val, checkpoint_every=every,
                   inference=parts["inference"])
     elif s.component == "vwm-pixel":
         from hwm.training.pixel_vwm import train_pixel

@@ -21,6 +21,25 @@ from hwm.training.loop import RandomBatches, TrainConfig, Trainer, seed_everythi
 log = logging.getLogger(__name__)
 
 
+def warm_start(model: VisualWorldModel, folder: str | Path) -> None:
+    """Copy a saved model's weights and feature statistics into ``model`` (same config and feature shape): the
+    statistics stay those the weights were trained with, not the new data's."""
+    from hwm.models.io import CheckpointError
+
+    src = VisualWorldModel.load(folder)
+    if src.cfg != model.cfg:
+        diff = sorted(k for k, v in asdict(model.cfg).items() if asdict(src.cfg).get(k) != v)
+        raise CheckpointError(f"init_from: {folder} has another model config (differs in {diff}); a warm start "
+                              "needs the same one")
+    ours, theirs = model.state_dict(), src.state_dict()
+    bad = sorted(k for k in ours if k not in theirs or theirs[k].shape != ours[k].shape)
+    if bad:
+        raise CheckpointError(f"init_from: {folder}: weights that do not fit this model (features of another "
+                              f"encoder?): {bad[:4]}")
+    model.load_state_dict({k: theirs[k].to(ours[k].dtype) for k in ours})
+    log.info("vwm: warm start from %s", folder)
+
+
 def train_vwm(cfg: VwmConfig, train: VwmTrainingConfig, dataset: str | Path | Sequence[str | Path], out: str | Path,
               cache: str | Path | None = None, val_dataset: str | Path | None = None,
               val_cache: str | Path | None = None, resume: bool = True, max_minutes: float | None = None,
@@ -36,6 +55,8 @@ def train_vwm(cfg: VwmConfig, train: VwmTrainingConfig, dataset: str | Path | Se
     model = VisualWorldModel(cfg, feature_dim=data.cache.dim, feature_tokens=data.cache.num_tokens, training=train,
                              inference=inference)
     model.set_stats(**data.stats())
+    if train.init_from:
+        warm_start(model, train.init_from)
     info = {"subtasks": len(data.items), "episodes": data.num_episodes, "parameters": model.num_parameters,
             "dataset": ",".join(str(d) for d in datasets), "encoder": data.cache.meta["encoder_path"],
             "encoder_sha256": data.cache.meta["encoder_sha256"],

@@ -234,7 +234,7 @@ def test_every_config_field_is_documented():
         assert undocumented(cls) == [], cls.__name__
     import dataclasses
 
-    assert [len(dataclasses.fields(cls)) for cls in CLASSES.values()] == [16, 11, 1]
+    assert [len(dataclasses.fields(cls)) for cls in CLASSES.values()] == [16, 12, 1]
 
 
 def test_a_format_1_vwm_still_loads_and_one_trained_with_a_removed_option_is_refused(tmp_path):
@@ -273,3 +273,21 @@ def test_a_format_1_pixel_vwm_still_loads(tmp_path):
     with torch.no_grad():
         assert torch.equal(gen(x, q, ids), old(x, q, ids))
     assert old.training_cfg.steps == 30
+
+
+def test_a_warm_start_copies_the_weights_and_statistics_and_refuses_another_config(tmp_path):
+    from hwm.models.io import CheckpointError
+    from hwm.training.vwm import warm_start
+
+    torch.manual_seed(0)
+    src = _micro().eval()
+    src.set_stats(**{k: getattr(src, k) + 0.5 for k in ("feat_mean", "feat_std", "delta_std", "q_mean", "q_std")})
+    src.save(tmp_path / "src")
+    torch.manual_seed(1)
+    new = _micro()
+    assert not all(torch.equal(a, b) for a, b in zip(new.state_dict().values(), src.state_dict().values(), strict=True))
+    warm_start(new, tmp_path / "src")
+    mine, theirs = new.state_dict(), VisualWorldModel.load(tmp_path / "src").state_dict()
+    assert mine.keys() == theirs.keys() and all(torch.equal(mine[k], theirs[k]) for k in mine)
+    with pytest.raises(CheckpointError, match="another model config"):
+        warm_start(_micro(num_layers=1), tmp_path / "src")

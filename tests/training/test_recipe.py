@@ -56,6 +56,25 @@ BAD = [
   - {name: a, kind: train, component: vla, variant: logic, steps: 1, seed: 0, data: [d],
      init_from: [{stage: d, only: [goal.]}]}
 """, "stage 'a', field 'init_from[0]': names 'd', a demonstrations stage; expected train"),
+    ("""
+  - {name: d, kind: demonstrations, tasks: short, episodes: 1, split: train, seed_offset: 0}
+  - {name: v, kind: train, component: vla, variant: logic, steps: 1, seed: 0, data: [d]}
+  - {name: e, kind: train, component: encoder, steps: 1, seed: 0, data: [d], init_from: [{stage: v}]}
+""", "stage 'e', field 'init_from': only vla and vwm stages take 'init_from'"),
+    ("""
+  - {name: d, kind: demonstrations, tasks: short, episodes: 1, split: train, seed_offset: 0}
+  - {name: e, kind: train, component: encoder, steps: 1, seed: 0, data: [d]}
+  - {name: f, kind: features, data: d, encoder: e}
+  - {name: w, kind: train, component: vwm, steps: 1, seed: 0, data: [f]}
+  - {name: x, kind: train, component: vwm, steps: 1, seed: 0, data: [f], init_from: [{stage: w, only: [flow.]}]}
+""", "stage 'x', field 'init_from': a vwm stage starts from one earlier vwm stage, whole"),
+    ("""
+  - {name: d, kind: demonstrations, tasks: short, episodes: 1, split: train, seed_offset: 0}
+  - {name: e, kind: train, component: encoder, steps: 1, seed: 0, data: [d]}
+  - {name: f, kind: features, data: d, encoder: e}
+  - {name: v, kind: train, component: vla, variant: logic, steps: 1, seed: 0, data: [d]}
+  - {name: x, kind: train, component: vwm, steps: 1, seed: 0, data: [f], init_from: [{stage: v}]}
+""", "stage 'x', field 'init_from[0]': names 'v', which trains vla; expected vwm"),
     ("  - {name: d, kind: demonstrations, tasks: short, episodes: 1, split: test, seed_offset: 0}",
      "stage 'd', field 'split': one of train, valid, eval"),
     ("  - {name: d, kind: demonstrations, tasks: short/no_such_task, episodes: 1, split: train, seed_offset: 0}",

@@ -90,6 +90,9 @@ class VwmTrainingConfig(Checked):
     """Share of samples whose obs is the subtask's first frame (the query time); the rest any frame before the goal."""
     seed: int = seed_field(0)
     """Seed of the batch sampling."""
+    init_from: str | None = None
+    """A saved visual world model (its folder) whose weights and feature statistics the training starts from (a
+    fine-tune on more data); its config must be this one's. None: random initial weights."""
 
 
 @dataclass
