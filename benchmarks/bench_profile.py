@@ -142,12 +142,12 @@ def rows(quick: bool = False) -> list[dict]:
     os.environ.setdefault("MUJOCO_GL", "egl")
     if not (CHECKPOINTS / "manifest.json").is_file():
         return [{"name": "profile", "value": "n/a", "unit": "", "note": f"no trained components in {CHECKPOINTS}"}]
-    runs = {"1 thread": (1, "hwm")} if quick else {"1 thread": (1, "hwm"), "2 threads": (2, "hwm"),
-                                                   "1 thread, hwm-fast": (1, "hwm-fast")}
-    profiles = {label: profile(threads, method_name=name) for label, (threads, name) in runs.items()}
+    # (chart label, row tag, torch threads, method)
+    runs = [("1 thread", "1t", 1, "hwm"), ("2 threads", "2t", 2, "hwm"),
+            ("1 thread, hwm-fast", "1t hwm-fast", 1, "hwm-fast")][:1 if quick else None]
+    profiles = {label: profile(threads, method_name=name) for label, _, threads, name in runs}
     out = []
-    for key, (totals, steps, wall) in profiles.items():
-        tag = key.replace(" thread", "t").replace("ts", "t").replace(", ", " ")  # "1t", "2t", "1t hwm-fast"
+    for (key, tag, *_), (totals, steps, wall) in zip(runs, profiles.values(), strict=True):
         note = f"loho/t1, {steps} steps, {key}"
         for label in sorted(totals, key=_order):
             out.append({"name": f"profile {tag}: {label}", "value": 1000 * totals[label] / steps,

@@ -99,15 +99,17 @@ def _per_step_rows(label: str, chunk_ms: float, head_ms: float, n_action_steps: 
 
 
 def _compiled_rows(model, batch: dict, noise, reps: int) -> list[dict]:
-    """compile=true against the eager passes, interleaved call by call (paired ratios), 10 and 5 Euler steps."""
-    import shutil
+    """compile=true against the eager passes, interleaved call by call (paired ratios), 10 and 5 Euler steps;
+    no rows without a C++ compiler (compile_inference refuses)."""
+    from hwm.errors import HwmError
 
-    if not shutil.which("g++"):
+    try:
+        model.compile_inference()
+    except HwmError:
         return []
     eager = {"chunk": lambda: model.sample_actions(batch, noise=noise, steps=10),
              "chunk5": lambda: model.sample_actions(batch, noise=noise, steps=5),
              "head": lambda: model.completion_logit(batch)}
-    model.compile_inference()
     compiled = model._compiled
     for fn in eager.values():
         fn()  # compiles each pass once (the first call of a process)

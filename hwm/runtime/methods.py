@@ -132,12 +132,16 @@ def _hwm(root: str | Path, **opts: Any) -> Method:
                   **_method_options(opts))
 
 
+def _renamed(method: Method, name: str) -> Method:
+    """``method`` as the row ``name`` (a variant of another row with other settings)."""
+    method.name = name
+    return method
+
+
 @register("hwm-replan", "H-WM that re-estimates the state when a subtask ran out of steps and replans when it "
           "disagrees with the plan (not in the paper; = hwm with replan=true)")
 def _hwm_replan(root: str | Path, **opts: Any) -> Method:
-    method = _hwm(root, **{**opts, "replan": True})
-    method.name = "hwm-replan"
-    return method
+    return _renamed(_hwm(root, **{**opts, "replan": True}), "hwm-replan")
 
 
 # hwm-retry: a subtask the completion head has not ended after 200 policy steps starts over from the episode's first
@@ -149,9 +153,7 @@ RUNTIME_RETRY = {"retry_after": 200, "retry_from": "home"}
 @register("hwm-retry", "H-WM that starts a pick / take-out / open / close over from the episode's first pose when "
           "its completion head has not fired after 200 steps (not in the paper; = hwm with retry_after=200)")
 def _hwm_retry(root: str | Path, **opts: Any) -> Method:
-    method = _hwm(root, **{**RUNTIME_RETRY, **opts})
-    method.name = "hwm-retry"
-    return method
+    return _renamed(_hwm(root, **{**RUNTIME_RETRY, **opts}), "hwm-retry")
 
 
 # hwm-fast: the same H-WM with the settings of a real-time loop (docs/runtime.md#speed): the policy's passes
@@ -164,9 +166,7 @@ RUNTIME_FAST = {"compile": True, "num_denoise_steps": 5, "best_of": 1}
 @register("hwm-fast", "H-WM with the real-time settings: compiled policy, 5 Euler steps per chunk, one plan search "
           "(= hwm with compile=true, num_denoise_steps=5, best_of=1; needs a C++ compiler)")
 def _hwm_fast(root: str | Path, **opts: Any) -> Method:
-    method = _hwm(root, **{**RUNTIME_FAST, **opts})
-    method.name = "hwm-fast"
-    return method
+    return _renamed(_hwm(root, **{**RUNTIME_FAST, **opts}), "hwm-fast")
 
 
 @register("hwm-pixel", "H-WM with pixel-level subgoals (the paper's Stable-Diffusion ablation)")

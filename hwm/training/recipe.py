@@ -321,11 +321,12 @@ def _check_stage(path: Path, st: Stage, stages: dict[str, Stage]) -> None:
             if s.variant == "hwm" and not s.encoder:
                 raise _err(path, st.name, "encoder", "the hwm variant needs an encoder stage (its goal tokens)")
         else:
-            for f in ("variant", "init_from", "encoder"):
-                if getattr(s, f) is not None and not (f == "init_from" and s.component == "vwm"):
-                    raise _err(path, st.name, f, f"only vla stages take {f!r}" if f != "init_from" else
-                               "only vla and vwm stages take 'init_from'")
-            if s.component == "vwm" and s.init_from and (len(s.init_from) != 1 or s.init_from[0].get("only")):
+            for f in ("variant", "encoder"):
+                if getattr(s, f) is not None:
+                    raise _err(path, st.name, f, f"only vla stages take {f!r}")
+            if s.init_from is not None and s.component != "vwm":
+                raise _err(path, st.name, "init_from", "only vla and vwm stages take 'init_from'")
+            if s.init_from and (len(s.init_from) != 1 or s.init_from[0].get("only")):
                 raise _err(path, st.name, "init_from", "a vwm stage starts from one earlier vwm stage, whole "
                            "(one rule, no 'only')")
         if s.encoder:
