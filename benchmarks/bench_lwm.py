@@ -44,7 +44,7 @@ def rows(quick: bool = False) -> list[dict]:
     out.append({"name": "lwm proposal step, transformers generate()", "value": step_ms[False], "unit": "ms",
                 "note": "same prompts, same tokens"})
     # One sampled search step as the runtime draws it: 2 beams x 8 proposals, each prompt read once and its
-    # cache copied to its 8 rows, against reading it in every row.
+    # samples sharing one cache slot while their tokens agree, against decoding every row on its own.
     model.inference.fast_decode = True
     dec, stop, pad = model._fast_decoder(), model._stop_ids("missing"), model.tokenizer.pad_token_id
     ids = [model.prompt_ids(p) for p in prompts[:2]]
@@ -60,9 +60,9 @@ def rows(quick: bool = False) -> list[dict]:
                 dec.decode([i for i in ids for _ in range(8)], 80, stop, pad, 0.7, generator=gen)
             times.append(time.perf_counter() - t0)
         shared_ms[shared] = 1000 * statistics.median(times)
-    out.append({"name": "lwm sampled step, 2 prompts x 8 proposals, prompt read once", "value": shared_ms[True],
-                "unit": "ms", "note": f"{shared_ms[False] / shared_ms[True]:.2f}x faster than reading it per row "
-                f"({shared_ms[False]:.1f} ms)"})
+    out.append({"name": "lwm sampled step, 2 prompts x 8 proposals, shared prompt and history",
+                "value": shared_ms[True], "unit": "ms", "note": f"{shared_ms[False] / shared_ms[True]:.2f}x faster "
+                f"than every row on its own ({shared_ms[False]:.1f} ms); the same tokens"})
     from hwm import seeds as seed_ranges
     from hwm.runtime.methods import RUNTIME_BEST_OF
     from hwm.tasks import random_problem

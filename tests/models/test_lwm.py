@@ -443,6 +443,60 @@ def test_reading_a_prompt_once_for_all_its_samples_changes_no_sample(trained):
     assert torch.allclose(once.first_logits, each.first_logits, atol=1e-5)
 
 
+def test_rows_with_one_history_are_computed_once(trained, monkeypatch):
+    """Samples of one prompt share a cache slot until they draw different tokens: greedy repeats of two prompts
+    compute two rows per step, not eight, and sampled rows give the tokens of decoding each row on its own."""
+    _, path = trained
+    model = LogicalWorldModel.load(path)
+    from hwm.data.traces import search_prompt
+    from hwm.models.lwm.decode_lwm import FastDecoder
+
+    problems = [load_task(t).problem() for t in ("short/alphabet_soup_in_basket", "loho/t1")]
+    ids = [model.prompt_ids(search_prompt(p, p.init)) for p in problems]
+    dec, stop, pad = model._fast_decoder(), model._stop_ids("missing"), model.tokenizer.pad_token_id
+    computed: list[int] = []
+    step = FastDecoder._step
+
+    def counting(self, tokens, *args):
+        computed.append(tokens.shape[0])
+        return step(self, tokens, *args)
+
+    monkeypatch.setattr(FastDecoder, "_step", counting)
+    greedy = dec.decode(ids, 30, stop, pad, 0.0, repeats=4)
+    assert len(computed) > 2 and set(computed[1:]) == {2}  # the prefill, then one row per prompt
+    assert greedy.tokens[:4] == [greedy.tokens[0]] * 4 and greedy.tokens[4:] == [greedy.tokens[4]] * 4
+    computed.clear()
+    hot = dec.decode(ids, 30, stop, pad, 2.0, generator=torch.Generator().manual_seed(1), repeats=4)
+    assert max(computed[1:]) > 2  # hot samples part ways ...
+    alone = dec.decode([i for i in ids for _ in range(4)], 30, stop, pad, 2.0,
+                       generator=torch.Generator().manual_seed(1))
+    assert hot.tokens == alone.tokens  # ... and each keeps the history it drew
+
+
+def test_a_prompt_head_read_once_changes_no_token(trained):
+    """The objects and goal before <state> are read once for every prompt of a problem (and kept for the next
+    call): the same tokens and first logits as reading every prompt whole."""
+    _, path = trained
+    model = LogicalWorldModel.load(path)
+    from hwm.data.traces import search_prompt
+
+    problem = load_task("loho/t1").problem()
+    states = [problem.init, problem.init - {next(iter(sorted(problem.init)))}]  # two states, one head
+    ids = [model.prompt_ids(search_prompt(problem, s)) for s in states]
+    dec, stop, pad = model._fast_decoder(), model._stop_ids("missing"), model.tokenizer.pad_token_id
+    boundary = model._head_boundary()
+    assert boundary is not None and ids[0].count(boundary) == 1
+    dec.heads.clear()
+    for temperature in (0.0, 1.0):
+        whole = dec.decode(ids, 30, stop, pad, temperature, generator=torch.Generator().manual_seed(2), repeats=3)
+        head = dec.decode(ids, 30, stop, pad, temperature, generator=torch.Generator().manual_seed(2), repeats=3,
+                          head_before=boundary)
+        assert head.tokens == whole.tokens
+        assert torch.allclose(head.first_logits, whole.first_logits, atol=1e-4)
+    assert list(dec.heads) == [tuple(ids[0][:ids[0].index(boundary)])]  # read once, kept
+    assert dec.decode(ids[:1], 5, stop, pad, head_before=boundary).tokens == dec.decode(ids[:1], 5, stop, pad).tokens
+
+
 def test_judging_with_the_shared_state_read_once_gives_the_same_scores(trained):
     """Judge prompts split at <action>: the (objects, goal, state) head is read once per beam state."""
     _, path = trained

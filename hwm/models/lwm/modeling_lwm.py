@@ -201,7 +201,8 @@ class LogicalWorldModel(nn.Module):
 
             try:
                 dec = fast.decode(prompt_ids, max_new_tokens, self._stop_ids(stop_word), self.tokenizer.pad_token_id,
-                                  temperature, suppress, gen, repeats=per, suppress_after=pairs, constraint=constraint)
+                                  temperature, suppress, gen, repeats=per, suppress_after=pairs, constraint=constraint,
+                                  head_before=self._head_boundary())
             except NonFiniteOutput as err:
                 raise NonFiniteOutput(f"logical world model {self.source}: {err}; its weights or its prompt are "
                                       "corrupt") from None
@@ -251,7 +252,7 @@ class LogicalWorldModel(nn.Module):
         if fast is not None:
             heads, owners, suffixes = self._shared_heads(prompts, prompt_ids)
             dec = fast.decode(heads, max_new_tokens, self._stop_ids("progress"), self.tokenizer.pad_token_id,
-                              owners=owners, suffixes=suffixes)
+                              owners=owners, suffixes=suffixes, head_before=self._head_boundary())
             first = torch.log_softmax(dec.first_logits.float(), dim=-1)
             texts = self.tokenizer.batch_decode(dec.tokens, skip_special_tokens=True)
         else:
@@ -302,6 +303,10 @@ class LogicalWorldModel(nn.Module):
 
             self._fast = FastDecoder(self.lm)
         return self._fast
+
+    def _head_boundary(self) -> int | None:
+        """The token after which prompts differ within one search: ``<state>`` (objects and goal come before it)."""
+        return self.tokenizer.get_vocab().get("<state>")
 
     def _verdict_prefix(self) -> list[int]:
         return self.tokenizer(" verdict:", add_special_tokens=False)["input_ids"]
