@@ -157,10 +157,10 @@ class FastDecoder:
                head_before: int | None = None) -> Decoded:
         """Continue each row's tokens. By default one row per prompt; ``repeats`` gives each prompt that many
         rows (prompt-major: p0, p0, ..., p1, ...); ``owners`` names each row's prompt instead and ``suffixes``
-        adds tokens of its own after it. Each prompt is read once and its cache copied to its rows: the
-        search samples 8 proposals from one prompt per beam, and judges every proposal with the beam's state
-        as the shared head of its prompt; reading those ~200 tokens was most of the cost. Without suffixes,
-        a prompt's rows then share its slot until their samples differ (``_regroup``).
+        adds tokens of its own after it. Each prompt is read once: the search samples 8 proposals from one
+        prompt per beam, and judges every proposal with the beam's state as the shared head of its prompt;
+        reading those ~200 tokens was most of the cost. Without suffixes a prompt's rows share its cache slot
+        until their samples differ (``_regroup``); with suffixes each row gets a copy of its prompt's cache.
         ``suppress_ids`` are never generated; a pair (x, y) of ``suppress_after`` bans y right after x.
         ``constraint`` (a ``ReasonConstraint`` over these rows) says which tokens each row may produce next.
         ``head_before`` (a token id): the prompts' common head, up to that token's last place in it, is read once
@@ -210,14 +210,14 @@ class FastDecoder:
                             [(k[:p], v[:p]) for k, v in cache], c)
         valid = torch.zeros((cap, total), dtype=torch.bool, device=dev)  # per slot: which positions hold a token
         if suffixes is None:  # the rows of a prompt share its slot until their samples differ
-            slot, slots = rows, p
+            slot = rows
             valid[:p, :lp] = valid_p
             last_pos = torch.zeros(cap, dtype=torch.long, device=dev)
             last_pos[:p] = pos_p[:, -1]
         else:  # every row its own slot: copy each prompt's cache to its rows, then read the row's suffix
             logits = logits[rows]
             cache = [(k[:p][rows], v[:p][rows]) for k, v in cache]
-            slot, slots = torch.arange(b, device=dev), b
+            slot = torch.arange(b, device=dev)
             valid[:, :lp] = valid_p[rows]
             sids = torch.full((b, ls), pad_id, dtype=torch.long)
             for i, x in enumerate(suffixes):
