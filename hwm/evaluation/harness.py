@@ -199,10 +199,25 @@ def average_se(per_task: list[list[float]]) -> float:
     return math.sqrt(sum(var(xs) / len(xs) for xs in per_task)) / len(per_task)
 
 
+def _reference_first_action(task: str) -> str | None:
+    """The first action of a task's reference plan, as the runtime's traces write actions (None: no plan, or a
+    task this install cannot load)."""
+    from hwm.errors import HwmError
+    from hwm.logic.codec import format_action
+    from hwm.sim.backends import get_backend
+
+    try:
+        spec = get_backend("libero" if task.startswith("libero") else "builtin").load_task(task)
+    except HwmError:
+        return None
+    return format_action(spec.reference_plan[0]) if spec.reference_plan else None
+
+
 def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, first_seed: int,
               split: str = "eval") -> dict[str, Any]:
     from hwm.evaluation.report import (
         first_failures,
+        first_subtask_by_order,
         forget_traces,
         grasp_endings,
         place_endings,
@@ -210,6 +225,7 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
         subtask_outcomes,
         write_chart,
         write_first_failure_table,
+        write_first_subtask_order_table,
         write_grasp_ending_table,
         write_place_ending_table,
         write_retry_table,
@@ -223,10 +239,13 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
     grasps: dict[str, dict[str, int]] = {}
     places: dict[str, dict[str, int]] = {}
     retries: dict[str, dict[str, int]] = {}
+    orders: dict[str, dict[str, dict[str, int]]] = {}
+    reference = {t: _reference_first_action(t) for t in tasks}
     for m in methods:
         per_task = {}
         values: dict[str, dict[str, list[float]]] = {}  # per task, each episode's success and Q-Score
         traces = []
+        ordered = []  # (trace, its task's reference first action)
         for t in tasks:
             eps = []
             for i in range(episodes):
@@ -236,6 +255,7 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
                     eps.append(e)
                     if p.with_suffix(".jsonl").is_file():
                         traces.append(p.with_suffix(".jsonl"))
+                        ordered.append((traces[-1], reference[t]))
             if not eps:
                 continue
             values[t] = {"success": [float(e["success"]) for e in eps], "q_score": [e["q_score"] for e in eps]}
@@ -260,16 +280,18 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
             grasps[m] = grasp_endings(traces)
             places[m] = place_endings(traces)
             retries[m] = retry_outcomes(traces)
+            orders[m] = first_subtask_by_order(ordered)
             forget_traces()
     results = {"methods": rows, "tasks": tasks, "episodes": episodes, "first_seed": first_seed, "split": split,
                "subtasks": subtasks, "first_failures": failures, "grasp_endings": grasps,
-               "place_endings": places, "retries": retries}
+               "place_endings": places, "retries": retries, "first_subtask_by_order": orders}
     atomic_write_json(out / "results.json", results)
     atomic_write_text(out / "table.md", write_table(results))
     atomic_write_text(out / "subtasks.md", write_subtask_table(subtasks) + "\n" + write_first_failure_table(failures)
                       + ("\n" + write_grasp_ending_table(grasps) if any(grasps.values()) else "")
                       + ("\n" + write_place_ending_table(places) if any(places.values()) else "")
-                      + ("\n" + write_retry_table(retries) if any(retries.values()) else ""))
+                      + ("\n" + write_retry_table(retries) if any(retries.values()) else "")
+                      + ("\n" + write_first_subtask_order_table(orders) if any(orders.values()) else ""))
     if rows:
         with atomic_path(out / "chart.png") as tmp:  # savefig picks the format from the suffix: kept
             write_chart(results, tmp)

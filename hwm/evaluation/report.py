@@ -156,6 +156,35 @@ def first_failures(traces: Iterable[Path]) -> dict[str, int]:
     return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
+def first_subtask_by_order(traces: Iterable[tuple[Path, str | None]]) -> dict[str, dict[str, int]]:
+    """Per (trace, its task's reference first action): whether the episode's first subtask held, split by whether
+    the runtime's plan began with the reference plan's first action (the order a task's demonstrations show) or
+    with another one. A task without a reference plan (None) is left out."""
+    counts: dict[str, dict[str, int]] = {}
+    for path, reference in traces:
+        if reference is None:
+            continue
+        first = next((e for e in _trace_events(path) if e.get("event") == "subtask"), None)
+        if first is None:
+            continue
+        same = (first.get("action") or first["text"]) == reference
+        c = counts.setdefault("the reference plan's first action" if same else "another first action",
+                              {"n": 0, "holds": 0})
+        c["n"] += 1
+        c["holds"] += bool(first["effect_holds"])
+    return dict(sorted(counts.items(), reverse=True))
+
+
+def write_first_subtask_order_table(per_method: dict[str, dict[str, dict[str, int]]]) -> str:
+    lines = ["| Method | the plan begins with | episodes | first subtask holds |", "|---|---|---|---|"]
+    for method, rows in per_method.items():
+        lines.extend(f"| {method} | {key} | {c['n']} | {c['holds']} ({100 * c['holds'] / c['n']:.0f}%) |"
+                     for key, c in rows.items())
+    lines += ["", "The episode's first subtask, by whether the runtime's plan begins with the first action of the "
+              "task's reference plan or with another one (replans not counted)."]
+    return "\n".join(lines) + "\n"
+
+
 NEAR = 0.03  # metres: the gripper is over the object when its xy is this close to the object's
 DOWN = 0.03  # metres: it came down to the object when it got this close above the object's centre
 GRASP_ENDINGS = ("object pushed away", "stalled away from it", "hovered above it", "came down, no hold",

@@ -167,6 +167,27 @@ def test_first_failures_name_the_step_before_and_how_it_ended(tmp_path):
     assert "| m | pick table after the start: step limit | 1 |" in write_first_failure_table({"m": out})
 
 
+def test_the_first_subtask_is_split_by_whether_the_plan_begins_as_the_reference_does(tmp_path):
+    from hwm.evaluation.harness import _reference_first_action
+    from hwm.evaluation.report import first_subtask_by_order, write_first_subtask_order_table
+
+    ref = _reference_first_action("loho/t1")
+    assert ref is not None and ref.startswith("(") and _reference_first_action("no/such_task") is None
+    traces = []
+    for i, steps in enumerate([
+        [_subtask(ref, True, True), _subtask("(put-in butter_1 drawer_1)", True, False)],  # later steps don't count
+        [_subtask(ref, False, False)],
+        [_subtask("(pick chocolate_pudding_1 table)", True, True)],
+        [],  # no subtask ran (no plan)
+    ]):
+        traces.append((tmp_path / f"{i}.jsonl", ref))
+        traces[-1][0].write_text("\n".join([json.dumps({"event": "plan", "texts": []}), *steps]) + "\n")
+    out = first_subtask_by_order([*traces, (traces[0][0], None)])  # a task without a reference plan is left out
+    assert out == {"the reference plan's first action": {"n": 2, "holds": 1},
+                   "another first action": {"n": 1, "holds": 1}}
+    assert "| m | another first action | 1 | 1 (100%) |" in write_first_subtask_order_table({"m": out})
+
+
 def test_grasp_endings_read_how_a_failed_pick_ended_from_the_gripper_poses(tmp_path):
     from hwm.evaluation.report import grasp_ending, grasp_endings, write_grasp_ending_table
 
