@@ -121,7 +121,7 @@ def run_benchmark_cli(args: argparse.Namespace) -> int:
 
         if not any((args.out / "episodes").glob("*/*/*.json")):
             raise HwmError(f"--report-only: no finished episodes under {args.out / 'episodes'}")
-        aggregate(args.out, methods, tasks, args.episodes, first_seed, args.split)
+        aggregate(args.out, methods, tasks, args.episodes, first_seed, args.split, backend.name)
         print((args.out / "table.md").read_text())
         return 0
     options = types.method_options(args.set)  # typed and range-checked (Method, SearchConfig, VlaInferenceConfig)

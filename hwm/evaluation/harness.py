@@ -182,7 +182,7 @@ def run_benchmark(cfg: BenchmarkConfig, out: str | Path, force_new: bool = False
     todo.sort(key=lambda j: (j.seed, j.task, j.method))
     for _ in parallel_map(run_job, todo, workers=cfg.workers, desc="episodes", initializer=_worker_init):
         pass
-    return aggregate(out, cfg.methods, cfg.tasks, cfg.episodes, cfg.first_seed, cfg.split)
+    return aggregate(out, cfg.methods, cfg.tasks, cfg.episodes, cfg.first_seed, cfg.split, cfg.backend)
 
 
 def average_se(per_task: list[list[float]]) -> float:
@@ -199,7 +199,7 @@ def average_se(per_task: list[list[float]]) -> float:
     return math.sqrt(sum(var(xs) / len(xs) for xs in per_task)) / len(per_task)
 
 
-def _reference_first_action(task: str) -> str | None:
+def _reference_first_action(task: str, backend: str = "builtin") -> str | None:
     """The first action of a task's reference plan, as the runtime's traces write actions (None: no plan, or a
     task this install cannot load)."""
     from hwm.errors import HwmError
@@ -207,14 +207,14 @@ def _reference_first_action(task: str) -> str | None:
     from hwm.sim.backends import get_backend
 
     try:
-        spec = get_backend("libero" if task.startswith("libero") else "builtin").load_task(task)
+        spec = get_backend(backend).load_task(task)
     except HwmError:
         return None
     return format_action(spec.reference_plan[0]) if spec.reference_plan else None
 
 
 def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, first_seed: int,
-              split: str = "eval") -> dict[str, Any]:
+              split: str = "eval", backend: str = "builtin") -> dict[str, Any]:
     from hwm.evaluation.report import (
         first_failures,
         first_subtask_by_order,
@@ -240,7 +240,7 @@ def aggregate(out: Path, methods: list[str], tasks: list[str], episodes: int, fi
     places: dict[str, dict[str, int]] = {}
     retries: dict[str, dict[str, int]] = {}
     orders: dict[str, dict[str, dict[str, int]]] = {}
-    reference = {t: _reference_first_action(t) for t in tasks}
+    reference = {t: _reference_first_action(t, backend) for t in tasks}
     for m in methods:
         per_task = {}
         values: dict[str, dict[str, list[float]]] = {}  # per task, each episode's success and Q-Score

@@ -159,7 +159,7 @@ def _hwm_retry(root: str | Path, **opts: Any) -> Method:
 # hwm-fast: the same H-WM with the settings of a real-time loop (docs/runtime.md#speed): the policy's passes
 # compiled (compile), 5 Euler steps per chunk instead of 10, and one plan search instead of the best of three.
 # On the shipped checkpoints the best of three never chose a later search's plan in 50 VALID LoHo episodes (3 of
-# 79 loho-long ones), while its later searches, which may only return a shorter plan, took 7/8 of the planning.
+# 79 loho-long ones), while its later searches, which may only return a shorter plan, took most of the planning.
 RUNTIME_FAST = {"compile": True, "num_denoise_steps": 5, "best_of": 1}
 
 

@@ -536,7 +536,7 @@ def plan(recipe: Recipe, out: str | Path, only: list[str] | None = None, from_di
             p.source = "done" if p.done else "skip"
         elif p.done:
             p.source = "done"
-        p.seconds = estimate_seconds(st, cfg, data=recipe.stages.get(st.spec.data) if st.kind == "features" else None)
+        p.seconds = estimate_seconds(st, cfg, data=plans[st.spec.data].config if st.kind == "features" else None)
         plans[name] = p
     # Every stage that runs needs its inputs: done, taken from --from, or run before it in this call.
     for p in plans.values():
@@ -559,8 +559,9 @@ REFERENCE_BATCH = {"lwm": 32, "encoder": 48, "vwm": 64, "vwm-pixel": 32, "state"
 PRESET_SPEED = {"micro": 0.05, "tiny": 1.0}  # paper: a GPU job, not estimated here
 
 
-def estimate_seconds(st: Stage, cfg: dict[str, Any], workers: int = 2, data: Stage | None = None) -> float | None:
-    """``data``: a features stage's input stage (its episodes set the cost)."""
+def estimate_seconds(st: Stage, cfg: dict[str, Any], workers: int = 2, data: dict[str, Any] | None = None
+                     ) -> float | None:
+    """``data``: a features stage's input stage's resolved config (its episodes set the cost)."""
     s = st.spec
     if st.kind == "demonstrations":
         per = 8.0 if any(t.startswith("loho/") for t in cfg["tasks"]) else 3.0
@@ -568,11 +569,10 @@ def estimate_seconds(st: Stage, cfg: dict[str, Any], workers: int = 2, data: Sta
     if st.kind == "traces":  # 3000 tiny-recipe problems took 31 min with 2 workers on a busy 2-core machine
         return 0.6 * s.problems / workers + 3
     if st.kind == "features":  # one core: 200 short episodes took 86 s, 200 LoHo episodes about 6 min
-        if data is None or data.kind != "demonstrations":
+        if data is None or "episodes" not in data:  # not a demonstrations stage
             return 30.0
-        names = [data.spec.tasks] if isinstance(data.spec.tasks, str) else data.spec.tasks
-        per = 1.8 if any(n.split("/")[0].startswith("loho") for n in names) else 0.45
-        return per * data.spec.episodes * (data.spec.image_size / 128) ** 2 + 5
+        per = 1.8 if any(t.startswith("loho/") for t in data["tasks"]) else 0.45
+        return per * data["episodes"] * (data["image_size"] / 128) ** 2 + 5
     if st.kind == "recovery":
         return 12.0 * s.episodes / workers + 10
     if st.kind == "package":

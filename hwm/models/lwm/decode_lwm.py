@@ -55,14 +55,16 @@ class FastDecoder:
             self.layers.append(dict(
                 w_in=lyr.input_layernorm.weight.detach(), w_post=lyr.post_attention_layernorm.weight.detach(),
                 qkv=torch.cat([a.q_proj.weight, a.k_proj.weight, a.v_proj.weight]).detach(),
-                q_norm=a.q_norm.weight.detach(), k_norm=a.k_norm.weight.detach(), o=a.o_proj.weight.detach(),
+                # q and k heads are normed (each with its own weight) and rotated in one tensor
+                qk_norm=torch.cat([a.q_norm.weight.expand(self.n_heads, -1),
+                                   a.k_norm.weight.expand(self.n_kv, -1)]).detach(),
+                o=a.o_proj.weight.detach(),
                 gate_up=torch.cat([m.gate_proj.weight, m.up_proj.weight]).detach(), down=m.down_proj.weight.detach()))
-        for w in self.layers:  # q and k heads are normed (each with its own weight) and rotated in one tensor
-            w["qk_norm"] = torch.cat([w["q_norm"].expand(self.n_heads, -1), w["k_norm"].expand(self.n_kv, -1)])
         self.qk_dim = (self.n_heads + self.n_kv) * self.head_dim
-        half = self.head_dim // 2
+        self.half = self.head_dim // 2
         # rotate_half(x) = cat(-x2, x1) = roll(x, half) * sign: one op instead of two slices, a negation and a cat
-        self.rotate_sign = torch.cat([-torch.ones(half), torch.ones(self.head_dim - half)])
+        w = lm.lm_head.weight
+        self.rotate_sign = torch.cat([-torch.ones(self.half), torch.ones(self.head_dim - self.half)]).to(w)
         self.heads: dict[tuple[int, ...], list] = {}  # prompt heads already read (see decode's head_before)
 
     def _norm(self, x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
@@ -75,13 +77,13 @@ class FastDecoder:
         position's logits (B, V)."""
         b, n = ids.shape
         h = F.embedding(ids, self.lm.model.embed_tokens.weight)
-        cos, sin = cos[:, :, None], (sin * self.rotate_sign.to(sin))[:, :, None]  # (B, n, 1, head_dim)
-        half, heads = self.head_dim // 2, self.n_heads
+        cos, sin = cos[:, :, None], (sin * self.rotate_sign)[:, :, None]  # (B, n, 1, head_dim)
+        heads = self.n_heads
         for w, (k_cache, v_cache) in zip(self.layers, cache, strict=True):
             x = F.linear(self._norm(h, w["w_in"]), w["qkv"])
             qk = x[..., :self.qk_dim].view(b, n, -1, self.head_dim)
             qk = F.rms_norm(qk, (self.head_dim,), None, self.eps) * w["qk_norm"]
-            qk = qk * cos + qk.roll(half, -1) * sin
+            qk = qk * cos + qk.roll(self.half, -1) * sin
             q, k = qk[:, :, :heads].transpose(1, 2), qk[:, :, heads:].transpose(1, 2)
             k_cache[:, :, start:start + n] = k
             v_cache[:, :, start:start + n] = x[..., self.qk_dim:].view(b, n, -1, self.head_dim).transpose(1, 2)

@@ -306,7 +306,9 @@ class LogicalWorldModel(nn.Module):
 
     def _head_boundary(self) -> int | None:
         """The token after which prompts differ within one search: ``<state>`` (objects and goal come before it)."""
-        return self.tokenizer.get_vocab().get("<state>")
+        if not hasattr(self, "_boundary"):  # the tokenizer is fixed once loaded; get_vocab() builds a dict
+            self._boundary = self.tokenizer.get_vocab().get("<state>")
+        return self._boundary
 
     def _verdict_prefix(self) -> list[int]:
         return self.tokenizer(" verdict:", add_special_tokens=False)["input_ids"]
