@@ -14,6 +14,7 @@ from hwm.logic.metrics import q_score
 from hwm.logic.pddl_io import problem_to_pddl
 from hwm.logic.planner import HEURISTICS, METHODS, plan
 from hwm.logic.validate import check_plan
+from hwm.tasks import TaskSpec
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -90,9 +91,12 @@ def cmd_tasks(args: argparse.Namespace) -> int:
     if rows:
         console.print(table)
     if libero and not libero_available():
-        console.print(f"the LIBERO tasks {libero[0]} ... {libero[-1].rpartition('/')[2]} (backend libero) are not "
-                      f"listed: they need the optional LIBERO extra; run `{INSTALL_HINT}", markup=False,
-                      highlight=False, soft_wrap=True)
+        suites: dict[str, list[str]] = {}
+        for name in libero:
+            suites.setdefault(name.partition("/")[0], []).append(name)
+        listed = ", ".join(f"{n[0]} ... {n[-1].rpartition('/')[2]}" if len(n) > 1 else n[0] for n in suites.values())
+        console.print(f"the LIBERO tasks {listed} (backend libero) are not listed: they need the optional LIBERO "
+                      f"extra; run `{INSTALL_HINT}", markup=False, highlight=False, soft_wrap=True)
     return 0
 
 
@@ -105,10 +109,18 @@ def _print_plan(console: Console, init, actions, states, quiet: bool) -> None:
             console.print(f"   [dim]X{i}[/dim] {format_state(s)}")
 
 
-def cmd_plan(args: argparse.Namespace) -> int:
+def symbolic_task(name: str) -> TaskSpec:
+    """A built-in task, a task file or a LIBERO task (its symbolic problem needs no LIBERO install)."""
+    from hwm.sim.libero.suite import list_libero_tasks, load_libero_task
     from hwm.tasks import load_task
 
-    spec = load_task(args.task)
+    if name in list_libero_tasks():
+        return load_libero_task(name).spec
+    return load_task(name)
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    spec = symbolic_task(args.task)
     problem = spec.problem()
     console = Console(highlight=False, soft_wrap=True)
     if args.pddl:
@@ -136,9 +148,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from hwm.tasks import load_task
-
-    spec = load_task(args.task)
+    spec = symbolic_task(args.task)
     problem = spec.problem()
     text = types.plan_source(args.plan)
     actions = parse_plan(text, problem)

@@ -49,8 +49,9 @@ TABLETOP: tuple[MutexGroup, ...] = (
     MutexGroup("drawer", (("open", (0,)), ("closed", (0,))), "a drawer is either open or closed"),
 )
 
-# Domain name -> its groups. A domain not listed here has no invariants to check.
-MUTEX_GROUPS: dict[str, tuple[MutexGroup, ...]] = {"tabletop": TABLETOP}
+# Domain name -> its groups. A domain not listed here has no invariants to check. The libero domain is the
+# tabletop one plus a stove's turned-on, which excludes nothing (off is its absence).
+MUTEX_GROUPS: dict[str, tuple[MutexGroup, ...]] = {"tabletop": TABLETOP, "libero": TABLETOP}
 
 
 @dataclass(frozen=True)

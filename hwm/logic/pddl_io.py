@@ -142,6 +142,12 @@ def builtin_domain(name: str = DEFAULT_DOMAIN) -> Domain:
         return load_domain(p)
 
 
+def builtin_domains() -> list[str]:
+    """The names of the packaged domains (``hwm/logic/assets/*.pddl``)."""
+    return sorted(p.name.removesuffix(".pddl") for p in (resources.files("hwm.logic") / "assets").iterdir()
+                  if p.name.endswith(".pddl"))
+
+
 def load_problem(path: str | Path, domain: Domain) -> Problem:
     """Parse a PDDL problem file against ``domain``; refuse mutually exclusive atoms in init or goal."""
     from hwm.logic.invariants import first_conflict

@@ -153,7 +153,7 @@ class LiberoBackend(Backend):
         return libero_available()
 
     def suites(self) -> tuple[str, ...]:
-        return ("libero-loho",)
+        return ("libero-loho", "libero-10")
 
     def list_tasks(self, suite: str | None = None) -> list[str]:
         from hwm.sim.libero.suite import list_libero_tasks

@@ -3,7 +3,9 @@
 A task file has: ``name``, ``scene`` (a simulator scene), ``instruction`` (natural language),
 ``objects`` (type -> names), ``init`` and ``goal`` (canonical atoms), an optional
 ``reference_plan`` (canonical actions; the order the Q-Score follows), ``plan_length`` (the number of
-steps of an optimal plan) and an optional ``layout`` (object -> table region hint, e.g. ``front``).
+steps of an optimal plan), an optional ``layout`` (object -> table region hint, e.g. ``front``) and an optional
+``domain`` (a built-in PDDL domain of ``hwm/logic/assets``: ``tabletop``, the default, or ``libero``, which adds a
+stove to turn on).
 
 Loading checks every field's type, then the task's consistency: no two mutually exclusive atoms
 (:mod:`hwm.logic.invariants`) in the init or in the goal, a non-empty goal, a ``plan_length`` that fits
@@ -26,14 +28,14 @@ from hwm.errors import HwmError, TaskError
 from hwm.logic.codec import format_state, is_name, parse_action_ref, parse_atom
 from hwm.logic.core import Atom, Domain, GroundAction, Problem
 from hwm.logic.invariants import first_conflict
-from hwm.logic.pddl_io import builtin_domain
+from hwm.logic.pddl_io import DEFAULT_DOMAIN, builtin_domain, builtin_domains
 from hwm.logic.validate import check_atoms, check_plan
 
 log = logging.getLogger(__name__)
 
 SUITE_DIR = "suite"
 REQUIRED = ("name", "scene", "instruction", "objects", "init", "goal")
-OPTIONAL = ("reference_plan", "plan_length", "layout", "description")
+OPTIONAL = ("reference_plan", "plan_length", "layout", "description", "domain")
 LAYOUT_REGIONS = ("front", "back", "left", "right", "center")
 
 
@@ -185,6 +187,7 @@ FIELD_TYPES: dict[str, _Check] = {
     "reference_plan": _texts("actions like (pick butter_1 table)"),
     "plan_length": _count,
     "layout": _mapping("from an object to a region", _text),
+    "domain": _text,
 }
 
 
@@ -199,8 +202,9 @@ def _check_types(data: dict[Any, Any], source: str) -> None:
 
 # ----------------------------------------------------------------------------- the task
 def parse_task(data: Any, source: str = "<task>", domain: Domain | None = None) -> TaskSpec:
-    """Build and check a :class:`TaskSpec` from parsed YAML (errors name ``source`` and line)."""
-    domain = domain or builtin_domain()
+    """Build and check a :class:`TaskSpec` from parsed YAML (errors name ``source`` and line).
+
+    ``domain`` overrides the file's ``domain`` key (default: the built-in tabletop domain)."""
     if not isinstance(data, dict):
         raise TaskError(f"{source}: a task file must be a mapping with keys {', '.join(REQUIRED)}")
     unknown = sorted((k for k in data if k not in REQUIRED + OPTIONAL), key=str)
@@ -213,6 +217,12 @@ def parse_task(data: Any, source: str = "<task>", domain: Domain | None = None) 
     data = {k: v for k, v in data.items() if not (v is None and k in OPTIONAL)}
     _check_types(data, source)
     keys = {str(k): k for k in data}  # the keys remember their lines
+    if domain is None:
+        try:
+            domain = builtin_domain(str(data.get("domain", DEFAULT_DOMAIN)))
+        except HwmError as err:
+            raise TaskError(f"{_where(source, keys['domain'])}: {err}; the built-in domains are "
+                            f"{', '.join(builtin_domains())}") from None
 
     objects: dict[str, str] = {}
     for typ, names in data["objects"].items():

@@ -13,8 +13,9 @@ from hwm.tasks import load_task
 DOMAIN_FILE = Path(__file__).resolve().parents[2] / "hwm" / "logic" / "assets" / "tabletop.pddl"
 
 
-def test_the_shipped_domain_keeps_every_group():
-    domain = builtin_domain()
+@pytest.mark.parametrize("name", ["tabletop", "libero"])
+def test_the_shipped_domains_keep_every_group(name):
+    domain = builtin_domain(name)
     assert mutex_groups(domain) == TABLETOP
     assert unpreserved(domain) == []
 

@@ -67,12 +67,26 @@ def test_a_user_task_file_loads(tmp_path):
         ("instruction: put the butter in the basket\n", "", "missing key"),
         ("  - (handempty)\n", "  - (handempty\n", "task.yaml:9"),
         ("goal:", "goal: [\n", "malformed YAML"),
+        ("scene: basket", "scene: basket\ndomain: kitchen", r"task.yaml:3: no built-in domain 'kitchen'; the built-in "
+         r"domains are libero, tabletop"),
+        ("  container: [basket_1]", "  container: [basket_1]\n  stove: [flat_stove_1]",
+         r"task.yaml:8: unknown type 'stove'"),  # a stove needs `domain: libero`
     ],
 )
 def test_bad_task_files_name_file_and_line(tmp_path, old, new, message):
     assert old in GOOD
     with pytest.raises(TaskError, match=message):
         load_task(str(_write(tmp_path, GOOD.replace(old, new, 1))))
+
+
+def test_a_task_file_picks_the_libero_domain(tmp_path):
+    text = GOOD.replace("scene: basket", "scene: basket\ndomain: libero").replace(
+        "  container: [basket_1]", "  container: [basket_1]\n  stove: [flat_stove_1]").replace(
+        "  - (in butter_1 basket_1)", "  - (in butter_1 basket_1)\n  - (turned-on flat_stove_1)")
+    spec = load_task(str(_write(tmp_path, text)))
+    assert spec.domain_name == "libero"
+    steps = [str(a) for a in plan(spec.problem()).actions]
+    assert len(steps) == 3 and "(turn-on flat_stove_1)" in steps
 
 
 def test_invalid_reference_plan_names_the_step(tmp_path):

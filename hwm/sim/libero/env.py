@@ -21,7 +21,8 @@ whenever no object is held.
 
 ``reset(seed=s)`` samples a layout with LIBERO's placement samplers (from a seed drawn from ``s``; LIBERO seeds
 numpy's global generator, which is put back afterwards); ``options={"init_state": x}`` starts from a flattened
-MuJoCo state instead (e.g. one of LIBERO's init-state files). Either way it steps ``settle_steps`` no-ops (as
+MuJoCo state instead, ``options={"init_state_index": i}`` from LIBERO's own init state ``i`` of the task (its
+suites ship 50 per task; LIBERO-10 does, the LoHo problems have none). Either way it steps ``settle_steps`` no-ops (as
 LIBERO's evaluations do), more (up to 60 in all) while objects that LIBERO dropped into the table are still
 bouncing off it, and checks that the state reads as the task's initial state.
 
@@ -146,7 +147,16 @@ class LiberoEnv(gym.Env):
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        init_state = (options or {}).get("init_state")
+        options = options or {}
+        init_state = options.get("init_state")
+        if options.get("init_state_index") is not None:
+            from hwm.sim.libero.suite import init_states
+
+            states = init_states(self.libero_task)
+            i = int(options["init_state_index"])
+            if not 0 <= i < len(states):
+                raise SimError(f"{self.task.name}: init_state_index {i} is out of range (LIBERO has {len(states)})")
+            init_state = states[i]
         tries = 1 if init_state is not None else RESET_TRIES
         for _ in range(tries):
             self._raw = self._reset_layout(init_state)

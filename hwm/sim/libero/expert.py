@@ -467,7 +467,15 @@ class LiberoExpert:
                        f"{[r for r, _, _ in self.env.libero_task.regions] + ['table']}")
 
     def _region_box(self, lib: str) -> tuple[np.ndarray, np.ndarray]:
-        """World-axis (centre, half size) of a LIBERO site region, as LIBERO's ``in_box`` reads it."""
+        """World-axis (centre, half size) of a LIBERO site region, as LIBERO's ``in_box`` reads it.
+
+        A LIBERO object instead of a region (LIBERO-10's ``(On ?o plate_1)``): LIBERO's ``On`` of two objects asks
+        for contact and body origins less than 3 cm apart in xy, so a 1.5 cm box around the object's origin, its
+        floor a little below the object's top (a plate's floor lies below its rim)."""
+        if lib in self.domain.obj_body_id:
+            top = self.shape(lib).top
+            half = np.array([0.015, 0.015, 0.015])
+            return np.array([*self._body_xy(lib), top - half[2]]), half
         sid = self.model.site(lib).id
         rot = self.data.site_xmat[sid].reshape(3, 3)
         return self.data.site_xpos[sid].copy(), np.abs(rot @ self.model.site_size[sid])
@@ -511,6 +519,8 @@ class LiberoExpert:
             """Whether LIBERO's test holds at that height of the body: ``In`` wants it inside the box, ``On`` a
             site's ``under`` wants it a little above the surface."""
             top = centre[2] + half[2]
+            if lib in self.domain.obj_body_id:  # LIBERO's On an object asks for contact, not a height
+                return True
             return top - 0.005 < z < top + 0.10 if predicate == "on" else centre[2] - half[2] - 0.01 < z < top
 
         def on_floor(q: np.ndarray) -> bool:

@@ -9,6 +9,7 @@ reads as reached. What LIBERO has no predicate for is read from the contacts:
 - ``on(o, table)``: ``o`` is not held, is in or on none of the task's other regions and touches the table (LIBERO
   keeps no object state for its table);
 - ``closed(d)`` where LIBERO's ``Close`` holds, else ``open(d)`` (LIBERO leaves a half-open drawer neither);
+- ``turned-on(s)`` where LIBERO's ``Turnon`` holds for the stove's switch;
 - ``handempty``: no object is grasped.
 
 An object that is not held, in no region and off the table (falling, lying on another object) has no location
@@ -44,9 +45,12 @@ class LiberoState:
             if region not in states:
                 raise SimError(f"{task.name}: LIBERO region {region!r} is not in {task.bddl.name}; it has "
                                f"{sorted(states)}")
-        for _, region in task.drawers:
+        for _, region in task.drawers + task.switches:
             if region not in states:
-                raise SimError(f"{task.name}: LIBERO drawer region {region!r} is not in {task.bddl.name}")
+                raise SimError(f"{task.name}: LIBERO articulated object or region {region!r} is not in "
+                               f"{task.bddl.name}")
+        domain = task.spec.problem().domain
+        self._on = {r for r, _, _ in task.regions if domain.is_subtype(task.spec.objects[r], "surface")}
         self._owner = self._geom_owners()
 
     def _geom_owners(self) -> np.ndarray:
@@ -107,8 +111,7 @@ class LiberoState:
                 continue
             for ours, predicate, region in self.task.regions:
                 if env._eval_predicate([predicate, obj, region]):
-                    kind = self.task.spec.objects[ours]
-                    atoms.add(Atom("on" if kind == "surface" else "in", (obj, ours)))
+                    atoms.add(Atom("on" if ours in self._on else "in", (obj, ours)))
                     break
             else:
                 if c[i, 3]:
@@ -117,6 +120,9 @@ class LiberoState:
             atoms.add(Atom("handempty"))
         for ours, region in self.task.drawers:
             atoms.add(Atom("closed" if env._eval_predicate(["close", region]) else "open", (ours,)))
+        for ours, switch in self.task.switches:
+            if env._eval_predicate(["turnon", switch]):
+                atoms.add(Atom("turned-on", (ours,)))
         return frozenset(atoms)
 
 

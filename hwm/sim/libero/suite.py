@@ -14,6 +14,7 @@ from functools import cache
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from hwm.errors import HwmError, TaskError
@@ -54,6 +55,8 @@ class LiberoTask:
     table: str  # LIBERO's table fixture (our region ``table``)
     regions: tuple[tuple[str, str, str], ...]  # (our region, LIBERO predicate, LIBERO region), in priority order
     drawers: tuple[tuple[str, str], ...]  # (our drawer, LIBERO articulated region)
+    switches: tuple[tuple[str, str], ...] = ()  # (our stove, LIBERO object with a Turnon state)
+    init_states: str | None = None  # LIBERO's init-state file, relative to its init_files folder, no suffix
 
     @property
     def name(self) -> str:
@@ -65,12 +68,27 @@ def tasks_root() -> Path:
 
 
 def list_libero_tasks(suite: str | None = None) -> list[str]:
-    """Names of the LIBERO tasks (``libero-loho/t1`` ...), optionally of one suite."""
+    """Names of the LIBERO tasks (``libero-10/t1`` ... ``libero-loho/t1`` ...), optionally of one suite."""
     names = []
     for folder in sorted(p for p in tasks_root().iterdir() if (p / BINDINGS).is_file()):
         if suite is None or folder.name == suite:
             names += [f"{folder.name}/{t}" for t in _bindings(folder)]
     return names
+
+
+def init_states(task: LiberoTask) -> np.ndarray:
+    """LIBERO's init states of ``task`` ([n, state size] flattened MuJoCo states), read with numpy (no pickle)."""
+    if task.init_states is None:
+        raise TaskError(f"{task.name}: LIBERO ships no init states for it (only its own suites have them); "
+                        "reset with a seed instead")
+    require_libero()
+    from libero.libero import get_libero_path
+
+    path = Path(get_libero_path("init_states")) / f"{task.init_states}.pruned_init.npz"
+    if not path.is_file():
+        raise TaskError(f"{task.name}: LIBERO's init-state file {path} is missing")
+    with np.load(path, allow_pickle=False) as data:
+        return np.asarray(data["states"], dtype=np.float64)
 
 
 @cache
@@ -96,7 +114,7 @@ def load_libero_task(name: str) -> LiberoTask:
     where = f"{folder / BINDINGS}: {short}"
     if not isinstance(entry, dict) or not {"bddl", "table"} <= set(entry):
         raise TaskError(f"{where}: needs keys bddl and table (regions and drawers are optional)")
-    unknown = sorted(set(entry) - {"bddl", "table", "regions", "drawers"})
+    unknown = sorted(set(entry) - {"bddl", "table", "regions", "drawers", "switches", "init_states"})
     if unknown:
         raise TaskError(f"{where}: unknown key {unknown[0]!r}")
     spec = load_task_file(folder / f"{short}.yaml")
@@ -113,10 +131,18 @@ def load_libero_task(name: str) -> LiberoTask:
                             f"(On ?o LIBERO_REGION), got {value!r}")
         regions.append((str(region), words[0].lower(), words[2]))
     drawers = tuple((str(k), str(v)) for k, v in (entry.get("drawers") or {}).items())
-    ours = {n for n, t in spec.objects.items() if t in ("surface", "container", "drawer")}
+    switches = tuple((str(k), str(v)) for k, v in (entry.get("switches") or {}).items())
+    domain = spec.problem().domain
+    ours = {n for n, t in spec.objects.items() if domain.is_subtype(t, "region")}
     bound = {r for r, _, _ in regions} | {d for d, _ in drawers} | {"table"}
     if ours - bound:
         raise TaskError(f"{where}: no binding for region(s) {sorted(ours - bound)} of {spec.source}")
     if bound - ours:
         raise TaskError(f"{where}: binds {sorted(bound - ours)}, which {spec.source} does not declare")
-    return LiberoTask(spec, bddl, str(entry["table"]), tuple(regions), drawers)
+    stoves = {n for n, t in spec.objects.items() if domain.is_subtype(t, "stove")} if "stove" in domain.types else set()
+    if {s for s, _ in switches} != stoves:
+        raise TaskError(f"{where}: switches must bind exactly the stoves of {spec.source} ({sorted(stoves)}), "
+                        f"got {sorted(s for s, _ in switches)}")
+    init_states = entry.get("init_states")
+    return LiberoTask(spec, bddl, str(entry["table"]), tuple(regions), drawers, switches,
+                      None if init_states is None else str(init_states))

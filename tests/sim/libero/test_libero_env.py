@@ -1,11 +1,14 @@
 """hwm/Libero-v0 on real LIBERO (needs `make setup-libero`; skipped without the extra): the env builds, reads our
 logical state from LIBERO's predicates, steps, and one expert primitive works. About a minute on one core."""
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import hwm.sim.libero  # noqa: F401  (registers hwm/Libero-v0)
+from hwm.errors import TaskError
 from hwm.logic.core import Atom
 from hwm.seeds import TEST
 from hwm.sim.errors import SimError
@@ -108,3 +111,34 @@ def test_cameras_give_upright_images_in_fast_rendering():
         assert e.observation_space.contains(obs)
     finally:
         e.close()
+
+
+def test_libero_10_starts_from_libero_init_states_and_reads_the_stove():
+    from hwm.sim.libero.suite import init_states, load_libero_task
+
+    e = gym.make("hwm/Libero-v0", task="libero-10/t9", cameras=()).unwrapped  # both moka pots, the stove on
+    try:
+        states = init_states(e.libero_task)
+        assert states.shape[0] == 50
+        _, info = e.reset(options={"init_state_index": 3})
+        assert info["logic.state"] == e.task.init  # (turned-on flat_stove_1) read from LIBERO's Turnon
+        assert Atom("turned-on", ("flat_stove_1",)) in info["logic.state"]
+        np.testing.assert_allclose(e.sim.get_state().flatten()[1:], states[3][1:], atol=0.05)
+        with pytest.raises(SimError, match="init_state_index 50 is out of range"):
+            e.reset(options={"init_state_index": 50})
+    finally:
+        e.close()
+    with pytest.raises(TaskError, match="no init states"):
+        init_states(load_libero_task("libero-loho/t1"))
+
+
+def test_libero_10_problem_files_are_the_packages():
+    from libero.libero import get_libero_path
+
+    from hwm.sim.libero.suite import load_libero_task
+
+    for i in range(1, 11):
+        task = load_libero_task(f"libero-10/t{i}")
+        name = task.init_states.split("/", 1)[1]
+        shipped = Path(get_libero_path("bddl_files")) / "libero_10" / f"{name}.bddl"
+        assert task.bddl.read_text() == shipped.read_text(), task.name
