@@ -2,7 +2,7 @@
 
 Symbolic only (no LIBERO install needed)::
 
-    python -m hwm.sim.libero.lwm_plans --model checkpoints/tiny/lwm
+    python -m hwm.evaluation.lwm_libero --model checkpoints/tiny/lwm
 
 One search per task (the default beam search with the judge, seed 0); a plan counts when the symbolic layer
 accepts it as reaching the goal. The shipped tiny model was trained on the built-in task suite's names only, so a
@@ -35,6 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", type=Path, default=Path("checkpoints/tiny/lwm"), help="a logical world model folder")
     p.add_argument("--tasks", default=None, help="a LIBERO suite (libero-10, libero-loho); default: every LIBERO task")
+    p.add_argument("--only", default=None, help="comma-separated task names (of --tasks) to run")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -44,6 +45,15 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|")
     planned = 0
     names = list_libero_tasks(args.tasks)
+    if not names:
+        p.error(f"--tasks: no LIBERO suite {args.tasks!r}; the suites are "
+                f"{', '.join(sorted({n.partition('/')[0] for n in list_libero_tasks()}))}")
+    if args.only:
+        wanted = [n.strip() for n in args.only.split(",") if n.strip()]
+        unknown = [n for n in wanted if n not in names]
+        if unknown:
+            p.error(f"--only: {unknown[0]!r} is not a LIBERO task{' of ' + args.tasks if args.tasks else ''}")
+        names = [n for n in names if n in wanted]
     for name in names:
         spec = load_libero_task(name).spec
         problem = spec.problem()
