@@ -347,6 +347,7 @@ class LiberoExpert:
             raise SimError(f"no top-down grasp of {name} fits the fingers")
         cands.sort(key=lambda c: c[0])
         self.blocked = None
+        blocked = None
         for _, site, yaw in cands:
             hit = self.hand_hits(site, yaw, {name})
             if hit < 0:
@@ -354,16 +355,18 @@ class LiberoExpert:
             approach = self._slide_in(site, yaw, {name})
             if approach is not None:
                 return site, yaw, approach
-            self.blocked = self.blocked or (site, yaw, hit)
+            blocked = blocked or (site, yaw, hit)
         # Last, let the hand brush a tray's or basket's rim (a LIBERO object that is a region of ours: it may
         # shift a little, and what is in it moves with it) rather than push the object first.
         holders = set(self.domain.objects_dict) - set(self.env.task.movables)
         for _, site, yaw in cands:
             if holders and self.hand_hits(site, yaw, {name, *holders}) < 0:
-                self.blocked = None
                 return site, yaw, None
-        assert self.blocked is not None
-        return self.blocked[0], self.blocked[1], None
+        # Nothing clear: the first blocked grasp, which the pick makes clear by pushing the object first. Only
+        # here is `blocked` set: a clear grasp found after blocked ones needs no push.
+        assert blocked is not None
+        self.blocked = blocked
+        return blocked[0], blocked[1], None
 
     def _slide_in(self, site: np.ndarray, yaw: float, ignore: set[str]) -> np.ndarray | None:
         """Where to come down beside a grasp that the hand cannot reach from above (under a drawer's front), to
@@ -497,6 +500,10 @@ class LiberoExpert:
         rel_pts = held.points[:, :2] - here[:2]
         rel_body = self._body_xy(name) - here[:2]
         floor0 = centre[2] - half[2]
+        if lib.startswith(self.env.libero_task.table + "_"):
+            # A region of the table (LIBERO-10's "to the right of the plate"): LIBERO puts its site at the table's
+            # offset, under the table's top; what an object lands on there is the top.
+            floor0 = float(self._corners(table_geoms(self.domain))[:, 2].max())
         others = [self._footprint(self.shape(o).points, o) for o in self.env.task.movables
                   if o != name and self.shape(o).top > floor0 - 0.01]
         held_yaw = self._body_yaw(name)
