@@ -514,11 +514,13 @@ class LiberoExpert:
 
         stack = {self.domain.obj_body_id[o] for o in self.env.task.movables if o != name}
 
-        def ground(q: np.ndarray) -> float | None:
+        def ground(q: np.ndarray, corner: bool = False) -> float | None:
             """What the object would rest on at q: the region's floor or an object in it (LIBERO's In takes a
-            pile), None over anything else (a wall, a rim, the cabinet above a drawer)."""
+            pile), None over anything else (a wall, a rim, the cabinet above a drawer). A corner of the object may
+            rest a little higher, where a basket's floor curves up into its walls (LIBERO's In reads the body's
+            origin only)."""
             height, body = self._ground(q, sky, name)
-            if floor0 - 0.012 <= height <= floor0 + 0.03:
+            if floor0 - 0.012 <= height <= floor0 + (0.05 if corner and predicate == "in" else 0.03):
                 return height
             return height if body in stack else None
 
@@ -547,13 +549,14 @@ class LiberoExpert:
                     body = np.array([x, y])
                     site_xy = body - body_off
                     corners = [site_xy + q for q in pts_off[:: max(1, len(pts_off) // 16)]]
-                    rests = [ground(q) for q in [body, *corners]]
+                    rests = [ground(body)] + [ground(q, corner=True) for q in corners]
                     if any(r is None for r in rests) or not fits_height(max(rests) + body_up):
                         covered += 1
                         continue
                     floor = max(rests)
-                    # As low as the hand and fingers allow: a drawer's walls may hold the hand a little higher.
-                    for lift in np.arange(0.0, 0.041, 0.005):
+                    # As low as the hand and fingers allow: a drawer's walls may hold the hand a little higher, a
+                    # deep basket's rim (narrower than the 21 cm hand) a little more: the object drops in.
+                    for lift in np.arange(0.0, 0.081, 0.005):
                         site = np.array([site_xy[0], site_xy[1], floor + RELEASE_GAP + drop + lift])
                         hit = self.hand_hits(site, yaw, {name}, rise=0.15, opening=release)
                         if hit < 0:
