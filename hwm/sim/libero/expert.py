@@ -52,6 +52,9 @@ RELEASE_GAP = 0.01  # m between the held object's bottom and the floor when rele
 WALL = 0.012  # m from a bowl's outer edge inwards to its rim, where the fingers close
 LOW_REACH = 0.76  # m from the Panda's base (horizontally) beyond which it cannot bring the fingers to the table
 RETRYABLE = GRASP_ACTIONS | DRAWER_ACTIONS
+# Objects too wide for the fingers that are not bowls: taken by their handle, the part farthest from their origin
+# (a moka pot: its octagonal body is 8 cm across, its lid a knob a rim grasp closes above).
+BY_HANDLE = ("moka_pot",)
 HOME_YAW = math.pi / 2  # the yaw LIBERO's Panda starts with; grasp yaws stay within +-pi/2 of it
 
 
@@ -335,7 +338,9 @@ class LiberoExpert:
                 xy = mid + length_dir * off
                 score = across + 0.004 * abs(wrap_half_turn(yaw - self.yaw, 0.0)) + 0.3 * abs(off)
                 cands.append((score, np.array([xy[0], xy[1], z]), wrap_half_turn(yaw)))
-        if not fits:  # too wide for the fingers (a bowl): by the rim, the fingers along the radius
+        if not fits and name.rsplit("_", 1)[0] in BY_HANDLE:
+            cands += self._handle_grasps(name)
+        elif not fits:  # too wide for the fingers (a bowl): by the rim, the fingers along the radius
             base = self.domain.robots[0].base_pos[:2]
             for yaw in yaws:
                 for out in (np.array([math.cos(yaw), math.sin(yaw)]), -np.array([math.cos(yaw), math.sin(yaw)])):
@@ -367,6 +372,27 @@ class LiberoExpert:
         assert blocked is not None
         self.blocked = blocked
         return blocked[0], blocked[1], None
+
+    def _handle_grasps(self, name: str) -> list[tuple[float, np.ndarray, float]]:
+        """Grasps of an object's handle: its collision geoms more than 4 cm from its origin that lie on the side of
+        the farthest one, taken across their narrowest side, 1.5 cm under their top."""
+        origin = self._body_xy(name)
+        parts = []
+        for g in self._geoms_below(self.domain.obj_body_id[name]):
+            pts = self._corners([g])
+            centre = (pts[:, :2].min(0) + pts[:, :2].max(0)) / 2
+            parts.append((float(np.linalg.norm(centre - origin)), centre, pts))
+        far = max(parts, key=lambda p: p[0])
+        side = (far[1] - origin) / max(far[0], 1e-6)
+        handle = [p for p in parts if p[0] > 0.04 and (p[1] - origin) @ side > 0.7 * p[0]]
+        shp = Shape(np.concatenate([p[2] for p in handle]))
+        out = []
+        for yaw in np.linspace(0.0, math.pi, 36, endpoint=False):
+            across, _, mid = shp.width(float(yaw))
+            if across + GRASP_MARGIN <= MAX_OPENING:
+                z = max(shp.bottom + TIP_BELOW_SITE + 0.003, shp.top - 0.015)
+                out.append((across, np.array([mid[0], mid[1], z]), wrap_half_turn(float(yaw))))
+        return out
 
     def _slide_in(self, site: np.ndarray, yaw: float, ignore: set[str]) -> np.ndarray | None:
         """Where to come down beside a grasp that the hand cannot reach from above (under a drawer's front), to
