@@ -142,3 +142,20 @@ def test_libero_10_problem_files_are_the_packages():
         name = task.init_states.split("/", 1)[1]
         shipped = Path(get_libero_path("bddl_files")) / "libero_10" / f"{name}.bddl"
         assert task.bddl.read_text() == shipped.read_text(), task.name
+
+
+def test_the_expert_takes_a_moka_pot_by_its_handle():
+    from hwm.sim.libero.expert import LiberoExpert
+
+    e = gym.make("hwm/Libero-v0", task="libero-10/t9", cameras=()).unwrapped
+    try:
+        e.reset(options={"init_state_index": 0})
+        expert = LiberoExpert(e)
+        site, _, _ = expert.plan_grasp("moka_pot_1")
+        origin = expert._body_xy("moka_pot_1")
+        assert np.linalg.norm(site[:2] - origin) > 0.04  # the handle, not the body's middle or its lid
+        for a in expert.execute(e.task.problem().action("pick", ("moka_pot_1", "table"))):
+            e.step(a)
+        assert Atom("grasped", ("moka_pot_1",)) in e.logical_state
+    finally:
+        e.close()
