@@ -55,7 +55,6 @@ RETRYABLE = GRASP_ACTIONS | DRAWER_ACTIONS
 # Objects too wide for the fingers that are not bowls: taken by their handle, the part farthest from their origin
 # (a moka pot: its octagonal body is 8 cm across, its lid a knob a rim grasp closes above).
 BY_HANDLE = ("moka_pot",)
-LOW_DRAWER = 0.10  # m from the table up to a drawer's handle below which the drawer is closed beside its handle
 HOME_YAW = math.pi / 2  # the yaw LIBERO's Panda starts with; grasp yaws stay within +-pi/2 of it
 
 
@@ -686,41 +685,24 @@ class LiberoExpert:
         return front
 
     def _close_drawer(self, drawer: str) -> Prim:
-        """Push the front along the slide, fingers closed and facing it, at the handle; if the drawer is still
-        open, again beside the handle on the robot's side, low on the front, the wrist turned the other way round.
-        A drawer near the table (a cabinet's bottom one) gets the second push first: at its handle the palm meets
-        the drawer above before the front is flush, or the forearm the cabinet, and the wrist turns slowly there."""
         lib, joint, out = self._drawer(drawer)
         self.grip = 1.0
-        face = wrap_half_turn(math.atan2(out[1], out[0]) + math.pi / 2)  # both fingers face the front
+        self.yaw = wrap_half_turn(math.atan2(out[1], out[0]) + math.pi / 2)  # both fingers face the front
         front = self._front(joint, out)
-        across = np.array([-out[1], out[0], 0.0])
-        if (self.domain.robots[0].base_pos[:2] - front[:2]) @ across[:2] < 0:
-            across = -across
-        pts = self._corners(self._geoms_below(int(self.model.jnt_bodyid[joint])))
-        handle = pts[pts @ out > (pts @ out).max() - 0.01]
-        beside = front + across * (float((handle @ across).max() - front @ across) + 0.08) - [0.0, 0.0, 0.04]
-        pushes = [(front, face), (beside, face + math.pi if face < HOME_YAW else face - math.pi)]
-        table_top = float(self._corners(table_geoms(self.domain))[:, 2].max())
-        if front[2] - table_top < LOW_DRAWER:
-            pushes.reverse()
-        for at, yaw in pushes:
-            self.yaw = yaw
-            yield from self._transfer((at + out * 0.05)[:2], None)
-            yield from self._descend(at[2])
-            opening = -float(self.data.qpos[self.model.jnt_qposadr[joint]])
-            goal = self.pos() - out * (0.05 + opening + 0.02)
-            for speed in (0.5, 0.7, 0.9):  # LIBERO's Close wants the front pressed past its joint's closed end
-                yield from self._move(goal, speed=speed, tol=0.006, max_steps=60)
-                if self.domain._eval_predicate(["close", lib]):
-                    break
-                goal = goal - out * 0.01
-            yield from self._wait(3)
-            back = self.pos() + out * 0.06
-            yield from self._move(back, speed=0.6, tol=0.01, max_steps=40)
-            yield from self._retreat(0.06)
+        start = front + out * 0.05
+        yield from self._transfer(start[:2], None)
+        yield from self._descend(front[2])
+        opening = -float(self.data.qpos[self.model.jnt_qposadr[joint]])
+        goal = self.pos() - out * (0.05 + opening + 0.02)
+        for _ in range(3):
+            yield from self._move(goal, speed=0.5, tol=0.006, max_steps=60)
             if self.domain._eval_predicate(["close", lib]):
                 break
+            goal = goal - out * 0.01
+        yield from self._wait(3)
+        back = self.pos() + out * 0.06
+        yield from self._move(back, speed=0.6, tol=0.01, max_steps=40)
+        yield from self._retreat(0.06)
         return ""
 
     def _open_drawer(self, drawer: str) -> Prim:
