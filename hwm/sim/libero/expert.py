@@ -7,7 +7,8 @@ closing axis. Object shapes come from their collision geoms (the corners of each
 object needs a hand-written size.
 
 - ``pick ?o ?s`` / ``take-out ?o ?c``: rise to a clear height, come above the object with the fingers across
-  its narrowest side (an object wider than the open fingers, a bowl, is taken by its rim), descend, close, lift.
+  its narrowest side (an object wider than the open fingers, a bowl or a mug, is taken by its rim, a moka pot by
+  its handle), descend, close, lift.
 - ``place ?o ?s`` / ``put-in ?o ?c``: choose the spot of the LIBERO region farthest from what already stands
   there and open to the sky (a drawer is reachable only where it sticks out of its cabinet), carry the object
   above it, lower it until it is just above the floor, open, retreat upwards.
