@@ -545,11 +545,25 @@ def plan(recipe: Recipe, out: str | Path, only: list[str] | None = None, from_di
         for role, target in p.stage.refs().items():
             q = plans[target]
             if q.source == "skip":
+                fix = f"run it too (--only {p.stage.name} {target}) or give --from"
+                others = sorted(out.glob(f"{target}-*/done.json"))
+                taken = sorted(_packaged_ancestors(plans, target))
+                if others and taken:
+                    # Done, but from other inputs: the packaged components stand in for their stages.
+                    fix = (f"{others[0].parent} is done from the recipe's own {', '.join(taken)}, which --from "
+                           f"replaces with the packaged one: add {' '.join(taken)} to --only, or drop --from")
                 raise _err(recipe.path, p.stage.name, role.split("[")[0].split(".")[0],
                            f"input stage {target!r} is neither done in {out} nor packaged in --from"
-                           f"{' ' + str(from_dir) if from_dir else ''}: run it too (--only {p.stage.name} {target}) "
-                           "or give --from")
+                           f"{' ' + str(from_dir) if from_dir else ''}: {fix}")
     return list(plans.values())
+
+
+def _packaged_ancestors(plans: dict[str, Planned], name: str) -> set[str]:
+    """The stages upstream of ``name`` whose output this run takes from the packaged folder."""
+    found: set[str] = set()
+    for target in plans[name].stage.refs().values():
+        found |= {target} if plans[target].source == "from" else _packaged_ancestors(plans, target)
+    return found
 
 
 # Rough seconds per unit on a 2-core CPU, from the recorded tiny runs (checkpoints/recipe.json): train steps at

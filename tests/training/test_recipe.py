@@ -199,6 +199,18 @@ def test_ctrl_c_in_a_training_stage_stops_with_a_checkpoint_and_the_same_command
     b = load_file(str(resumed["lwm"].product / "model.safetensors"))
     assert a.keys() == b.keys() and all((a[k] == b[k]).all() for k in a)
 
+def test_only_with_from_says_when_an_input_is_done_from_the_recipes_own_component(tmp_path):
+    # short-phi is done in the run folder from the recipe's own encoder; --from would read the packaged encoder
+    # instead, so that short-phi is not what vwm would read: the error names the folder and the way out.
+    recipe = load_recipe(RECIPES / "micro.yaml")
+    done = tmp_path / "out" / "short-phi-0123456789"
+    done.mkdir(parents=True)
+    (done / "done.json").write_text("{}")
+    with pytest.raises(RecipeError, match=r"short-phi-0123456789 is done from the recipe's own encoder, which "
+                                          r"--from replaces with the packaged one: add encoder to --only"):
+        plan(recipe, tmp_path / "out", only=["vwm"], from_dir=ROOT / "checkpoints/tiny")
+
+
 def test_only_with_from_takes_packaged_components_instead_of_their_stages(tmp_path):
     recipe = load_recipe(RECIPES / "micro.yaml")
     tiny = ROOT / "checkpoints/tiny"
