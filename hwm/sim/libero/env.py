@@ -132,6 +132,7 @@ class LiberoEnv(gym.Env):
         self._state: frozenset[Atom] = frozenset()
         self._libero_success = False
         self._q_cache: tuple[int, Any] | None = None
+        self._init_states: np.ndarray | None = None  # LIBERO's init states of the task, read on first use
 
     def _fast_rendering(self) -> None:
         """Multisampling and reflections off: MuJoCo's offscreen buffer is made again without samples."""
@@ -150,9 +151,11 @@ class LiberoEnv(gym.Env):
         options = options or {}
         init_state = options.get("init_state")
         if options.get("init_state_index") is not None:
-            from hwm.sim.libero.suite import init_states
+            if self._init_states is None:  # read LIBERO's file once per env, not per reset
+                from hwm.sim.libero.suite import init_states
 
-            states = init_states(self.libero_task)
+                self._init_states = init_states(self.libero_task)
+            states = self._init_states
             i = int(options["init_state_index"])
             if not 0 <= i < len(states):
                 raise SimError(f"{self.task.name}: init_state_index {i} is out of range (LIBERO has {len(states)})")

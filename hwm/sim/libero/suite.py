@@ -139,7 +139,7 @@ def load_libero_task(name: str) -> LiberoTask:
         raise TaskError(f"{where}: no binding for region(s) {sorted(ours - bound)} of {spec.source}")
     if bound - ours:
         raise TaskError(f"{where}: binds {sorted(bound - ours)}, which {spec.source} does not declare")
-    stoves = {n for n, t in spec.objects.items() if domain.is_subtype(t, "stove")} if "stove" in domain.types else set()
+    stoves = {n for n, t in spec.objects.items() if domain.is_subtype(t, "stove")}
     if {s for s, _ in switches} != stoves:
         raise TaskError(f"{where}: switches must bind exactly the stoves of {spec.source} ({sorted(stoves)}), "
                         f"got {sorted(s for s, _ in switches)}")
