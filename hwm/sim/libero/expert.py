@@ -15,6 +15,8 @@ object needs a hand-written size.
 - ``close-drawer ?d``: fingers closed, in front of the drawer's front at its height, push along the slide until
   LIBERO's ``Close`` holds, back off. ``open-drawer ?d``: straddle the front's handle with the fingers along the
   slide, close them, pull it out to LIBERO's open range, release.
+- ``turn-on ?s`` (LIBERO's stove): fingers closed, the fingertips beside one end of the knob's fin, then along an
+  arc about the knob's axis, pushing the fin round until LIBERO's ``Turnon`` holds (the joint past 0.5 rad).
 
 :func:`run_libero_expert` runs a plan step by step with the runner of :class:`hwm.sim.expert.ExpertRollout`
 (retrying a failed grasp, marking each subtask's last frame) and returns a :class:`LiberoRolloutResult`, which
@@ -56,6 +58,10 @@ RETRYABLE = GRASP_ACTIONS | DRAWER_ACTIONS
 # Objects too wide for the fingers that are not bowls: taken by their handle, the part farthest from their origin
 # (a moka pot: its octagonal body is 8 cm across, its lid a knob a rim grasp closes above).
 BY_HANDLE = ("moka_pot",)
+# The built-in primitives and the LIBERO domain's own (hwm/logic/assets/libero.pddl).
+LIBERO_PRIMITIVES = (*PRIMITIVES, "turn-on")
+KNOB_PUSH = 0.035  # m from the knob's axis, along its fin, where the fingertips push
+KNOB_TURN = 1.4  # rad the fingertips sweep about the axis (LIBERO's Turnon: the joint at 0.5 rad or more)
 HOME_YAW = math.pi / 2  # the yaw LIBERO's Panda starts with; grasp yaws stay within +-pi/2 of it
 
 
@@ -157,7 +163,9 @@ class LiberoExpert:
             return self._close_drawer(action.args[0])
         if name == "open-drawer":
             return self._open_drawer(action.args[0])
-        raise SimError(f"the LIBERO expert has no primitive for action {name!r}; it knows {PRIMITIVES}")
+        if name == "turn-on":
+            return self._turn_on(action.args[0])
+        raise SimError(f"the LIBERO expert has no primitive for action {name!r}; it knows {LIBERO_PRIMITIVES}")
 
     # ------------------------------------------------------------------ state
     def pos(self) -> np.ndarray:
@@ -720,6 +728,53 @@ class LiberoExpert:
         yield from self._set_grip(-1.0, min_steps=4, max_steps=10)
         yield from self._retreat(0.08)
         return ""
+
+
+    # ------------------------------------------------------------------ switches
+    def _knob(self, stove: str) -> tuple[str, int, int]:
+        """(LIBERO object, hinge joint id, the knob's body id) of our stove's switch."""
+        lib = dict(self.env.libero_task.switches).get(stove)
+        if lib is None:
+            raise SimError(f"{stove!r} is not a stove of {self.env.task.name}")
+        joint = self.model.joint(self.domain.get_object(lib).joints[0])
+        return lib, int(joint.id), int(joint.bodyid[0])
+
+    def _turn_on(self, stove: str) -> Prim:
+        lib, joint, body = self._knob(stove)
+        axis_xy = self.data.xanchor[joint][:2].copy()
+        fin = self.data.xmat[body].reshape(3, 3)[:2, 1]  # the fin lies along the knob body's y axis
+        fin = fin / np.linalg.norm(fin)
+        # The fin: the knob's geoms that stand up from its flat base (at least 2 cm tall).
+        parts = [self._corners([g]) for g in self._geoms_below(body)]
+        fin_pts = np.concatenate([p for p in parts if np.ptp(p[:, 2]) > 0.02])
+        half = float(np.max(np.abs((fin_pts[:, :2] - axis_xy) @ np.array([-fin[1], fin[0]]))))
+        top = float(fin_pts[:, 2].max())
+        # The fingertips start beside the fin (a finger's half-width plus a gap off its face), on the side that
+        # a positive turn pushes, and sweep an arc about the axis; of the fin's two ends, the one nearer the
+        # robot's base.
+        base = self.data.xpos[self.model.body("robot0_base").id][:2]
+        side = half + 0.025  # the closed fingers are about 2 cm across
+        radius = math.hypot(KNOB_PUSH, side)
+        starts = []
+        for end in (fin, -fin):
+            angle = math.atan2(end[1], end[0]) - math.atan2(side, KNOB_PUSH)
+            xy = axis_xy + radius * np.array([math.cos(angle), math.sin(angle)])
+            starts.append((float(np.linalg.norm(xy - base)), angle, xy))
+        _, angle, xy = min(starts, key=lambda s: s[0])
+        self.grip = 1.0
+        self.yaw = wrap_half_turn(angle + math.pi / 2)  # the closed fingers' broad side faces along the arc
+        z = top - 0.015 + TIP_BELOW_SITE  # fingertips below the fin's top, above the knob's base
+        yield from self._transfer(xy, None)
+        yield from self._descend(z)
+        for k in range(1, 15):
+            if self.domain._eval_predicate(["turnon", lib]):
+                break
+            a = angle + KNOB_TURN * k / 14
+            here = axis_xy + radius * np.array([math.cos(a), math.sin(a)])
+            yield from self._move((here[0], here[1], z), speed=0.4, tol=0.006, max_steps=30)
+        yield from self._wait(3)
+        yield from self._retreat(0.08)
+        return "" if self.domain._eval_predicate(["turnon", lib]) else "the knob did not turn far enough"
 
 
 def _footprint_of(points: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

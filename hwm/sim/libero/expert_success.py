@@ -32,14 +32,13 @@ def measure(task: str, seeds: list[int], echo: Any = print, init_states: bool = 
     ``init_states``: ``seeds`` are indices of LIBERO's init states of the task instead."""
     import gymnasium as gym
 
-    from hwm.logic.primitives import PRIMITIVES
     from hwm.sim.errors import SimError
-    from hwm.sim.libero.expert import run_libero_expert
+    from hwm.sim.libero.expert import LIBERO_PRIMITIVES, run_libero_expert
     from hwm.sim.libero.suite import load_libero_task
 
     t0 = time.perf_counter()
     steps = [a.name for a in load_libero_task(task).spec.reference_actions()]
-    lacking = sorted({a for a in steps if a not in PRIMITIVES})
+    lacking = sorted({a for a in steps if a not in LIBERO_PRIMITIVES})
     if lacking:  # not run: the expert has no motion for these actions yet
         echo(f"{task}: not run: the expert has no primitive for {', '.join(lacking)}")
         return {"task": task, "episodes": 0, "success": 0, "agree": 0, "libero_success": 0, "failures": {},

@@ -159,3 +159,19 @@ def test_the_expert_takes_a_moka_pot_by_its_handle():
         assert Atom("grasped", ("moka_pot_1",)) in e.logical_state
     finally:
         e.close()
+
+
+def test_the_expert_turns_the_stove_on():
+    from hwm.sim.libero.expert import LiberoExpert
+
+    e = gym.make("hwm/Libero-v0", task="libero-10/t3", cameras=()).unwrapped
+    try:
+        _, info = e.reset(options={"init_state_index": 0})
+        assert Atom("turned-on", ("flat_stove_1",)) not in info["logic.state"]
+        expert = LiberoExpert(e)
+        for a in expert.execute(e.task.problem().action("turn-on", ("flat_stove_1",))):
+            e.step(a)
+        assert Atom("turned-on", ("flat_stove_1",)) in e.logical_state  # LIBERO's Turnon: the knob past 0.5 rad
+        assert Atom("on", ("moka_pot_1", "table")) in e.logical_state  # nothing else moved
+    finally:
+        e.close()
