@@ -20,7 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "the short task suite. See hwm/data/traces.py for the format. Resumable.",
     )
     t.add_argument("--out", type=types.output_dir, default=Path("runs/traces/train"))
-    t.add_argument("--problems", type=types.positive_int, default=2000, help="number of random problems")
+    t.add_argument("--problems", type=types.non_negative_int, default=2000,
+                   help="number of random problems (0: only the short and --tasks ones)")
     t.add_argument("--split", choices=("train", "valid", "eval"), default="train",
                    help="seed range to draw problems from (held-out sets: valid, eval)")
     t.add_argument("--min-steps", type=types.plan_steps, default=1, help="shortest plan, 1-20 (default 1)")
@@ -29,6 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--negatives", type=types.non_negative_int, default=3,
                    help="judge negatives per plan step (the first is always a near miss that is not applicable)")
     t.add_argument("--no-short-tasks", action="store_true", help="leave out the short task suite")
+    t.add_argument("--tasks", default=None, metavar="TASKS",
+                   help="also the reference plans of these tasks: suites or comma-separated names of either "
+                   "simulator (e.g. libero-loho, libero-10: LIBERO's object names enter the vocabulary; no LIBERO "
+                   "install needed)")
     t.add_argument("--state-dropout", type=types.fraction, default=0.0,
                    help="fraction of search records whose prompt state misses 10-40%% of its atoms")
     t.add_argument("--detours", type=types.fraction, default=0.0,
@@ -163,12 +168,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def cmd_traces(args: argparse.Namespace) -> int:
     from hwm.data.trace_gen import TraceJob, generate_traces
+    from hwm.sim.backends import task_names
 
     job = TraceJob(
         out=str(args.out), seed_start=seeds.RANGES[args.split].start, n_problems=args.problems,
         min_steps=args.min_steps, max_steps=args.max_steps, negatives_per_step=args.negatives,
         include_short_tasks=not args.no_short_tasks and args.split == "train", state_dropout=args.state_dropout,
-        detours=args.detours,
+        detours=args.detours, tasks=tuple(task_names(args.tasks)) if args.tasks else (),
     )
     info = generate_traces(job, workers=args.workers)
     print(f"wrote {info['records']} records in {len(info['files'])} files to {args.out}")

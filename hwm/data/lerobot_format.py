@@ -37,6 +37,12 @@ from hwm.fileio import atomic_path, atomic_write_json
 CODEBASE_VERSION = "v3.0"
 CHUNK_SIZE = 1000
 CAMERAS = ("observation.images.agentview", "observation.images.wrist")
+# The community's LIBERO datasets in LeRobot format (HuggingFaceVLA/libero, lerobot/libero_*_image, and ours with
+# --backend libero) name the two cameras their way and hold LIBERO's render turned by 180 degrees, which is the
+# env's upright view mirrored left to right. A reader presents them under the env's camera names and view, so that
+# a model trained on them reads what hwm/Libero-v0 shows it.
+COMMUNITY_CAMERAS = {"observation.images.image": "observation.images.agentview",
+                     "observation.images.wrist_image": "observation.images.wrist"}
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
 VECTOR_KEYS = ("observation.state", "action")
@@ -564,7 +570,12 @@ class DatasetReader:
                 raise DatasetError(f"{self.root}/meta/episodes/chunk-000/file-000.parquet: episode "
                                    f"{ep['episode_index']} has a malformed 'hwm' column") from None
         self.fps = int(self.info["fps"])
-        self.cameras = [k for k, f in self.info["features"].items() if f["dtype"] == "video"]
+        files = [k for k, f in self.info["features"].items() if f["dtype"] == "video"]
+        aliased = all(k in COMMUNITY_CAMERAS for k in files) and bool(files)
+        # camera -> the key its videos are stored under (the same but for the community's LIBERO names)
+        self.camera_files = {COMMUNITY_CAMERAS[k] if aliased else k: k for k in files}
+        self.cameras = list(self.camera_files)
+        self.mirrored = aliased  # frames stored mirrored left to right (the community's LIBERO datasets)
         tasks_path = self.root / "meta/tasks.parquet"
         self.tasks = (read_tasks(tasks_path) if tasks_path.is_file()
                       else {i: t for i, t in enumerate(dict.fromkeys(e["tasks"][0] for e in self.episodes))})
@@ -612,9 +623,9 @@ class DatasetReader:
 
     def video_path(self, episode: int, camera: str) -> Path:
         ep = self.episodes[episode]
+        key = self.camera_files.get(camera, camera)
         return self.root / self.info["video_path"].format(
-            video_key=camera, chunk_index=ep[f"videos/{camera}/chunk_index"],
-            file_index=ep[f"videos/{camera}/file_index"])
+            video_key=key, chunk_index=ep[f"videos/{key}/chunk_index"], file_index=ep[f"videos/{key}/file_index"])
 
     def frames(self, episode: int) -> pa.Table:
         """The per-frame table of one episode (cached)."""
@@ -637,9 +648,10 @@ class DatasetReader:
             raise DatasetError(f"no camera {camera!r} in {self.root} (has {self.cameras})")
         path = self.video_path(episode, camera)
         try:
-            return read_video(path, expected_frames=ep["length"])
+            frames = read_video(path, expected_frames=ep["length"])
         except HwmError as err:
             raise DatasetError(f"{err} (episode {episode})") from None
+        return np.ascontiguousarray(frames[:, :, ::-1]) if self.mirrored else frames
 
     def column(self, episode: int, key: str) -> np.ndarray | list:
         table = self.frames(episode)

@@ -32,6 +32,7 @@ class TraceJob:
     include_short_tasks: bool = True
     state_dropout: float = 0.0
     detours: float = 0.0
+    tasks: tuple[str, ...] = ()  # also the reference plans of these tasks (e.g. LIBERO's, for their vocabulary)
 
 
 def held_out_short_tasks() -> list[str]:
@@ -68,9 +69,10 @@ def generate_traces(job: TraceJob, workers: int = 2) -> dict:
             old = json.loads(manifest.read_text())
         except json.JSONDecodeError as err:
             raise HwmError(f"{manifest}: malformed JSON ({err}); use another --out or delete it") from None
-        if not isinstance(old, dict) or old.get("job") != job.__dict__:
+        now = json.loads(json.dumps(job.__dict__))  # as the manifest holds it (tuples as lists)
+        if not isinstance(old, dict) or old.get("job") != now:
             was = (old.get("job") or {}) if isinstance(old, dict) else {}
-            diffs = differences(was, job.__dict__, str(manifest))
+            diffs = differences(was, now, str(manifest))
             raise HwmError(f"{out} holds traces made with other settings: {'; '.join(diffs)}; use another --out "
                            "or delete it")
     # The manifest is this folder's provenance: the job's settings (compared above) and the code version.
@@ -87,6 +89,18 @@ def generate_traces(job: TraceJob, workers: int = 2) -> dict:
                                             random.Random(zlib.crc32(name.encode())), job.negatives_per_step,
                                             state_dropout=job.state_dropout, detours=job.detours))
             write_jsonl(recs, short)
+    if job.tasks:
+        named = out / "tasks.jsonl"
+        if not named.exists():
+            from hwm.sim.backends import task_backend
+
+            recs = []
+            for name in job.tasks:
+                spec = task_backend(name).load_task(name)
+                recs.extend(traces_for_plan(spec.problem(), spec.reference_actions(),
+                                            random.Random(zlib.crc32(name.encode())), job.negatives_per_step,
+                                            source=name, state_dropout=job.state_dropout, detours=job.detours))
+            write_jsonl(recs, named)
     for _ in parallel_map(_shard, [(job, i) for i in range(n_shards)], workers, "trace shards"):
         pass
     files = sorted(out.glob("*.jsonl"))

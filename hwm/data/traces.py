@@ -147,12 +147,15 @@ SENTENCE_TEMPLATES = {
     "open-drawer": "open the {0}",
     "close-drawer": "close the {0}",
 }
+# The actions of the libero domain beyond the built-in ones (hwm/logic/assets/libero.pddl); kept apart so that the
+# built-in policies' vocabularies (built from the templates above) stay as they are.
+LIBERO_SENTENCE_TEMPLATES = {"turn-on": "turn on the {0}"}
 
 
 def action_to_sentence(action: GroundAction) -> str:
     """The natural-language subtask for an action, e.g. 'put the butter 1 in the drawer 1'."""
     words = [a.replace("_", " ") for a in action.args]
-    return SENTENCE_TEMPLATES[action.name].format(*words)
+    return (SENTENCE_TEMPLATES.get(action.name) or LIBERO_SENTENCE_TEMPLATES[action.name]).format(*words)
 
 
 def sentence_to_action(sentence: str, problem: Problem) -> GroundAction | None:

@@ -217,6 +217,17 @@ _BACKENDS: dict[str, Backend] = {
 }
 
 
+def task_backend(name: str) -> Backend:
+    """The backend a task or suite name belongs to: LIBERO's start with its suites' names (``libero-loho/t1``)."""
+    libero = _BACKENDS[LIBERO]
+    return libero if name.split("/")[0] in libero.suites() else _BACKENDS[BUILTIN]
+
+
+def task_names(text: str) -> list[str]:
+    """Comma-separated suites and task names of either backend, in order, each loaded (a typo fails here)."""
+    return [n for part in text.split(",") if part.strip() for n in task_backend(part.strip()).task_names(part)]
+
+
 def backend_of(env: gym.Env) -> Backend:
     """The backend an env belongs to (each env class names its own: ``backend = "libero"``)."""
     return get_backend(getattr(env.unwrapped, "backend", BUILTIN))

@@ -68,6 +68,8 @@ class DemonstrationsStage:
     aim_height: list[float] = field(default_factory=lambda: [0.0, 0.0])
     plan_order: str = "reference"
     place_spot: str = "best"
+    backend: str = "builtin"  # the simulator: builtin, or libero (LIBERO's scenes; needs the extra)
+    max_steps: int | None = None  # end each episode after this many control steps (None: the env's limit)
 
 
 @dataclass
@@ -82,6 +84,7 @@ class TracesStage:
     short_tasks: bool = True
     state_dropout: float = 0.0
     detours: float = 0.0
+    tasks: list[str] = field(default_factory=list)  # also the reference plans of these tasks (a suite or names)
 
 
 @dataclass
@@ -401,6 +404,10 @@ def _tasks(spec: DemonstrationsStage) -> list[str]:
     from hwm.tasks import expand_tasks
 
     names = spec.tasks if isinstance(spec.tasks, list) else [spec.tasks]
+    if spec.backend != "builtin":
+        from hwm.sim.backends import get_backend
+
+        return get_backend(spec.backend).task_names(",".join(names))
     return expand_tasks(",".join(names))
 
 
@@ -420,12 +427,23 @@ def resolve(recipe: Recipe, st: Stage) -> dict[str, Any]:
     s, path = st.spec, recipe.path
     try:
         if st.kind == "demonstrations":
+            from hwm.sim.backends import BACKENDS
+
+            if s.backend not in BACKENDS:
+                raise _err(path, st.name, "backend", f"one of {', '.join(BACKENDS)}, got {s.backend!r}")
             tasks = _tasks(s)
             seed_start = seeds.RANGES[s.split].start + s.seed_offset
             cfg = {"tasks": tasks, "episodes": s.episodes, "split": s.split, "seed_start": seed_start,
                    "image_size": s.image_size, "imperfect": s.imperfect, "aim_error": s.aim_error,
                    "aim_offset": list(s.aim_offset), "aim_height": list(s.aim_height), "plan_order": s.plan_order,
                    "place_spot": s.place_spot}
+            # (absent at their defaults, so the stages written before these fields keep their keys)
+            if s.backend != "builtin":
+                cfg["backend"] = s.backend
+            if s.max_steps is not None:
+                if s.max_steps < 1:
+                    raise _err(path, st.name, "max_steps", f"must be >= 1, got {s.max_steps}")
+                cfg["max_steps"] = s.max_steps
             from hwm.data.generate import PLAN_ORDERS
             from hwm.sim.expert import PLACE_SPOTS
 
@@ -435,8 +453,15 @@ def resolve(recipe: Recipe, st: Stage) -> dict[str, Any]:
                 raise _err(path, st.name, "place_spot", f"one of {', '.join(PLACE_SPOTS)}, got {s.place_spot!r}")
             return cfg
         if st.kind == "traces":
-            return {**dataclasses.asdict(s), "seed_start": seeds.RANGES[s.split].start,
-                    "short_tasks": s.short_tasks and s.split == "train"}
+            cfg = {**dataclasses.asdict(s), "seed_start": seeds.RANGES[s.split].start,
+                   "short_tasks": s.short_tasks and s.split == "train"}
+            if s.tasks:  # (absent when empty, so older stages keep their keys)
+                from hwm.sim.backends import task_names
+
+                cfg["tasks"] = task_names(",".join(s.tasks))
+            else:
+                del cfg["tasks"]
+            return cfg
         if st.kind == "features":
             return {"data": s.data, "encoder": s.encoder, "batch_size": s.batch_size}
         if st.kind == "train":
@@ -578,6 +603,8 @@ def estimate_seconds(st: Stage, cfg: dict[str, Any], workers: int = 2, data: dic
     """``data``: a features stage's input stage's resolved config (its episodes set the cost)."""
     s = st.spec
     if st.kind == "demonstrations":
+        if cfg.get("backend") == "libero":  # LIBERO's kitchen rendered in software: 200 s an episode at 64 px here
+            return 200.0 * s.episodes * max(1.0, (s.image_size / 64) ** 2 / 2) / workers + 10
         per = 8.0 if any(t.startswith("loho/") for t in cfg["tasks"]) else 3.0
         return per * s.episodes * (s.image_size / 128) ** 2 / workers + 5
     if st.kind == "traces":  # 3000 tiny-recipe problems took 31 min with 2 workers on a busy 2-core machine
@@ -610,8 +637,10 @@ def format_seconds(seconds: float | None) -> str:
 
 def describe(p: Planned) -> str:
     s = p.stage.spec
-    what = {"demonstrations": lambda: f"{s.episodes} episodes of {s.tasks} ({s.split} seeds +{s.seed_offset})",
-            "traces": lambda: f"{s.problems} problems ({s.split} seeds)",
+    where = f" in {s.backend}" if getattr(s, "backend", "builtin") != "builtin" else ""
+    named = f" + the plans of {', '.join(s.tasks)}" if getattr(s, "tasks", None) else ""
+    what = {"demonstrations": lambda: f"{s.episodes} episodes of {s.tasks}{where} ({s.split} seeds +{s.seed_offset})",
+            "traces": lambda: f"{s.problems} problems ({s.split} seeds){named}",
             "features": lambda: f"phi of {s.data} with {s.encoder}",
             "train": lambda: f"{s.component}{' ' + s.variant if s.variant else ''} ({s.preset}), {s.steps} steps",
             "recovery": lambda: f"{s.episodes} episodes of {s.policy}",
@@ -712,7 +741,8 @@ def _run_demonstrations(recipe: Recipe, p: Planned, plans: dict[str, Planned], o
     job = GenerateJob(out=str(p.product), tasks=c["tasks"], episodes=c["episodes"], seed_start=c["seed_start"],
                       image_size=c["image_size"], imperfect=c["imperfect"], aim_error=c["aim_error"],
                       aim_offset=tuple(c["aim_offset"]), aim_height=tuple(c["aim_height"]),
-                      plan_order=c["plan_order"], place_spot=c["place_spot"])
+                      plan_order=c["plan_order"], place_spot=c["place_spot"], backend=c.get("backend", "builtin"),
+                      max_steps=c.get("max_steps"))
     generate(job, workers=opts.workers)
 
 
@@ -722,7 +752,8 @@ def _run_traces(recipe: Recipe, p: Planned, plans: dict[str, Planned], opts: Run
     c = p.config
     job = TraceJob(out=str(p.product), seed_start=c["seed_start"], n_problems=c["problems"],
                    min_steps=c["min_steps"], max_steps=c["max_steps"], negatives_per_step=c["negatives"],
-                   include_short_tasks=c["short_tasks"], state_dropout=c["state_dropout"], detours=c["detours"])
+                   include_short_tasks=c["short_tasks"], state_dropout=c["state_dropout"], detours=c["detours"],
+                   tasks=tuple(c.get("tasks", ())))
     generate_traces(job, workers=opts.workers)
 
 

@@ -15,6 +15,7 @@ import torch
 from hwm.data.lerobot_format import DatasetReader
 from hwm.errors import HwmError
 from hwm.logic.codec import format_atom, parse_state
+from hwm.models.common.data_fit import check_fit
 from hwm.models.encoder.features import FeatureCache, default_cache_dir
 from hwm.models.state.atoms import candidate_atoms
 from hwm.models.state.configuration_state import StateConfig, StateTrainingConfig
@@ -36,6 +37,7 @@ def load_frames(dataset: str | Path, cache: str | Path | None, cfg: StateConfig,
                 stride: int, boundaries_only: bool = False, episodes: Sequence[int] | None = None) -> dict:
     """Tokens (M, C, N, D) fp16, q (M, S), targets (M, A), candidate masks (M, A) and frame ids."""
     reader = DatasetReader(dataset)
+    check_fit(reader, state_dim=cfg.state_dim, symbols=cfg.symbols)
     fc = FeatureCache(cache if cache is not None else default_cache_dir(dataset))
     obs, qs, ys, masks, ids = [], [], [], [], []
     cand_cache: dict[str, torch.Tensor] = {}

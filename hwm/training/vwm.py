@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hwm.data.lerobot_format import DatasetReader
 from hwm.errors import HwmError
+from hwm.models.common.data_fit import check_fit
 from hwm.models.vwm.configuration_vwm import VwmConfig, VwmInferenceConfig, VwmTrainingConfig
 from hwm.models.vwm.data_vwm import SubtaskData, SubtaskMix
 from hwm.models.vwm.metrics_vwm import retrieval_hits
@@ -51,6 +53,8 @@ def train_vwm(cfg: VwmConfig, train: VwmTrainingConfig, dataset: str | Path | Se
     datasets = [dataset] if isinstance(dataset, (str, Path)) else list(dataset)
     if cache is not None and len(datasets) > 1:
         raise HwmError("--cache names one feature cache; with several datasets each uses its own DATA/features/phi")
+    for d in datasets:
+        check_fit(DatasetReader(d), state_dim=cfg.state_dim, symbols=cfg.symbols)
     data = SubtaskMix([SubtaskData(d, cache, cfg.obs_cameras, cfg.goal_camera) for d in datasets])
     model = VisualWorldModel(cfg, feature_dim=data.cache.dim, feature_tokens=data.cache.num_tokens, training=train,
                              inference=inference)

@@ -7,6 +7,7 @@ import pytest
 from hwm.data.dataset import SyncWindowDataset
 from hwm.data.lerobot_format import (
     CAMERAS,
+    COMMUNITY_CAMERAS,
     DatasetError,
     DatasetReader,
     Episode,
@@ -67,6 +68,33 @@ def test_reader_round_trip(dataset):
     video = r.video(0, CAMERAS[0])
     assert video.shape == (12, 32, 32, 3)
     assert abs(int(video[5, 0, 0, 0]) - 100) <= 3  # lossy but close
+
+
+def test_the_community_libero_cameras_read_under_the_env_names_and_view(tmp_path):
+    """A dataset with the community's LIBERO camera keys (its frames mirrored left to right) reads as the env's."""
+    staging, root = tmp_path / "staging", tmp_path / "ds"
+    ep = Episode("libero-loho/t1", "put it away", meta={"seed": 0})
+    img = np.zeros((32, 32, 3), dtype=np.uint8)
+    img[:, 16:] = 200  # the env's view: bright on the right; stored mirrored, bright on the left
+    for _ in range(6):
+        ep.add({"observation.state": np.zeros(8, np.float32), "action": np.zeros(7, np.float32)},
+               {key: img[:, ::-1] for key in COMMUNITY_CAMERAS})
+    stage_episode(staging, 0, ep, fps=20)
+    finalize(root, staging, fps=20)
+    r = DatasetReader(root)
+    assert sorted(r.cameras) == sorted(CAMERAS) and r.mirrored
+    frame = r.video(0, "observation.images.agentview")[0].astype(int)
+    assert frame[:, 20:].mean() > 150 > 50 > frame[:, :12].mean()  # turned back to the env's view
+    assert r.video_path(0, "observation.images.wrist").parts[-3] == "observation.images.wrist_image"
+    r.verify()
+    assert not DatasetReader(_built_in(tmp_path)).mirrored  # our own names are read as they are
+
+
+def _built_in(tmp_path):
+    staging, root = tmp_path / "s2", tmp_path / "d2"
+    stage_episode(staging, 0, _episode(0), fps=20)
+    finalize(root, staging, fps=20)
+    return root
 
 
 def test_windows_chunks_padding_and_goal_keyframe(dataset):

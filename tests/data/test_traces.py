@@ -152,6 +152,19 @@ def test_generation_resumes_and_keeps_loho_goals_out(tmp_path):
         generate_traces(TraceJob(**{**job.__dict__, "n_problems": 7}), workers=1)
 
 
+def test_traces_of_named_libero_tasks_carry_their_words_and_rerun_alike(tmp_path):
+    """A LIBERO task's plan as traces (no LIBERO install needed): its objects and turn-on reach the records."""
+    job = TraceJob(out=str(tmp_path / "tr"), seed_start=9_000_300, n_problems=0, include_short_tasks=False,
+                   tasks=("libero-10/t3", "libero-loho/t1"))
+    info = generate_traces(job, workers=1)
+    assert info["files"] == ["tasks.jsonl"] and info["records"] > 0
+    records = read_jsonl(tmp_path / "tr" / "tasks.jsonl")
+    assert {r.meta["source"] for r in records} == {"libero-10/t3", "libero-loho/t1"}
+    text = " ".join(r.prompt + r.completion for r in records)
+    assert "(turn-on flat_stove_1)" in text and "moka_pot_1" in text
+    assert generate_traces(job, workers=1)["records"] == info["records"]  # the same job again: nothing changes
+
+
 def test_malformed_trace_file_names_the_line(tmp_path):
     path = tmp_path / "bad.jsonl"
     path.write_text(json.dumps({"kind": "search", "prompt": "p", "completion": "c"}) + "\n{oops\n")

@@ -42,6 +42,29 @@ def test_classifier_shapes_and_candidates():
         clf.candidate_mask(["(on spaceship_1 table)"])
 
 
+def test_the_libero_symbols_cover_every_libero_task_and_keep_the_built_in_ones(tmp_path):
+    from hwm.errors import HwmError
+    from hwm.models.vwm.text_vwm import symbol_vocabulary
+    from hwm.sim.backends import get_backend
+
+    libero = get_backend("libero").list_tasks()
+    assert len(libero) == 15
+    outside = [a for t in libero for a in candidate_atoms(t) if a not in set(global_atoms())]
+    assert "(turned-on flat_stove_1)" in outside  # LIBERO's atoms are not the built-in label space ...
+    assert not [a for t in libero for a in candidate_atoms(t) if a not in set(global_atoms("libero"))]  # ... here
+    assert set(global_atoms()) <= set(global_atoms("libero"))
+    words = symbol_vocabulary("libero")
+    assert set(symbol_vocabulary()) <= set(words) and {"moka_pot_1", "turn-on", "turned-on"} <= set(words)
+    clf = StateClassifier(preset("micro", state_dim=8, symbols="libero"), feature_dim=32, feature_tokens=16).eval()
+    est = clf.estimate_tokens({c: torch.randn(16, 32) for c in clf.cfg.cameras}, np.zeros(8),
+                              candidate_atoms("libero-10/t3"))
+    assert set(est.atoms) <= set(candidate_atoms("libero-10/t3"))
+    clf.save(tmp_path / "m")
+    assert StateClassifier.load(tmp_path / "m").atoms == clf.atoms
+    with pytest.raises(HwmError, match="symbols must be one of builtin, libero, got 'isaac'"):
+        preset("micro", symbols="isaac")
+
+
 def test_checkpoint_round_trip_and_errors(tmp_path):
     clf = StateClassifier(preset("micro"), feature_dim=32, feature_tokens=16)
     clf.save(tmp_path / "m")

@@ -271,6 +271,34 @@ def test_grounding_needs_target_column(tmp_path):
     assert data.target is None
 
 
+def test_a_libero_dataset_trains_with_its_own_sizes_and_cameras(tmp_path):
+    """LIBERO's datasets: 8-D state, 7-D action, the community's camera names (read under the env's)."""
+    from hwm.data.lerobot_format import COMMUNITY_CAMERAS
+    from hwm.models.vla.data_vla import build_data
+
+    ep = Episode("libero-loho/t1", "put the butter in the basket", meta={"seed": 0, "success": True})
+    for t in range(8):
+        sub = int(t >= 4)
+        ep.add({"observation.state": np.full(8, 0.1 * t, np.float32), "action": np.full(7, 0.5 - sub, np.float32),
+                "logic.state": "(handempty)", "logic.action": ACTIONS[sub], "logic.subtask_index": sub,
+                "logic.keyframe": t in (3, 7), "logic.subtask_done": t in (3, 7)},
+               {key: np.full((32, 32, 3), 30 * t, np.uint8) for key in COMMUNITY_CAMERAS})
+    stage_episode(tmp_path / "staging", 0, ep, fps=20)
+    finalize(tmp_path / "ds", tmp_path / "staging", fps=20)
+    with pytest.raises(HwmError, match=r"action is 7-D, the model.s action_dim is 5: train with --set action_dim=7"):
+        build_data(tmp_path / "ds", _cfg("logic", state_dim=8), cache_dir=None)
+    with pytest.raises(HwmError, match=r"observation.state is 8-D.*--set state_dim=8"):
+        build_data(tmp_path / "ds", _cfg("logic"), cache_dir=None)
+    data = build_data(tmp_path / "ds", _cfg("logic", state_dim=8, action_dim=7), cache_dir=None)
+    assert data.action.shape[1:] == (7,) and data.state.shape[1:] == (8,)
+    from hwm.data.lerobot_format import DatasetReader
+    from hwm.models.common.data_fit import check_fit
+
+    with pytest.raises(HwmError, match=r"LIBERO tasks \(libero-loho/t1\).*--set symbols=libero"):
+        check_fit(DatasetReader(tmp_path / "ds"), state_dim=8, symbols="builtin")  # what the state and vwm check
+    check_fit(DatasetReader(tmp_path / "ds"), state_dim=8, symbols="libero")
+
+
 def test_resume_with_other_config_fails(trained):
     from hwm.training.vla import train_vla
 

@@ -234,7 +234,7 @@ def test_every_config_field_is_documented():
         assert undocumented(cls) == [], cls.__name__
     import dataclasses
 
-    assert [len(dataclasses.fields(cls)) for cls in CLASSES.values()] == [16, 12, 1]
+    assert [len(dataclasses.fields(cls)) for cls in CLASSES.values()] == [17, 12, 1]
 
 
 def test_a_format_1_vwm_still_loads_and_one_trained_with_a_removed_option_is_refused(tmp_path):

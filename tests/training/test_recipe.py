@@ -75,6 +75,11 @@ BAD = [
   - {name: v, kind: train, component: vla, variant: logic, steps: 1, seed: 0, data: [d]}
   - {name: x, kind: train, component: vwm, steps: 1, seed: 0, data: [f], init_from: [{stage: v}]}
 """, "stage 'x', field 'init_from[0]': names 'v', which trains vla; expected vwm"),
+    ("  - {name: d, kind: demonstrations, tasks: short, episodes: 1, split: train, seed_offset: 0, backend: isaac}",
+     "stage 'd', field 'backend': one of builtin, libero, got 'isaac'"),
+    ("  - {name: d, kind: demonstrations, tasks: libero-loho/t9, episodes: 1, split: train, seed_offset: 0,"
+     " backend: libero}", "stage 'd':"),
+    ("  - {name: a, kind: traces, problems: 0, split: train, tasks: [libero-loho/t9]}", "stage 'a':"),
     ("  - {name: d, kind: demonstrations, tasks: short, episodes: 1, split: test, seed_offset: 0}",
      "stage 'd', field 'split': one of train, valid, eval"),
     ("  - {name: d, kind: demonstrations, tasks: short/no_such_task, episodes: 1, split: train, seed_offset: 0}",
@@ -247,7 +252,7 @@ def _hwm(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=ROOT, timeout=600)
 
 
-@pytest.mark.parametrize("name", ["tiny", "paper"])
+@pytest.mark.parametrize("name", ["tiny", "paper", "libero-micro"])
 def test_the_shipped_recipes_resolve_and_print_parameter_counts_without_loading_weights(name, tmp_path):
     r = _hwm("train", "recipe", f"recipes/{name}.yaml", "--dry-run", "--out", str(tmp_path / "out"))
     assert r.returncode == 0, r.stderr[-2000:]

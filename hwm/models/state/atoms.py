@@ -10,19 +10,26 @@ from hwm.logic.core import Atom
 
 
 def candidate_atoms(task: str) -> list[str]:
-    """Every type-correct ground atom over the task's objects (canonical text, sorted): the scene's label space."""
-    from hwm.tasks import load_task
+    """Every type-correct ground atom over the task's objects (canonical text, sorted): the scene's label space.
+    ``task``: a built-in or a LIBERO task name (a LIBERO task's symbolic problem needs no LIBERO install)."""
+    from hwm.sim.backends import task_backend
 
-    return sorted(format_atom(a) for a in load_task(task).problem().candidate_atoms())
+    return sorted(format_atom(a) for a in task_backend(task).load_task(task).problem().candidate_atoms())
 
 
-@lru_cache(maxsize=1)
-def global_atoms() -> tuple[str, ...]:
-    """The union of all built-in tasks' candidate atoms: one fixed output space for the tiny classifier."""
+@lru_cache(maxsize=2)
+def global_atoms(symbols: str = "builtin") -> tuple[str, ...]:
+    """The union of all built-in tasks' candidate atoms: one fixed output space for the tiny classifier
+    (``symbols="libero"``: and of LIBERO's tasks)."""
     from hwm.tasks import list_tasks
 
     out: set[str] = set()
-    for t in list_tasks():
+    names = list_tasks()
+    if symbols == "libero":
+        from hwm.sim.backends import get_backend
+
+        names = names + get_backend("libero").list_tasks()
+    for t in names:
         out |= set(candidate_atoms(t))
     return tuple(sorted(out))
 

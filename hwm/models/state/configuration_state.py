@@ -13,6 +13,7 @@ from typing import Any, ClassVar
 from hwm.configs import Checked, fraction, positive, ranged, seed_field
 from hwm.errors import HwmError
 from hwm.models.common.presets import check_unique_fields, pick_parts, pick_preset
+from hwm.models.vwm.text_vwm import check_symbols
 
 
 @dataclass
@@ -30,6 +31,9 @@ class StateConfig(Checked):
     """Cameras whose φ tokens the classifier reads."""
     state_dim: int = ranged(5, lo=1)
     """Size of the robot state q (observation.state)."""
+    symbols: str = "builtin"
+    """The names its symbol vocabulary and its atoms (the label space) cover: "builtin" (the built-in task suite)
+    or "libero" (also LIBERO's tasks: their objects, the stove's turned-on / turn-on)."""
     hidden_size: int = ranged(128, lo=1)
     """Width of the classifier's transformer."""
     num_layers: int = ranged(2, lo=1)
@@ -43,6 +47,7 @@ class StateConfig(Checked):
         super().__post_init__()
         if self.backbone not in ("tiny", "vlm"):
             raise HwmError(f"state estimator backbone must be 'tiny' or 'vlm', got {self.backbone!r}")
+        check_symbols(self.symbols)
         if self.backbone == "vlm" and not self.pretrained_path:
             raise HwmError("the vlm state estimator needs pretrained_path (a local Qwen-VL folder)")
 

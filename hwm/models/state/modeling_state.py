@@ -45,8 +45,8 @@ class StateClassifier(nn.Module):
         self.cfg = cfg
         self.feature_dim, self.feature_tokens = feature_dim, feature_tokens
         self.training_cfg = training or StateTrainingConfig()
-        self.tokenizer = SymbolTokenizer()
-        self.atoms = list(global_atoms())
+        self.tokenizer = SymbolTokenizer(cfg.symbols)
+        self.atoms = list(global_atoms(cfg.symbols))
         self.atom_index = {a: i for i, a in enumerate(self.atoms)}
         h = cfg.hidden_size
         self.in_proj = nn.Linear(feature_dim, h)

@@ -25,6 +25,7 @@ from hwm.data.dataset import DEFAULT_MODES
 from hwm.data.lerobot_format import DatasetReader
 from hwm.data.normalize import Normalizer
 from hwm.errors import HwmError
+from hwm.models.common.data_fit import check_fit
 from hwm.models.vla.configuration_vla import VlaConfig, VlaTrainingConfig
 from hwm.models.vla.text_vla import WordTokenizer, conditioning_text, parse_action_text
 
@@ -200,6 +201,7 @@ def build_data(root: str | Path, cfg: VlaConfig, normalizer: Normalizer | None =
     """``lead_in_frames``: extra rows per segment from the previous subtask's retreat (training only; see
     ``VlaTrainingConfig.lead_in_frames``); ``need_target``: the grounding losses need logic.target_position."""
     reader = DatasetReader(root)
+    check_fit(reader, state_dim=cfg.state_dim, action_dim=cfg.action_dim)
     norm = normalizer or Normalizer(reader.stats, DEFAULT_MODES)
     episodes = range(len(reader) if max_episodes is None else min(max_episodes, len(reader)))
     images = load_frames(reader, cfg, Path(cache_dir) if cache_dir else None, len(episodes))

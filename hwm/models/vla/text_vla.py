@@ -11,6 +11,7 @@ from collections.abc import Iterable
 
 import torch
 
+from hwm.data.traces import LIBERO_SENTENCE_TEMPLATES
 from hwm.data.traces import SENTENCE_TEMPLATES as _SENTENCE
 from hwm.errors import HwmError
 
@@ -28,9 +29,10 @@ def parse_action_text(text: str) -> tuple[str, list[str]]:
 
 def action_sentence(text: str) -> str:
     name, args = parse_action_text(text)
-    if name not in _SENTENCE:
-        raise HwmError(f"unknown action {name!r} in {text!r}; known: {sorted(_SENTENCE)}")
-    return _SENTENCE[name].format(*(a.replace("_", " ") for a in args))
+    template = _SENTENCE.get(name) or LIBERO_SENTENCE_TEMPLATES.get(name)
+    if template is None:
+        raise HwmError(f"unknown action {name!r} in {text!r}; known: {sorted(_SENTENCE | LIBERO_SENTENCE_TEMPLATES)}")
+    return template.format(*(a.replace("_", " ") for a in args))
 
 
 def conditioning_text(variant: str, logic_action: str, instruction: str) -> str:

@@ -13,6 +13,7 @@ from typing import Any, ClassVar
 from hwm.configs import Checked, fraction, positive, ranged, seed_field
 from hwm.errors import HwmError
 from hwm.models.common.presets import check_unique_fields, pick_parts, pick_preset
+from hwm.models.vwm.text_vwm import check_symbols
 
 
 @dataclass
@@ -48,6 +49,9 @@ class VwmConfig(Checked):
     """The camera whose keyframe's φ is f_goal; the flow predicts its change f_goal - f_obs."""
     state_dim: int = ranged(5, lo=1)
     """Size of the robot state q (observation.state)."""
+    symbols: str = "builtin"
+    """The names its symbol vocabulary covers: "builtin" (the built-in task suite) or "libero" (also LIBERO's
+    tasks: their objects, the stove's turned-on / turn-on)."""
     max_text_tokens: int = ranged(96, lo=1)
     """Symbol tokens kept of the text of a_{m+1} and X_{m+1}."""
     grounding_scale: float = positive(0.1)
@@ -57,6 +61,7 @@ class VwmConfig(Checked):
         super().__post_init__()
         if self.backbone not in ("tiny", "pretrained"):
             raise HwmError(f"vwm backbone must be 'tiny' or 'pretrained', got {self.backbone!r}")
+        check_symbols(self.symbols)
         if self.backbone == "pretrained" and not self.pretrained_path:
             raise HwmError("the pretrained vwm backbone needs pretrained_path (a local PaliGemma folder)")
         if self.num_heads % self.num_kv_heads:

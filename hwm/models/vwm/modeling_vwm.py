@@ -93,7 +93,7 @@ class VisualWorldModel(nn.Module):
         if grid * grid != feature_tokens or grid % cfg.obs_pool:
             raise HwmError(f"feature_tokens {feature_tokens} must be a square grid divisible by obs_pool "
                            f"{cfg.obs_pool}")
-        self.tokenizer = SymbolTokenizer()
+        self.tokenizer = SymbolTokenizer(cfg.symbols)
         self.cfg = cfg
         self.feature_dim, self.feature_tokens = feature_dim, feature_tokens
         self.training_cfg = training or VwmTrainingConfig()

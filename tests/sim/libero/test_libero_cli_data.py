@@ -72,7 +72,8 @@ def test_generate_writes_the_community_libero_features(dataset):
     assert meta["backend"] == "libero" and meta["task"] == "libero-loho/t1"
     assert meta["seed"] == r.episodes[0]["hwm"]["seed"] + 1  # the layout seed: what a replay starts from
     assert r.column(0, "action").shape == (STEPS, 7) and r.column(0, "observation.state").shape == (STEPS, 8)
-    assert r.video(0, "observation.images.wrist_image").shape == (STEPS, SIZE, SIZE, 3)
+    assert r.cameras == ["observation.images.agentview", "observation.images.wrist"]  # read under the env's names
+    assert r.video(0, "observation.images.wrist").shape == (STEPS, SIZE, SIZE, 3)
     assert r.column(0, "logic.state")[0].startswith("(handempty)")
     assert np.abs(r.column(0, "action")).max() <= 1.0
 
@@ -84,10 +85,12 @@ def test_frames_are_stored_as_the_community_datasets_store_them(dataset):
     job = GenerateJob(**json.loads((dataset / "job.json").read_text()))
     env = _env("libero-loho/t1", job, STEPS)  # the env that recorded the dataset (cached in this process)
     obs, _ = env.reset(seed=r.episodes[0]["hwm"]["seed"])
-    first = r.video(0, "observation.images.image")[0].astype(float)
+    stored = read_video(r.video_path(0, "observation.images.agentview"))[0].astype(float)  # the file itself
     ours = obs["observation.images.agentview"].astype(float)  # upright: LIBERO's render flipped top to bottom
-    mirrored = np.abs(first - ours[:, ::-1]).mean()  # LIBERO's render turned by 180 degrees
-    assert mirrored < 8 and mirrored < 0.5 * np.abs(first - ours).mean()
+    mirrored = np.abs(stored - ours[:, ::-1]).mean()  # LIBERO's render turned by 180 degrees
+    assert mirrored < 8 and mirrored < 0.5 * np.abs(stored - ours).mean()
+    read = r.video(0, "observation.images.agentview")[0].astype(float)  # a reader turns it back to the env's view
+    assert np.abs(read - ours).mean() < 8
 
 
 def test_annotate_replays_in_libero_at_full_agreement_and_inspect_reads_it(dataset, tmp_path, capsys):
