@@ -603,8 +603,8 @@ def estimate_seconds(st: Stage, cfg: dict[str, Any], workers: int = 2, data: dic
     """``data``: a features stage's input stage's resolved config (its episodes set the cost)."""
     s = st.spec
     if st.kind == "demonstrations":
-        if cfg.get("backend") == "libero":  # LIBERO's kitchen rendered in software: 200 s an episode at 64 px here
-            return 200.0 * s.episodes * max(1.0, (s.image_size / 64) ** 2 / 2) / workers + 10
+        if cfg.get("backend") == "libero":  # LIBERO's scenes rendered in software: 155-200 s an episode here at
+            return 180.0 * s.episodes / workers + 10  # 64-256 px (the kitchen's geometry costs, not its pixels)
         per = 8.0 if any(t.startswith("loho/") for t in cfg["tasks"]) else 3.0
         return per * s.episodes * (s.image_size / 128) ** 2 / workers + 5
     if st.kind == "traces":  # 3000 tiny-recipe problems took 31 min with 2 workers on a busy 2-core machine
