@@ -98,6 +98,7 @@ stages:
   - name: checkpoints
     kind: package
     float16: true
+    path: checkpoints/tiny
     components:
       lwm: lwm
       encoder: encoder
@@ -109,3 +110,25 @@ stages:
       vla-hwm: {stage: vla-hwm, set: {n_action_steps: 2}}
       vla-language: {stage: vla-language, set: {n_action_steps: 2}}
       vla-unguided: {stage: vla-unguided, set: {n_action_steps: 2}}
+
+  # ---------------------------------------------------------------- a rebuild carried across runs
+  # Every train stage's component, the intermediate ones (the base policy before DAgger, the goal expert's
+  # pretraining) included, with their trained inference settings: what a stage-by-stage rebuild commits and reads
+  # back (`--only ... rebuild --from FOLDER --partial`; docs/recipes.md). Not a folder to run the agent from.
+  - name: rebuild
+    kind: package
+    float16: true
+    path: checkpoints/tiny-rebuild
+    components:
+      lwm: lwm
+      lwm-language: lwm-language
+      encoder: encoder
+      state-estimator: state
+      vwm: vwm
+      vwm-pixel: vwm-pixel
+      vla-logic-base: vla-logic-base
+      vla-logic: vla-logic
+      vla-hwm-goal: vla-hwm-goal
+      vla-hwm: vla-hwm
+      vla-language: vla-language
+      vla-unguided: vla-unguided

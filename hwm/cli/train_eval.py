@@ -73,6 +73,12 @@ def _register_recipe(tsub: argparse._SubParsersAction) -> None:
     p.add_argument("--from", dest="from_dir", type=types.input_dir, default=None, metavar="FOLDER",
                    help="with --only: a train stage whose component is packaged in FOLDER (e.g. checkpoints/tiny) "
                    "is taken from it")
+    p.add_argument("--partial", action="store_true",
+                   help="a package stage leaves out the components whose stages are neither done, run nor in --from "
+                   "(a rebuild in progress, packaged so that a later --from reads what is done) instead of refusing")
+    p.add_argument("--install", action="store_true",
+                   help="then copy each package stage given with --only to its `path` (e.g. checkpoints/tiny), "
+                   "replacing that folder")
     p.add_argument("--dry-run", action="store_true",
                    help="resolve and validate every stage and print parameter counts; run nothing, load no weights")
     add_threads_argument(p)
@@ -83,11 +89,20 @@ def _register_recipe(tsub: argparse._SubParsersAction) -> None:
 def _cmd_recipe(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from hwm.training.recipe import RunOptions, describe, format_seconds, load_recipe, parameter_count, plan, run_recipe
+    from hwm.training.recipe import (
+        RunOptions,
+        describe,
+        format_seconds,
+        install,
+        load_recipe,
+        parameter_count,
+        plan,
+        run_recipe,
+    )
 
     recipe = load_recipe(args.recipe)
     out = args.out or Path("runs/recipes") / recipe.name
-    plans = plan(recipe, out, args.only, args.from_dir)
+    plans = plan(recipe, out, args.only, args.from_dir, args.partial)
     todo = [p for p in plans if p.source == "run"]
     total = sum(p.seconds or 0.0 for p in todo)
     gpu = any(p.seconds is None for p in todo)
@@ -105,8 +120,11 @@ def _cmd_recipe(args: argparse.Namespace) -> int:
     if args.dry_run:
         print("dry run: every stage resolved and validated; nothing ran")
         return 0
-    plans = run_recipe(recipe, out, args.only, args.from_dir, RunOptions(threads=args.threads, workers=args.workers))
+    plans = run_recipe(recipe, out, args.only, args.from_dir, RunOptions(threads=args.threads, workers=args.workers),
+                       args.partial)
     for p in plans:
         if p.stage.kind == "package" and p.source == "done":
             print(f"packaged checkpoints: {p.folder} (also {out / p.stage.name})")
+            if args.install and (not args.only or p.stage.name in args.only):
+                print(f"installed in {install(p)}")
     return 0

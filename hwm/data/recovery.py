@@ -118,6 +118,9 @@ class RecoveryJob:
     # "module:function" that loads ``policy`` (folder, encoder) into a RecoveryPolicy; the CLI passes the VLA's
     policy_loader: str = ""
     completion_steps: int = 10  # the runtime's COMPLETION_STEPS: consecutive head firings that end a step
+    # inference settings in place of the checkpoint's (a recipe passes its policy stage's own, so that a packaged
+    # copy with other settings runs as the stage trained it)
+    inference: dict | None = None
 
     def record(self, index: int) -> Episode:
         return record_recovery(self, index)
@@ -136,7 +139,7 @@ def load_policy(job: RecoveryJob) -> RecoveryPolicy:
             loader = getattr(importlib.import_module(module), name)
         except (ImportError, AttributeError) as err:
             raise HwmError(f"RecoveryJob.policy_loader {job.policy_loader!r}: {err}") from None
-        _POLICIES[job.policy] = loader(job.policy, job.encoder)
+        _POLICIES[job.policy] = loader(job.policy, job.encoder, job.inference)
     return _POLICIES[job.policy]
 
 

@@ -60,6 +60,11 @@ def _store_half(src: Path, dst: Path, vouched: bool = False) -> None:
                                            DIGEST_KEY: tensors_digest(tensors)})  # the digest of what is stored
 
 
+def _is_half(path: Path, vouched: bool) -> bool:
+    """Already stored by ``_store_half`` (a packaged component packaged again): kept byte for byte."""
+    return read_safetensors(path, vouched)[1].get("hwm_stored_dtype", "").startswith("float16")
+
+
 CONFIG_SECTIONS = ("model", "training", "inference")  # the option sections of a format-2 config.json
 
 
@@ -67,7 +72,11 @@ def _set_config(name: str, path: Path, changes: dict[str, Any]) -> None:
     """A recipe's ``"set"``: settings of the packaged copy that differ from the trained folder's (e.g. how many
     actions of each chunk the policy executes). Only fields the config already has, in whichever section holds
     them; the manifest records them."""
-    cfg = json.loads(path.read_text())
+    path.write_text(json.dumps(_with_set(name, json.loads(path.read_text()), changes), indent=2, sort_keys=True))
+
+
+def _with_set(name: str, cfg: dict[str, Any], changes: dict[str, Any]) -> dict[str, Any]:
+    cfg = json.loads(json.dumps(cfg))
     sections = [s for s in CONFIG_SECTIONS if isinstance(cfg.get(s), dict)]
     owner = {k: s for s in sections for k in cfg[s]} if sections else {k: None for k in cfg}
     unknown = sorted(set(changes) - set(owner))
@@ -78,27 +87,36 @@ def _set_config(name: str, path: Path, changes: dict[str, Any]) -> None:
             cfg[key] = value
         else:
             cfg[owner[key]][key] = value
-    path.write_text(json.dumps(cfg, indent=2, sort_keys=True))
+    return cfg
+
+
+def repackaging_changes(name: str, path: str | Path, changes: dict[str, Any] | None,
+                        mapping: dict[str, str]) -> bool:
+    """Whether a package stage's ``set`` (``changes``) and path rewrites (``mapping``, see ``_replace_paths``)
+    change the config.json at ``path``."""
+    cfg = json.loads(Path(path).read_text())
+    new = _with_set(name, cfg, changes) if changes else cfg
+    return _walk_paths(new, mapping) != cfg
 
 
 def _replace_paths(path: Path, mapping: dict[str, str]) -> None:
     """Rewrite every string of a config.json that is, or starts with, a key of ``mapping`` (a folder of a
     recipe's working directory) to its value, so a packaged config names no scratch path."""
-    def walk(v: Any) -> Any:
-        if isinstance(v, dict):
-            return {k: walk(x) for k, x in v.items()}
-        if isinstance(v, list):
-            return [walk(x) for x in v]
-        if isinstance(v, str):
-            for old, new in mapping.items():
-                if v == old or v.startswith(old.rstrip("/") + "/"):
-                    return new
-        return v
-
-    path.write_text(json.dumps(walk(json.loads(path.read_text())), indent=2, sort_keys=True))
+    path.write_text(json.dumps(_walk_paths(json.loads(path.read_text()), mapping), indent=2, sort_keys=True))
 
 
-# Keys of a packaging spec that steer the copy and are not recorded in the manifest.
+def _walk_paths(v: Any, mapping: dict[str, str]) -> Any:
+    if isinstance(v, dict):
+        return {k: _walk_paths(x, mapping) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_walk_paths(x, mapping) for x in v]
+    if isinstance(v, str):
+        for old, new in mapping.items():
+            if v == old or v.startswith(old.rstrip("/") + "/"):
+                return new
+    return v
+
+
 _SPEC_ONLY = ("source", "source_label", "replace_paths")
 
 
@@ -137,7 +155,7 @@ def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float 
         dst.mkdir(parents=True)
         vouched = verify_component(src)  # a source that is itself a packaged component matches its manifest
         for p in files:
-            if float16 and p.suffix == ".safetensors":
+            if float16 and p.suffix == ".safetensors" and not _is_half(p, vouched):
                 _store_half(p, dst / p.name, vouched)
             else:
                 if p.suffix == ".safetensors":
@@ -160,6 +178,19 @@ def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float 
     manifest = {"format_version": 1, "commit": _commit(), "total_mb": round(total, 2), "components": entries}
     (out / MANIFEST).write_text(json.dumps(manifest, indent=1))
     return manifest
+
+
+def keep_components(out: str | Path, names: list[str]) -> None:
+    """Remove from a packaged folder every component not in ``names`` (its folder and manifest entry)."""
+    out = Path(out)
+    manifest = json.loads((out / MANIFEST).read_text())
+    comps = manifest["components"]
+    for name in set(comps) - set(names):
+        shutil.rmtree(out / name, ignore_errors=True)
+    manifest["components"] = {n: e for n, e in comps.items() if n in names}
+    total = sum(f["bytes"] for e in manifest["components"].values() for f in e["files"].values()) / 2**20
+    manifest["total_mb"] = round(total, 2)
+    (out / MANIFEST).write_text(json.dumps(manifest, indent=1))
 
 
 def _files(folder: Path) -> tuple[dict[str, Any], list[tuple[str, str, Path, dict[str, Any]]]]:

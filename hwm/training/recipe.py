@@ -14,6 +14,7 @@ interrupted one resumes (the trainers resume from their checkpoints, data genera
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
 import hashlib
@@ -134,6 +135,9 @@ class PackageStage:
     components: dict[str, Any]
     float16: bool = True
     limit_mb: float = 50.0
+    # where the folder is to live (e.g. checkpoints/tiny): the paths its configs hold to their sibling
+    # components name it; default the stage's own folder
+    path: str | None = None
 
 
 KINDS: dict[str, type] = {"demonstrations": DemonstrationsStage, "traces": TracesStage, "features": FeaturesStage,
@@ -478,7 +482,8 @@ def resolve(recipe: Recipe, st: Stage) -> dict[str, Any]:
                     "max_episodes": s.max_episodes, **cfg}
         if st.kind == "recovery":
             return {**dataclasses.asdict(s), "seed_start": seeds.TRAIN.start + s.seed_offset}
-        return {"components": s.components, "float16": s.float16, "limit_mb": s.limit_mb}
+        return {"components": s.components, "float16": s.float16, "limit_mb": s.limit_mb,
+                **({"path": s.path} if s.path else {})}
     except RecipeError:
         raise
     except HwmError as e:
@@ -499,6 +504,7 @@ class Planned:
     source: str  # "run" | "done" | "from" (taken from a packaged folder) | "skip" (not needed)
     product: Path  # the dataset / traces / model / package folder that readers use
     seconds: float | None = None  # estimated
+    left_out: list[str] = field(default_factory=list)  # a partial package's components that have no stage output
 
     @property
     def done(self) -> bool:
@@ -519,9 +525,12 @@ def _product(st: Stage, folder: Path) -> Path:
     return folder  # package: the packaged folder itself
 
 
-def plan(recipe: Recipe, out: str | Path, only: list[str] | None = None, from_dir: str | Path | None = None
-         ) -> list[Planned]:
-    """Key every stage, decide which run, and check that every stage that runs finds its inputs."""
+def plan(recipe: Recipe, out: str | Path, only: list[str] | None = None, from_dir: str | Path | None = None,
+         partial: bool = False) -> list[Planned]:
+    """Key every stage, decide which run, and check that every stage that runs finds its inputs.
+
+    ``partial``: a package stage leaves out the components whose stages are neither done, run nor packaged in
+    ``from_dir`` (a rebuild in progress, packaged so that a later run reads what is done) instead of refusing."""
     out = Path(out)
     if only:
         unknown = [n for n in only if n not in recipe.stages]
@@ -554,9 +563,14 @@ def plan(recipe: Recipe, out: str | Path, only: list[str] | None = None, from_di
             folder = Path(from_dir) / pkg
             plans[name] = Planned(st, cfg, key, folder, "from", folder)
             continue
-        key = _hash({"kind": st.kind, "config": cfg, "inputs": {r: plans[t].key for r, t in refs.items()}})
+        left_out = []
+        if partial and st.kind == "package":  # what it leaves out is part of its key: a fuller one is another
+            left_out = [c for c, v in st.spec.components.items() if plans[v["stage"]].source == "skip"]
+            refs = {r: t for r, t in refs.items() if r.split(".", 1)[1] not in left_out}
+        inputs = {r: plans[t].key for r, t in refs.items()}
+        key = _hash({"kind": st.kind, "config": cfg, "inputs": inputs, **({"left_out": left_out} if left_out else {})})
         folder = out / f"{name}-{key}"
-        p = Planned(st, cfg, key, folder, "run", _product(st, folder))
+        p = Planned(st, cfg, key, folder, "run", _product(st, folder), left_out=left_out)
         if only and name not in only:
             p.source = "done" if p.done else "skip"
         elif p.done:
@@ -567,9 +581,12 @@ def plan(recipe: Recipe, out: str | Path, only: list[str] | None = None, from_di
     for p in plans.values():
         if p.source != "run":
             continue
+        if p.left_out and len(p.left_out) == len(p.stage.spec.components):
+            raise _err(recipe.path, p.stage.name, "components", "--partial: none of its components is done, "
+                       "run or packaged in --from")
         for role, target in p.stage.refs().items():
             q = plans[target]
-            if q.source == "skip":
+            if q.source == "skip" and role.split(".", 1)[-1] not in p.left_out:
                 fix = f"run it too (--only {p.stage.name} {target}) or give --from"
                 others = sorted(out.glob(f"{target}-*/done.json"))
                 taken = sorted(_packaged_ancestors(plans, target))
@@ -591,9 +608,10 @@ def _packaged_ancestors(plans: dict[str, Planned], name: str) -> set[str]:
     return found
 
 
-# Rough seconds per unit on a 2-core CPU, from the recorded tiny runs (checkpoints/recipe.json): train steps at
-# the preset's batch size, episodes per worker, trace problems. An estimate, not a promise.
-STEP_SECONDS = {"lwm": 0.72, "encoder": 0.78, "vwm": 0.44, "vwm-pixel": 0.25, "state": 0.5, "vla": 0.33}
+# Rough seconds per unit on a 2-core CPU: train steps at the preset's batch size, episodes per worker, trace
+# problems. hwm 0.3 runs of recipes/tiny.yaml, one thread per stage beside a second job (encoder, vwm-pixel, state);
+# the others from the earlier tiny runs. An estimate, not a promise.
+STEP_SECONDS = {"lwm": 0.72, "encoder": 0.38, "vwm": 0.44, "vwm-pixel": 4.8, "state": 0.77, "vla": 0.33}
 REFERENCE_BATCH = {"lwm": 32, "encoder": 48, "vwm": 64, "vwm-pixel": 32, "state": 64, "vla": 32}
 PRESET_SPEED = {"micro": 0.05, "tiny": 1.0}  # paper: a GPU job, not estimated here
 
@@ -605,7 +623,8 @@ def estimate_seconds(st: Stage, cfg: dict[str, Any], workers: int = 2, data: dic
     if st.kind == "demonstrations":
         if cfg.get("backend") == "libero":  # LIBERO's scenes rendered in software: 155-200 s an episode here at
             return 180.0 * s.episodes / workers + 10  # 64-256 px (the kitchen's geometry costs, not its pixels)
-        per = 8.0 if any(t.startswith("loho/") for t in cfg["tasks"]) else 3.0
+        # hwm 0.3: 200 short episodes took 148 s and 200 LoHo ones 433 s in one worker (the other core busy)
+        per = 2.3 if any(t.startswith("loho/") for t in cfg["tasks"]) else 0.8
         return per * s.episodes * (s.image_size / 128) ** 2 / workers + 5
     if st.kind == "traces":  # 3000 tiny-recipe problems took 31 min with 2 workers on a busy 2-core machine
         return 0.6 * s.problems / workers + 3
@@ -644,7 +663,8 @@ def describe(p: Planned) -> str:
             "features": lambda: f"phi of {s.data} with {s.encoder}",
             "train": lambda: f"{s.component}{' ' + s.variant if s.variant else ''} ({s.preset}), {s.steps} steps",
             "recovery": lambda: f"{s.episodes} episodes of {s.policy}",
-            "package": lambda: f"{len(s.components)} components"}[p.stage.kind]()
+            "package": lambda: f"{len(s.components) - len(p.left_out)} components"
+            + (f" ({len(p.left_out)} left out: {', '.join(p.left_out)})" if p.left_out else "")}[p.stage.kind]()
     return f"{p.stage.kind}: {what}"
 
 
@@ -677,11 +697,11 @@ class RunOptions:
 
 
 def run_recipe(recipe: Recipe, out: str | Path, only: list[str] | None = None, from_dir: str | Path | None = None,
-               options: RunOptions | None = None) -> list[Planned]:
+               options: RunOptions | None = None, partial: bool = False) -> list[Planned]:
     """Run the recipe's stages in order (see the module doc); returns the plan with each stage's folder."""
     opts = options or RunOptions()
     out = Path(out)
-    plans = plan(recipe, out, only, from_dir)
+    plans = plan(recipe, out, only, from_dir, partial)
     by_name = {p.stage.name: p for p in plans}
     todo = [p for p in plans if p.source == "run"]
     out.mkdir(parents=True, exist_ok=True)
@@ -715,6 +735,30 @@ def run_recipe(recipe: Recipe, out: str | Path, only: list[str] | None = None, f
         if p.source == "done":
             _link(out, p)
     return plans
+
+
+def install(p: Planned) -> Path:
+    """Copy a finished package stage's folder (its components and manifest; not the runner's records) to the
+    stage's ``path``, replacing what is there; the installed folder is verified against its manifest."""
+    from hwm.models.integrity import MANIFEST
+    from hwm.training.package import verify
+
+    if p.stage.kind != "package" or not p.done:
+        raise RecipeError(f"--install: stage {p.stage.name!r} is not a finished package stage")
+    if not p.config.get("path"):
+        raise RecipeError(f"--install: package stage {p.stage.name!r} names no `path` to install to")
+    dest = Path(p.config["path"])
+    names = list(json.loads((p.folder / MANIFEST).read_text())["components"])
+    tmp = dest.with_name(dest.name + ".installing")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for name in names:
+        shutil.copytree(p.folder / name, tmp / name)
+    shutil.copy2(p.folder / MANIFEST, tmp / MANIFEST)
+    verify(tmp)
+    shutil.rmtree(dest, ignore_errors=True)
+    tmp.rename(dest)
+    return dest
 
 
 def _link(out: Path, p: Planned) -> None:
@@ -785,7 +829,9 @@ def _run_recovery(recipe: Recipe, p: Planned, plans: dict[str, Planned], opts: R
     job = RecoveryJob(out=str(p.product), policy=str(plans[s.policy].product), episodes=c["episodes"],
                       seed_start=c["seed_start"], policy_steps=c["policy_steps"], policy_prefix=c["policy_prefix"],
                       encoder=encoder, policy_loader="hwm.models.vla.policy_vla:load_for_recovery",
-                      completion_steps=COMPLETION_STEPS)
+                      completion_steps=COMPLETION_STEPS,
+                      # the policy runs as its stage trained it, also when taken from a package that set otherwise
+                      inference=plans[s.policy].config.get("inference"))
     if c["cases"]:
         job.cases = [list(x) for x in parse_cases(c["cases"])]
     elif c["policy_prefix"]:
@@ -852,18 +898,22 @@ def _run_train(recipe: Recipe, p: Planned, plans: dict[str, Planned], opts: RunO
 
 
 def _run_package(recipe: Recipe, p: Planned, plans: dict[str, Planned], opts: RunOptions) -> None:
-    from hwm.training.package import package
+    from hwm.training.package import MANIFEST, keep_components, package, repackaging_changes
 
-    comps = p.stage.spec.components
+    comps = {k: v for k, v in p.stage.spec.components.items() if k not in p.left_out}
     # Paths of the working directory that the packaged configs may hold (an encoder, a warm start's source):
-    # a stage packaged here becomes its packaged folder, any other one a reference to its stage.
+    # a stage packaged here becomes its packaged folder (under ``path``, where the package is to live), any other
+    # one a reference to its stage.
+    home = Path(p.config["path"]) if p.config.get("path") else p.folder
     replace: dict[str, str] = {}
     packaged_as = {v["stage"]: k for k, v in comps.items()}
     for q in plans.values():
         if q.stage.kind in ("train", "features"):
-            new = str(p.folder / packaged_as[q.stage.name]) if q.stage.name in packaged_as else \
+            new = str(home / packaged_as[q.stage.name]) if q.stage.name in packaged_as else \
                 f"recipe:{recipe.path.name}#{q.stage.name}"
-            for form in {str(q.folder), str(q.folder.resolve())}:
+            if q.source == "from" and not p.config.get("path"):
+                continue  # a taken component's paths are rewritten only to name where this package is to live
+            for form in _path_forms(q.folder):
                 replace[form] = new
     spec = {}
     for name, v in comps.items():
@@ -890,9 +940,28 @@ def _run_package(recipe: Recipe, p: Planned, plans: dict[str, Planned], opts: Ru
     if p.folder.exists():
         shutil.rmtree(p.folder)
     shutil.copytree(from_dir, p.folder)
+    keep_components(p.folder, list(comps))  # the packaged folder may hold components this stage does not
     rebuilt = sorted(set(comps) - taken)
+    # A taken component whose packaged settings are not this stage's `set` (a rebuild folder keeps the trained
+    # ones) is packaged again from its packaged copy with the set applied, its record of what made it kept.
+    kept = json.loads((p.folder / MANIFEST).read_text())["components"]
+    for name in sorted(taken):
+        v = comps[name]
+        if repackaging_changes(name, p.folder / name / "config.json", v["set"], replace):
+            record = {k: x for k, x in kept[name].items() if k not in ("files", "config", "stored_dtype", "source")}
+            spec[name] = {**record, "source": str(plans[v["stage"]].folder), "source_label": kept[name]["source"],
+                          "replace_paths": replace, **({"set": v["set"]} if v["set"] else {})}
+            rebuilt.append(name)
     if rebuilt:
         package(spec, p.folder, limit_mb=p.config["limit_mb"], float16=p.config["float16"], only=rebuilt)
+
+
+def _path_forms(folder: Path) -> set[str]:
+    """The ways a config may spell ``folder``: as given, absolute, relative to the working directory."""
+    forms = {str(folder), str(folder.resolve())}
+    with contextlib.suppress(ValueError):  # outside it
+        forms.add(str(folder.resolve().relative_to(Path.cwd().resolve())))
+    return forms
 
 
 def recipe_label(path: Path) -> str:

@@ -177,3 +177,17 @@ def test_a_place_released_off_target_is_rewound_to_before_the_release(tmp_path, 
     assert rec["kind"] == "drop" and rec["prefix"] == "expert"
     assert rec["takeover_step"] <= 12 - 5 and rec["takeover_step"] % 5 == 0  # a held moment before the release
     assert ep.meta["success"], ep.meta["reason"]
+
+
+def test_the_job_runs_the_policy_with_the_inference_settings_it_names(tmp_path):
+    # A recipe passes its policy stage's own settings, so a packaged copy that sets others runs as trained.
+    from hwm.data.recovery import RecoveryJob, load_policy
+
+    folder = _policy(tmp_path / "p")
+    job = RecoveryJob(out=str(tmp_path / "rec"), policy=folder, policy_loader=LOADER, episodes=1,
+                      seed_start=TEST.start, inference={"n_action_steps": 1})
+    assert INFERENCE_PRESETS["micro"].n_action_steps != 1
+    assert load_policy(job).inference.n_action_steps == 1
+    with pytest.raises(HwmError, match="not inference settings"):
+        load_policy(RecoveryJob(out=str(tmp_path / "rec"), policy=str(tmp_path / "p") + "/", policy_loader=LOADER,
+                                episodes=1, seed_start=TEST.start, inference={"chunk_size": 3}))

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from hwm.training.recipe import DONE_FILE, STAGE_FILE, RecipeError, RunOptions, load_recipe, plan, run_recipe
+from hwm.training.recipe import DONE_FILE, STAGE_FILE, RecipeError, RunOptions, install, load_recipe, plan, run_recipe
 
 ROOT = Path(__file__).resolve().parents[2]
 RECIPES = ROOT / "recipes"
@@ -245,6 +245,56 @@ def test_a_stage_rebuilt_with_from_replaces_only_its_component(tmp_path):
     assert manifest["lwm"]["stage"] == "lwm" and manifest["lwm"]["recipe"].endswith("micro.yaml")
     assert manifest["lwm"]["files"] != shipped["lwm"]["files"]
     assert {k: v for k, v in manifest.items() if k != "lwm"} == {k: v for k, v in shipped.items() if k != "lwm"}
+
+
+def test_a_partial_package_leaves_out_what_is_not_built_yet(tmp_path):
+    path = _write(tmp_path, TRACES + LWM + """
+  - {name: lwm-language, kind: train, component: lwm, preset: micro, steps: 4, seed: 0, data: [traces]}
+  - {name: pkg, kind: package, components: {lwm: lwm, lwm-language: lwm-language}}
+""")
+    recipe = load_recipe(path)
+    with pytest.raises(RecipeError, match="stage 'pkg', field 'components': input stage 'lwm-language' is neither"):
+        plan(recipe, tmp_path / "out", only=["traces", "lwm", "pkg"])
+    with pytest.raises(RecipeError, match="--partial: none of its components"):
+        plan(recipe, tmp_path / "out", only=["pkg"], partial=True)
+    plans = run_recipe(recipe, tmp_path / "out", only=["traces", "lwm", "pkg"], partial=True,
+                       options=RunOptions(threads=1, echo=str))
+    pkg = next(p for p in plans if p.stage.name == "pkg")
+    assert pkg.left_out == ["lwm-language"]
+    manifest = json.loads((pkg.folder / "manifest.json").read_text())
+    assert list(manifest["components"]) == ["lwm"] and not (pkg.folder / "lwm-language").exists()
+    with pytest.raises(RecipeError, match="names no `path`"):
+        install(pkg)
+    pkg.config["path"] = str(tmp_path / "installed")
+    (tmp_path / "installed").mkdir()
+    (tmp_path / "installed/stale.txt").write_text("replaced")
+    assert sorted(x.name for x in install(pkg).iterdir()) == ["lwm", "manifest.json"]  # not the runner's records
+
+
+def test_a_package_from_a_packaged_folder_keeps_only_its_components_with_its_settings_and_paths(tmp_path):
+    # A rebuild folder keeps the trained settings and its own paths; the stage that makes the folder to run
+    # applies its `set` and names its own `path`, and leaves out the components it does not list.
+    tiny = ROOT / "checkpoints/tiny"
+    path = _write(tmp_path, """
+  - {name: d, kind: demonstrations, tasks: short, episodes: 1, split: train, seed_offset: 0}
+  - {name: e, kind: train, component: encoder, preset: micro, steps: 1, seed: 0, data: [d]}
+  - {name: vla-hwm, kind: train, component: vla, variant: hwm, preset: micro, steps: 1, seed: 0, data: [d],
+     encoder: e}
+  - {name: pkg, kind: package, path: somewhere/else,
+     components: {encoder: e, vla-hwm: {stage: vla-hwm, set: {n_action_steps: 3}}}}
+""")
+    plans = run_recipe(load_recipe(path), tmp_path / "out", only=["pkg"], from_dir=tiny,
+                       options=RunOptions(echo=str))
+    out = next(p for p in plans if p.stage.name == "pkg").folder
+    assert sorted(x.name for x in out.iterdir() if x.is_dir()) == ["encoder", "vla-hwm"]
+    shipped = json.loads((tiny / "manifest.json").read_text())["components"]
+    manifest = json.loads((out / "manifest.json").read_text())["components"]
+    assert manifest["encoder"] == shipped["encoder"]  # nothing to change: byte for byte
+    cfg = json.loads((out / "vla-hwm/config.json").read_text())
+    assert cfg["inference"]["n_action_steps"] == 3 and cfg["derived"]["encoder_path"] == "somewhere/else/encoder"
+    assert manifest["vla-hwm"]["set"] == {"n_action_steps": 3}
+    assert manifest["vla-hwm"]["note"] == shipped["vla-hwm"]["note"]  # what made it is still recorded
+    assert manifest["vla-hwm"]["files"]["model.safetensors"] == shipped["vla-hwm"]["files"]["model.safetensors"]
 
 
 def _hwm(*args: str) -> subprocess.CompletedProcess:

@@ -302,10 +302,12 @@ class VlaPolicy:
         return float(torch.sigmoid(self.model.completion_logit(batch)[0]))
 
 
-def load_for_recovery(folder: str | Path, encoder: str | Path | None = None) -> VlaPolicy:
+def load_for_recovery(folder: str | Path, encoder: str | Path | None = None, overrides: dict | None = None
+                      ) -> VlaPolicy:
     """A guided policy ready for ``hwm data recover`` (``RecoveryJob.policy_loader``): its frozen encoder attached
-    when it reads a subgoal; a clear error for a policy that cannot run one subtask at a time."""
-    policy = VlaPolicy.load(folder)
+    when it reads a subgoal; a clear error for a policy that cannot run one subtask at a time. ``overrides``:
+    inference settings in place of the checkpoint's."""
+    policy = VlaPolicy.load(folder, overrides=overrides)
     if not policy.cfg.trains_on_segments:
         raise CheckpointError(f"{folder} is an unguided policy; recovery data is per subtask (use the logic variant)")
     if policy.uses_goal:
