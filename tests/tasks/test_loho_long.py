@@ -8,6 +8,7 @@ from hwm.logic import plan
 from hwm.logic.codec import format_atom
 from hwm.logic.core import apply
 from hwm.logic.validate import check_plan
+from hwm.sim.backends import task_names
 from hwm.tasks import benchmark_goals, expand_tasks, list_suites, list_tasks, load_task
 from hwm.training.recipe import load_recipe
 
@@ -63,7 +64,7 @@ def test_no_recipe_trains_on_the_suite():
             spec = st.spec
             tasks = getattr(spec, "tasks", None)
             if tasks is not None:
-                named = expand_tasks(",".join(tasks if isinstance(tasks, list) else [tasks]))
+                named = task_names(",".join(tasks if isinstance(tasks, list) else [tasks]))  # LIBERO's too
                 assert not long & set(named), (path.name, st.name)
             for case in getattr(spec, "cases", None) or []:
                 assert case.rsplit(":", 1)[0] not in long, (path.name, st.name)
