@@ -48,21 +48,18 @@ def _commit() -> str:
         return "unknown"
 
 
-def _store_half(src: Path, dst: Path, vouched: bool = False) -> None:
+HALF_MARK = "hwm_stored_dtype"  # metadata key of a file stored by _store_half
+
+
+def _store_half(tensors: dict[str, Any], meta: dict[str, str], dst: Path) -> None:
     import torch
     from safetensors.torch import save_file
 
-    tensors, meta = read_safetensors(src, vouched)  # a corrupt or non-finite source is refused, not packaged
     for k, t in tensors.items():
         if t.dtype == torch.float32 and t.numel() >= HALF_MIN_ELEMENTS:
             tensors[k] = t.half()
-    save_file(tensors, str(dst), metadata={**meta, "hwm_stored_dtype": f"float16 (tensors >= {HALF_MIN_ELEMENTS})",
+    save_file(tensors, str(dst), metadata={**meta, HALF_MARK: f"float16 (tensors >= {HALF_MIN_ELEMENTS})",
                                            DIGEST_KEY: tensors_digest(tensors)})  # the digest of what is stored
-
-
-def _is_half(path: Path, vouched: bool) -> bool:
-    """Already stored by ``_store_half`` (a packaged component packaged again): kept byte for byte."""
-    return read_safetensors(path, vouched)[1].get("hwm_stored_dtype", "").startswith("float16")
 
 
 CONFIG_SECTIONS = ("model", "training", "inference")  # the option sections of a format-2 config.json
@@ -117,6 +114,7 @@ def _walk_paths(v: Any, mapping: dict[str, str]) -> Any:
     return v
 
 
+# Keys of a packaging spec that steer the copy and are not recorded in the manifest.
 _SPEC_ONLY = ("source", "source_label", "replace_paths")
 
 
@@ -155,12 +153,14 @@ def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float 
         dst.mkdir(parents=True)
         vouched = verify_component(src)  # a source that is itself a packaged component matches its manifest
         for p in files:
-            if float16 and p.suffix == ".safetensors" and not _is_half(p, vouched):
-                _store_half(p, dst / p.name, vouched)
-            else:
-                if p.suffix == ".safetensors":
-                    read_safetensors(p, vouched)  # the checks of every load: package nothing that would not load
-                shutil.copy2(p, dst / p.name)
+            if p.suffix == ".safetensors":
+                # The checks of every load (package nothing that would not load); a file already stored as
+                # float16 (a packaged component packaged again) is kept byte for byte.
+                tensors, meta = read_safetensors(p, vouched)
+                if float16 and not meta.get(HALF_MARK, "").startswith("float16"):
+                    _store_half(tensors, meta, dst / p.name)
+                    continue
+            shutil.copy2(p, dst / p.name)
         if spec.get("set"):
             _set_config(name, dst / "config.json", spec["set"])
         if spec.get("replace_paths"):
@@ -171,7 +171,7 @@ def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float 
                          "config": json.loads((dst / "config.json").read_text()),
                          "files": {p.name: {"sha256": _sha256(dst / p.name), "bytes": (dst / p.name).stat().st_size}
                                    for p in files}}
-    total = sum(f["bytes"] for e in entries.values() for f in e["files"].values()) / 2**20
+    total = _total_mb(entries)
     if total > limit_mb:
         raise HwmError(f"the checkpoints take {total:.1f} MB, over the {limit_mb:.0f} MB limit")
     entries = {name: entries[name] for name in recipe}  # the recipe's order
@@ -180,17 +180,22 @@ def package(recipe: dict[str, dict[str, Any]], out: str | Path, limit_mb: float 
     return manifest
 
 
-def keep_components(out: str | Path, names: list[str]) -> None:
-    """Remove from a packaged folder every component not in ``names`` (its folder and manifest entry)."""
+def _total_mb(entries: dict[str, Any]) -> float:
+    return sum(f["bytes"] for e in entries.values() for f in e["files"].values()) / 2**20
+
+
+def keep_components(out: str | Path, names: list[str]) -> dict[str, Any]:
+    """Remove from a packaged folder every component not in ``names`` (its folder and manifest entry); returns
+    the manifest entries kept."""
     out = Path(out)
     manifest = json.loads((out / MANIFEST).read_text())
     comps = manifest["components"]
     for name in set(comps) - set(names):
         shutil.rmtree(out / name, ignore_errors=True)
     manifest["components"] = {n: e for n, e in comps.items() if n in names}
-    total = sum(f["bytes"] for e in manifest["components"].values() for f in e["files"].values()) / 2**20
-    manifest["total_mb"] = round(total, 2)
+    manifest["total_mb"] = round(_total_mb(manifest["components"]), 2)
     (out / MANIFEST).write_text(json.dumps(manifest, indent=1))
+    return manifest["components"]
 
 
 def _files(folder: Path) -> tuple[dict[str, Any], list[tuple[str, str, Path, dict[str, Any]]]]:

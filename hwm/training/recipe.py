@@ -898,7 +898,7 @@ def _run_train(recipe: Recipe, p: Planned, plans: dict[str, Planned], opts: RunO
 
 
 def _run_package(recipe: Recipe, p: Planned, plans: dict[str, Planned], opts: RunOptions) -> None:
-    from hwm.training.package import MANIFEST, keep_components, package, repackaging_changes
+    from hwm.training.package import keep_components, package, repackaging_changes
 
     comps = {k: v for k, v in p.stage.spec.components.items() if k not in p.left_out}
     # Paths of the working directory that the packaged configs may hold (an encoder, a warm start's source):
@@ -940,16 +940,15 @@ def _run_package(recipe: Recipe, p: Planned, plans: dict[str, Planned], opts: Ru
     if p.folder.exists():
         shutil.rmtree(p.folder)
     shutil.copytree(from_dir, p.folder)
-    keep_components(p.folder, list(comps))  # the packaged folder may hold components this stage does not
+    kept = keep_components(p.folder, list(comps))  # the packaged folder may hold components this stage does not
     rebuilt = sorted(set(comps) - taken)
     # A taken component whose packaged settings are not this stage's `set` (a rebuild folder keeps the trained
-    # ones) is packaged again from its packaged copy with the set applied, its record of what made it kept.
-    kept = json.loads((p.folder / MANIFEST).read_text())["components"]
+    # ones) is packaged again from its packaged copy with the set applied, its record of what made it kept
+    # (package() writes the files, config and dtype anew).
     for name in sorted(taken):
         v = comps[name]
         if repackaging_changes(name, p.folder / name / "config.json", v["set"], replace):
-            record = {k: x for k, x in kept[name].items() if k not in ("files", "config", "stored_dtype", "source")}
-            spec[name] = {**record, "source": str(plans[v["stage"]].folder), "source_label": kept[name]["source"],
+            spec[name] = {**kept[name], "source": str(plans[v["stage"]].folder), "source_label": kept[name]["source"],
                           "replace_paths": replace, **({"set": v["set"]} if v["set"] else {})}
             rebuilt.append(name)
     if rebuilt:
