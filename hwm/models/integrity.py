@@ -173,6 +173,26 @@ def check_finite(tensors: Mapping[str, torch.Tensor], path: str | Path) -> None:
                                   "corrupt or the training diverged")
 
 
+def sort_metadata(path: str | Path) -> None:
+    """Rewrite a safetensors file's metadata in sorted key order, in place (same length, same tensors).
+    safetensors writes it in hash order, which differs from one process to the next: sorted, packaging the same
+    tensors again gives the same bytes, and git stores a rebuilt but unchanged component once."""
+    import struct
+
+    with open(path, "r+b") as f:
+        (n,) = struct.unpack("<Q", f.read(8))
+        header = json.loads(f.read(n))
+        meta = header.pop("__metadata__", None)
+        if not meta:
+            return
+        text = json.dumps({"__metadata__": dict(sorted(meta.items())), **header}, separators=(",", ":"),
+                          ensure_ascii=False).encode()
+        if len(text) > n:  # not the compact form safetensors writes: leave the file as it is
+            return
+        f.seek(8)
+        f.write(text + b" " * (n - len(text)))
+
+
 def read_header(path: str | Path) -> dict[str, str]:
     """The metadata of a safetensors file; CheckpointError naming it when its header does not parse."""
     from safetensors import SafetensorError, safe_open

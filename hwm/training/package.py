@@ -27,6 +27,7 @@ from hwm.models.integrity import (
     file_sha256,
     read_manifest,
     read_safetensors,
+    sort_metadata,
     tensors_digest,
     verify_component,
 )
@@ -60,6 +61,7 @@ def _store_half(tensors: dict[str, Any], meta: dict[str, str], dst: Path) -> Non
             tensors[k] = t.half()
     save_file(tensors, str(dst), metadata={**meta, HALF_MARK: f"float16 (tensors >= {HALF_MIN_ELEMENTS})",
                                            DIGEST_KEY: tensors_digest(tensors)})  # the digest of what is stored
+    sort_metadata(dst)
 
 
 CONFIG_SECTIONS = ("model", "training", "inference")  # the option sections of a format-2 config.json
@@ -272,6 +274,7 @@ def stamp(folder: str | Path) -> list[str]:
         digest = tensors_digest(tensors)
         with atomic_path(p) as tmp:
             save_file(tensors, str(tmp), metadata={**meta, DIGEST_KEY: digest})
+            sort_metadata(tmp)
         again, meta2 = read_safetensors(p)
         if meta2.get(DIGEST_KEY) != digest or tensors_digest(again) != digest:
             raise HwmError(f"{p}: the stamped file does not read back the same tensors")

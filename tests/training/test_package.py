@@ -1,3 +1,5 @@
+import json
+
 import pytest
 
 from hwm.errors import HwmError
@@ -180,3 +182,22 @@ def test_stamp_records_the_digest_in_older_weight_files_without_changing_a_tenso
     verify(tmp_path / "ckpt")
     after = load_file(str(weights))
     assert DIGEST_KEY in read_header(weights) and all((before[k] == after[k]).all() for k in before)
+
+
+def test_float16_packaging_the_same_weights_again_gives_the_same_bytes(tmp_path):
+    """safetensors writes metadata in hash order, a new order for each file it writes; the packaged file sorts
+    it, so that a rebuilt but unchanged component is byte for byte the file already committed."""
+    from hwm.models.io import read_weights
+
+    VisionEncoder(preset("micro")).save(tmp_path / "run" / "a")
+    recipe = {"a": {"source": str(tmp_path / "run" / "a"), "command": "x", "seed": 0}}
+    files = []
+    for k in range(6):  # unsorted, six writes of two or more keys all in one order: about 1 in 250
+        package(recipe, tmp_path / f"ckpt{k}", float16=True)
+        files.append((tmp_path / f"ckpt{k}" / "a" / "model.safetensors").read_bytes())
+    assert all(f == files[0] for f in files)
+    n = int.from_bytes(files[0][:8], "little")
+    meta = json.loads(files[0][8:8 + n])["__metadata__"]
+    assert len(meta) >= 2 and list(meta) == sorted(meta)
+    assert read_weights(tmp_path / "ckpt0" / "a")[1] == meta  # and it reads as before
+    verify(tmp_path / "ckpt0")
