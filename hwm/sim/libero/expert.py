@@ -62,12 +62,18 @@ BY_HANDLE = ("moka_pot",)
 LIBERO_PRIMITIVES = (*PRIMITIVES, "turn-on")
 KNOB_PUSH = 0.035  # m from the knob's axis, along its fin, where the fingertips push
 KNOB_TURN = 1.4  # rad the fingertips sweep about the axis (LIBERO's Turnon: the joint at 0.5 rad or more)
-HOME_YAW = math.pi / 2  # the yaw LIBERO's Panda starts with; grasp yaws stay within +-pi/2 of it
+HOME_YAW = math.pi / 2  # the yaw LIBERO's Panda starts with; grasp yaws are planned within +-pi/2 of it (modulo pi)
+WRIST_MARGIN = 0.35  # rad kept from the wrist joint's limits when choosing which way round the hand turns
 
 
 def wrap_half_turn(yaw: float, around: float = HOME_YAW) -> float:
     """``yaw`` modulo pi (the fingers are symmetric), within +-pi/2 of ``around``."""
     return around + (yaw - around + math.pi / 2) % math.pi - math.pi / 2
+
+
+def wrap_turn(angle: float) -> float:
+    """``angle`` within (-pi, pi]: the way the controller turns the hand (the short way round)."""
+    return -((-angle + math.pi) % (2 * math.pi) - math.pi)
 
 
 def down_orientation(yaw: float) -> np.ndarray:
@@ -127,6 +133,7 @@ class LiberoExpert:
         self.model = env.sim.model._model
         self.data = env.sim.data._data
         self.site = self.model.site("gripper0_grip_site").id
+        self._wrist = self.model.joint("robot0_joint7").id  # the last joint: it turns the hand about its axis
         held = env.state_reader.grasped()
         self.grip = 1.0 if held else -1.0
         self.yaw = wrap_half_turn(self._measured_yaw())
@@ -174,6 +181,30 @@ class LiberoExpert:
     def _measured_yaw(self) -> float:
         r = self.data.site_xmat[self.site].reshape(3, 3)
         return math.atan2(r[1, 0], r[0, 0])
+
+    def wrist_after(self, yaw: float, xy: np.ndarray | None = None) -> float:
+        """The wrist joint's angle (rad) once the hand is turned the short way to ``yaw`` above ``xy`` (default:
+        where it is). To first order the hand's yaw is the arm's azimuth about its base (joint 1) plus the
+        wrist's turn about its axis, which points along the hand."""
+        q = float(self.data.qpos[self.model.jnt_qposadr[self._wrist]])
+        sign = 1.0 if float(self.data.xaxis[self._wrist][2]) > 0 else -1.0
+        swing = 0.0
+        if xy is not None:
+            base, here = self.domain.robots[0].base_pos[:2], self.pos()[:2]
+            swing = wrap_turn(math.atan2(xy[1] - base[1], xy[0] - base[0])
+                              - math.atan2(here[1] - base[1], here[0] - base[0]))
+        return q + sign * (wrap_turn(yaw - self._measured_yaw()) - swing)
+
+    def wrist_yaw(self, yaw: float, xy: np.ndarray | None = None) -> float:
+        """Of ``yaw`` and ``yaw + pi`` (the same grasp: the fingers are symmetric), the one the wrist turns to
+        farthest from its limits. A grasp yaw kept near the Panda's home yaw can still be a turn of more than
+        pi/2 from where the hand is, past the wrist's limit: the controller then twists the other joints to
+        their limits and the arm stalls above the object."""
+        low, high = self.model.jnt_range[self._wrist]
+        def room(y: float) -> float:
+            q = self.wrist_after(y, xy)
+            return min(q - low, high - q)
+        return max((yaw, yaw + math.pi), key=room)
 
     def shape(self, name: str) -> Shape:
         """The current extent of a LIBERO object or fixture (its collision geoms)."""
@@ -313,7 +344,8 @@ class LiberoExpert:
         hang = here[2] - self.shape(held).bottom if held else 0.0
         exclude = {held} if held else set()
         z = max(self._clear_height(here[:2], np.asarray(xy, dtype=float), exclude, hang), here[2])
-        goal_yaw, self.yaw = self.yaw, wrap_half_turn(self._measured_yaw(), self.yaw)
+        # Rise holding the hand's yaw as it is (an equal yaw modulo pi would turn the hand half a turn here).
+        goal_yaw, self.yaw = self.yaw, self._measured_yaw()
         yield from self._move((here[0], here[1], z), tol=0.02)
         self.yaw = goal_yaw
         yield from self._move((xy[0], xy[1], z), tol=0.008)
@@ -442,7 +474,7 @@ class LiberoExpert:
                 break
         else:
             return f"the hand cannot get behind {name} to push it clear of {self.model.geom(hit).name}"
-        self.yaw = push_yaw
+        self.yaw = self.wrist_yaw(push_yaw, start[:2])
         yield from self._set_grip(1.0, min_steps=2, max_steps=10)
         yield from self._transfer(start[:2], None)
         yield from self._descend(start[2])
@@ -452,17 +484,19 @@ class LiberoExpert:
 
     def _pick(self, name: str) -> Prim:
         self.grip = -1.0
-        target, self.yaw, approach = self.plan_grasp(name)
+        target, yaw, approach = self.plan_grasp(name)
         if approach is None and self.blocked is not None:
             why = yield from self._nudge(name)
             if why:
                 return why
             self.grip = -1.0
-            target, self.yaw, approach = self.plan_grasp(name)
+            target, yaw, approach = self.plan_grasp(name)
+        self.yaw = self.wrist_yaw(yaw, target[:2])
         yield from self._set_grip(-1.0, min_steps=1, max_steps=8)
         if approach is None:
             yield from self._transfer(target[:2], None)
-            target, self.yaw, _ = self.plan_grasp(name)  # it may have moved; aim again from above
+            target, yaw, _ = self.plan_grasp(name)  # it may have moved; aim again from above
+            self.yaw = self.wrist_yaw(yaw)
             yield from self._move((target[0], target[1], self.pos()[2]), tol=0.004)
             yield from self._descend(target[2])
         else:  # down beside it, then in along the table under what is above
@@ -574,11 +608,16 @@ class LiberoExpert:
         shut = [np.array([x, y]) for x in xs for y in ys if not on_floor(np.array([x, y]))]
         best: tuple[float, np.ndarray, float] | None = None
         covered, hits = 0, {}
+        low, high = self.model.jnt_range[self._wrist]
         for turn in (0.0, math.pi / 2, -math.pi / 2, math.pi):
             c, s_ = math.cos(turn), math.sin(turn)
             rot = np.array([[c, -s_], [s_, c]])
             body_off, pts_off = rot @ rel_body, rel_pts @ rot.T
-            yaw = wrap_half_turn(self.yaw + turn)
+            # The hand turns by exactly `turn` (not by a yaw equal modulo pi: the held object turns with it), and
+            # not past the wrist's limits.
+            yaw = self.yaw + turn
+            if turn and not low + WRIST_MARGIN < self.wrist_after(yaw, centre[:2]) < high - WRIST_MARGIN:
+                continue
             for x in xs:
                 for y in ys:
                     body = np.array([x, y])
@@ -696,9 +735,9 @@ class LiberoExpert:
     def _close_drawer(self, drawer: str) -> Prim:
         lib, joint, out = self._drawer(drawer)
         self.grip = 1.0
-        self.yaw = wrap_half_turn(math.atan2(out[1], out[0]) + math.pi / 2)  # both fingers face the front
         front = self._front(joint, out)
         start = front + out * 0.05
+        self.yaw = self.wrist_yaw(math.atan2(out[1], out[0]) + math.pi / 2, start[:2])  # fingers face the front
         yield from self._transfer(start[:2], None)
         yield from self._descend(front[2])
         opening = -float(self.data.qpos[self.model.jnt_qposadr[joint]])
@@ -717,8 +756,8 @@ class LiberoExpert:
     def _open_drawer(self, drawer: str) -> Prim:
         _, joint, out = self._drawer(drawer)
         self.grip = -1.0
-        self.yaw = wrap_half_turn(math.atan2(out[1], out[0]))  # the fingers close along the slide
         front = self._front(joint, out)
+        self.yaw = self.wrist_yaw(math.atan2(out[1], out[0]), front[:2])  # the fingers close along the slide
         yield from self._transfer(front[:2] - out * 0.005, None)
         yield from self._descend(front[2])
         yield from self._set_grip(1.0, min_steps=6)
@@ -762,7 +801,7 @@ class LiberoExpert:
             starts.append((float(np.linalg.norm(xy - base)), angle, xy))
         _, angle, xy = min(starts, key=lambda s: s[0])
         self.grip = 1.0
-        self.yaw = wrap_half_turn(angle + math.pi / 2)  # the closed fingers' broad side faces along the arc
+        self.yaw = self.wrist_yaw(angle + math.pi / 2, xy)  # the closed fingers' broad side faces along the arc
         z = top - 0.015 + TIP_BELOW_SITE  # fingertips below the fin's top, above the knob's base
         yield from self._transfer(xy, None)
         yield from self._descend(z)

@@ -97,6 +97,37 @@ def test_the_expert_picks_the_butter(env):
     assert env.entity_position("butter_1")[2] > env.entity_position("table")[2] + 0.05
 
 
+def test_the_wrist_turns_as_predicted_and_grasp_yaws_keep_it_off_its_limits(env):
+    """The expert's first-order model of the wrist joint (the hand's yaw is the arm's azimuth plus the wrist's
+    turn) matches a real turn, and of two equal grasp yaws (modulo pi) it takes the one the wrist reaches with
+    room: a turn past the wrist's limit twists the other joints to theirs and the arm stalls above the object."""
+    import math
+
+    from hwm.sim.libero.expert import LiberoExpert
+
+    env.reset(seed=SEED)
+    expert = LiberoExpert(env)
+    wrist = expert.model.joint("robot0_joint7").id
+    low, high = expert.model.jnt_range[wrist]
+    adr = expert.model.jnt_qposadr[wrist]
+    start = float(env.sim.data._data.qpos[adr])
+    yaw = expert._measured_yaw() + 0.9
+    predicted = expert.wrist_after(yaw)
+    expert.yaw = yaw
+    for a in expert._move(expert.pos(), max_steps=150):
+        env.step(a)
+    reached = float(env.sim.data._data.qpos[adr])
+    assert abs(reached - start) > 0.6  # it turned
+    assert abs(reached - predicted) < 0.15
+    # The same grasp half a turn round: of the two, the one with more room to the limits.
+    for y in (expert._measured_yaw() + 2.0, expert._measured_yaw() - 2.0):
+        chosen = expert.wrist_yaw(y)
+        other = y + math.pi if chosen == y else y
+        assert math.isclose(math.cos(2 * chosen), math.cos(2 * y), abs_tol=1e-9)
+        room = [min(expert.wrist_after(v) - low, high - expert.wrist_after(v)) for v in (chosen, other)]
+        assert room[0] >= room[1] and room[0] > 0
+
+
 def test_cameras_give_upright_images_in_fast_rendering():
     e = gym.make("hwm/Libero-v0", task="libero-loho/t3", image_size=64, rendering="fast")
     try:
