@@ -634,9 +634,11 @@ def estimate_seconds(st: Stage, cfg: dict[str, Any], workers: int = 2, data: dic
         per = 1.8 if any(t.startswith("loho/") for t in data["tasks"]) else 0.45
         return per * data["episodes"] * (data["image_size"] / 128) ** 2 + 5
     if st.kind == "recovery":
-        # hwm 0.3: the tiny base policy's 600 short-task takeovers took 1.3-1.6 s each in one worker (the other
-        # core busy); rounds on LoHo cases (the policy runs the plan's earlier steps first) are not measured yet
-        per = 12.0 if any(c.startswith("loho/") for c in s.cases or []) else 1.6
+        # hwm 0.3, one worker, the other core busy: the tiny base policy's 600 short-task takeovers took 17 min
+        # (1.7 s each), with policy_prefix (the policy runs the handed-over step first) 2.7 s each; rounds on LoHo
+        # cases (the plan's earlier steps first) are not measured yet
+        loho = any(c.startswith("loho/") for c in s.cases or [])
+        per = 12.0 if loho else 2.7 if s.policy_prefix else 1.7
         return per * s.episodes / workers + 10
     if st.kind == "package":
         return 10.0
